@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Installs the Debian packages flat360 needs to build, test and run its demo.
+# Idempotent and quiet when everything is already present; run as root (or with sudo).
+set -euo pipefail
+
+# Debian packages: ffmpeg (the v360 oracle and benchmark peer, and for making test videos),
+# the FFmpeg development libraries with clang/pkg-config for the ffmpeg-next bindings.
+PACKAGES=(
+  ffmpeg
+  pkg-config
+  clang
+  libclang-dev
+  libavcodec-dev
+  libavformat-dev
+  libavutil-dev
+  libavfilter-dev
+  libavdevice-dev
+  libswscale-dev
+  libswresample-dev
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "flat360: installing missing system packages: ${missing[*]}"
+  SUDO=""
+  if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+
+if ! command -v cargo >/dev/null 2>&1; then
+  echo "flat360: cargo (Rust toolchain) not found; install Rust from rustup first" >&2
+  exit 1
+fi

@@ -1,0 +1,177 @@
+//! `flat360 flatten`: one input image to one view (options on the command line), or to every
+//! view of a configured camera (`--config FILE --camera NAME --out DIR`).
+
+use super::args::{CameraArgs, ViewArgs};
+use crate::config::{Config, ViewPlan};
+use crate::error::{Error, Result};
+use crate::media::still;
+use crate::pipeline::render_views;
+use crate::remap::LutCache;
+use clap::Args;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `flatten`.
+#[derive(Debug, Args)]
+pub struct FlattenArgs {
+    /// The 360° image (JPEG, PNG or TIFF).
+    pub input: PathBuf,
+    /// Output image; the format follows the extension (.png, .jpg, .tif).
+    #[arg(short, long, value_name = "OUTPUT")]
+    pub output: Option<PathBuf>,
+    /// Take the camera and its views from this configuration file.
+    #[arg(long, value_name = "FILE", requires = "camera")]
+    pub config: Option<PathBuf>,
+    /// The camera of the configuration file.
+    #[arg(long, value_name = "NAME", requires = "config")]
+    pub camera: Option<String>,
+    /// With --config: write each view to DIR/<view>.<ext>.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Flatten but write nothing (a benchmark aid).
+    #[arg(long)]
+    pub discard: bool,
+    /// JPEG quality, 1–100.
+    #[arg(long, value_name = "Q")]
+    pub quality: Option<u8>,
+    /// Remap-table cache folder [default: $XDG_CACHE_HOME/flat360 or ~/.cache/flat360].
+    #[arg(long, value_name = "DIR")]
+    pub cache_dir: Option<PathBuf>,
+    /// Keep remap tables in memory only.
+    #[arg(long)]
+    pub no_cache: bool,
+    /// Camera options.
+    #[command(flatten)]
+    pub cam: CameraArgs,
+    /// View options.
+    #[command(flatten)]
+    pub view: ViewArgs,
+}
+
+/// The default remap-table cache folder.
+pub fn default_cache_dir() -> Option<PathBuf> {
+    if let Some(d) = std::env::var_os("FLAT360_CACHE_DIR") {
+        return Some(PathBuf::from(d));
+    }
+    if let Some(d) = std::env::var_os("XDG_CACHE_HOME").filter(|d| !d.is_empty()) {
+        return Some(PathBuf::from(d).join("flat360"));
+    }
+    std::env::var_os("HOME").filter(|d| !d.is_empty()).map(|h| PathBuf::from(h).join(".cache").join("flat360"))
+}
+
+fn check_output_dir(path: &Path, field: &str) -> Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        return Err(Error::param(field, path.display(), format!("folder {} does not exist", dir.display())));
+    }
+    Ok(())
+}
+
+/// Runs `flatten`.
+pub fn run(a: FlattenArgs) -> Result<()> {
+    let cache = match (&a.cache_dir, a.no_cache) {
+        (_, true) => LutCache::in_memory(),
+        (Some(d), false) => LutCache::on_disk(d),
+        (None, false) => default_cache_dir().map(LutCache::on_disk).unwrap_or_else(LutCache::in_memory),
+    };
+
+    // Decide what to write before doing any work, so a bad output fails fast.
+    enum Target {
+        One(PathBuf),
+        Dir(PathBuf),
+        Nothing,
+    }
+    let target = match (&a.config, &a.output, &a.out, a.discard) {
+        (_, _, _, true) => Target::Nothing,
+        (None, Some(o), None, false) => {
+            if still::format_of(o).is_none() {
+                return Err(Error::param(
+                    "--output",
+                    o.display(),
+                    "unknown output extension: use .png, .jpg, .jpeg, .tif or .tiff",
+                ));
+            }
+            check_output_dir(o, "--output")?;
+            Target::One(o.clone())
+        }
+        (None, None, _, false) => return Err(Error::param("--output", "missing", "give -o OUTPUT (or --discard)")),
+        (None, Some(_), Some(_), _) => return Err(Error::param("--out", "given", "--out DIR goes with --config; use -o OUTPUT")),
+        (Some(_), _, Some(d), false) => {
+            std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
+            Target::Dir(d.clone())
+        }
+        (Some(_), _, None, false) => {
+            return Err(Error::param("--out", "missing", "with --config give --out DIR (or --discard)"))
+        }
+    };
+    if let Some(q) = a.quality {
+        if !(1..=100).contains(&q) {
+            return Err(Error::param("--quality", q, "must be 1..=100"));
+        }
+    }
+
+    if !still::is_still(&a.input) {
+        let ext = a.input.extension().and_then(|e| e.to_str()).unwrap_or("");
+        if ["mp4", "mkv", "avi", "mjpeg", "mov", "ts"].contains(&ext.to_ascii_lowercase().as_str()) {
+            return Err(Error::Unsupported(format!(
+                "{}: video input is not supported by this build yet (still images: .jpg, .png, .tif)",
+                a.input.display()
+            )));
+        }
+    }
+    let src = still::read(&a.input)?;
+
+    let (camera_spec, view_specs) = match (&a.config, &a.camera) {
+        (Some(path), Some(name)) => {
+            if a.cam.any() || a.view.any() {
+                return Err(Error::param(
+                    "--config",
+                    path.display(),
+                    "camera and view options come from the file; drop them from the command line",
+                ));
+            }
+            let cfg = Config::load(path)?;
+            let cam = cfg.camera(name).cloned().ok_or_else(|| {
+                let known: Vec<_> = cfg.camera.iter().filter_map(|c| c.name.clone()).collect();
+                Error::param("--camera", name, format!("not in {} (cameras: {})", path.display(), known.join(", ")))
+            })?;
+            if cam.view.is_empty() {
+                return Err(Error::param("--camera", name, "has no [[camera.view]] in the configuration"));
+            }
+            let views = cam.view.clone();
+            (cam, views)
+        }
+        _ => (a.cam.spec(), vec![a.view.spec()]),
+    };
+    let camera = camera_spec.build(src.width, src.height)?;
+    let mut plans: Vec<ViewPlan> = Vec::new();
+    for (i, v) in view_specs.iter().enumerate() {
+        let default = if view_specs.len() == 1 { "view".to_string() } else { format!("view{i}") };
+        let ctx = v.name.as_ref().map(|n| format!("view '{n}': ")).unwrap_or_default();
+        plans.push(v.build(&camera, &default).map_err(|e| e.in_context(&ctx))?);
+    }
+
+    let rendered = render_views(&cache, &camera, &plans, &src)?;
+    for (plan, r) in plans.iter().zip(&rendered) {
+        tracing::debug!(view = %plan.name, lut = ?r.origin, bytes_per_pixel = r.lut.bytes_per_pixel(), "rendered");
+        let quality = a.quality.unwrap_or(plan.quality);
+        match &target {
+            Target::Nothing => {}
+            Target::One(path) => still::write(path, &r.plane, quality)?,
+            Target::Dir(dir) => {
+                if !plan.output.is_still() {
+                    return Err(Error::param(
+                        format!("view '{}': output", plan.name),
+                        format!("\"{}\"", plan.output.extension()),
+                        "a still input gives still outputs: use png, jpeg or tiff",
+                    ));
+                }
+                let path = dir.join(format!("{}.{}", plan.name, plan.output.extension()));
+                still::write(&path, &r.plane, quality)?;
+            }
+        }
+    }
+    Ok(())
+}

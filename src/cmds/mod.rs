@@ -1,0 +1,42 @@
+//! The command line: one module per verb. `main.rs` only parses arguments and calls
+//! [`run`]; every verb returns a typed error that `main` prints as one line.
+
+pub mod args;
+pub mod flatten;
+pub mod synth;
+
+use crate::error::Result;
+use clap::{Parser, Subcommand};
+
+/// flat360: flattens 360° surveillance imagery into perspective views for forensic use.
+#[derive(Debug, Parser)]
+#[command(name = "flat360", version, about, long_about = None)]
+pub struct Cli {
+    /// Worker threads for remapping and rendering (0 = all cores).
+    #[arg(long, global = true, default_value_t = 0)]
+    pub threads: usize,
+    /// The verb.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The verbs.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Flatten a 360° image into one view, or into all views of a configured camera.
+    Flatten(flatten::FlattenArgs),
+    /// Render a synthetic room (floor, walls, poles, tripod) into any camera model.
+    Synth(synth::SynthArgs),
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> Result<()> {
+    if cli.threads > 0 {
+        // Only the first call can set the global pool; later ones (tests) keep it.
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(cli.threads).build_global();
+    }
+    match cli.command {
+        Command::Flatten(a) => flatten::run(a),
+        Command::Synth(a) => synth::run(a),
+    }
+}

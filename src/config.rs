@@ -1,0 +1,684 @@
+//! The configuration schema (SPEC §3) and its validation: cameras, their lenses and views, and
+//! the daemon's paths. The command line's camera and view options fill the same structures,
+//! so a parameter means the same thing wherever it is given and is checked in one place.
+//!
+//! Validation names the field and the value at fault; nothing here panics on user input.
+
+use crate::error::{Error, Result};
+use crate::geometry::{rad, Camera, DualLens, FisheyeLens, LensModel, Orientation, Projection};
+use crate::remap::{Antialias, Interp, MAX_SOURCE_SIDE};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+use std::path::{Path, PathBuf};
+
+/// Largest output side a view may ask for.
+pub const MAX_VIEW_SIDE: u32 = 16_384;
+/// Largest output a view may ask for, in pixels.
+pub const MAX_VIEW_PIXELS: u64 = 1 << 27;
+
+/// A whole configuration file.
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Paths and settings of the daemon.
+    #[serde(default)]
+    pub daemon: DaemonSpec,
+    /// The cameras, each with its views.
+    #[serde(default)]
+    pub camera: Vec<CameraSpec>,
+}
+
+/// The `[daemon]` table.
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaemonSpec {
+    /// The provenance ledger (JSON Lines).
+    pub ledger: Option<PathBuf>,
+    /// Views land in `output_dir/<camera>/<view>/`.
+    pub output_dir: Option<PathBuf>,
+    /// Where remap tables are cached.
+    pub cache_dir: Option<PathBuf>,
+    /// Optional Ed25519 signing key for the ledger.
+    pub signing_key: Option<PathBuf>,
+    /// Worker threads; 0 = all cores.
+    pub threads: Option<usize>,
+}
+
+/// Where a camera's footage comes from.
+#[derive(Debug, Clone, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SourceSpec {
+    /// A recorder's export folder to watch.
+    pub watch: Option<PathBuf>,
+    /// File-name pattern within the watched folder (default `*`).
+    pub pattern: Option<String>,
+    /// A stream URL (rtsp://, http://, https://).
+    pub url: Option<String>,
+}
+
+/// `lens` is a model name for a single fisheye and a list of lenses for a dual fisheye.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(untagged)]
+pub enum LensField {
+    /// `lens = "equidistant"`.
+    Model(String),
+    /// `[[camera.lens]]` tables.
+    Lenses(Vec<LensSpec>),
+}
+
+/// One lens of a dual-fisheye camera (`[[camera.lens]]`).
+#[derive(Debug, Clone, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LensSpec {
+    /// Image-circle centre in pixels.
+    pub center: Option<[f64; 2]>,
+    /// Image-circle radius in pixels at θ = fov/2.
+    pub radius: Option<f64>,
+    /// Field of view in degrees (default 190).
+    pub fov: Option<f64>,
+    /// Lens model (default equidistant).
+    pub lens: Option<String>,
+    /// Focal scale in pixels (instead of deriving it from radius and fov).
+    pub focal: Option<f64>,
+    /// Vertical focal scale for an anamorphic Kannala–Brandt calibration.
+    pub focal_y: Option<f64>,
+    /// Kannala–Brandt k1..k4.
+    pub k: Option<[f64; 4]>,
+    /// Direction the lens faces, degrees (the second lens of a Theta faces 180).
+    pub yaw: Option<f64>,
+    /// Lens pitch, degrees.
+    pub pitch: Option<f64>,
+    /// Rotation of the circle in the frame, degrees.
+    pub roll: Option<f64>,
+}
+
+/// A camera (input): projection, lens, mount and orientation; in a configuration also its
+/// name, source and views.
+#[derive(Debug, Clone, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSpec {
+    /// Name (configuration only).
+    pub name: Option<String>,
+    /// Where the footage comes from (configuration only).
+    pub source: Option<SourceSpec>,
+    /// equirect | fisheye | dual-fisheye | flat | cylindrical.
+    pub projection: Option<String>,
+    /// Lens model (single fisheye) or lens list (dual fisheye).
+    pub lens: Option<LensField>,
+    /// Field of view in degrees.
+    pub fov: Option<f64>,
+    /// Image-circle centre in pixels.
+    pub center: Option<[f64; 2]>,
+    /// Image-circle radius in pixels.
+    pub radius: Option<f64>,
+    /// Focal scale in pixels (instead of deriving it from radius and fov).
+    pub focal: Option<f64>,
+    /// Vertical focal scale for an anamorphic Kannala–Brandt calibration.
+    pub focal_y: Option<f64>,
+    /// Kannala–Brandt k1..k4.
+    pub k: Option<[f64; 4]>,
+    /// ceiling | floor | wall.
+    pub mount: Option<String>,
+    /// Extra yaw of the installation, degrees.
+    #[serde(alias = "yaw")]
+    pub camera_yaw: Option<f64>,
+    /// Extra pitch of the installation, degrees.
+    #[serde(alias = "pitch")]
+    pub camera_pitch: Option<f64>,
+    /// Extra roll of the installation, degrees.
+    #[serde(alias = "roll")]
+    pub camera_roll: Option<f64>,
+    /// The views to flatten (configuration only).
+    #[serde(default)]
+    pub view: Vec<ViewSpec>,
+}
+
+/// An output view.
+#[derive(Debug, Clone, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ViewSpec {
+    /// Name (configuration only; names the output folder).
+    pub name: Option<String>,
+    /// flat | cylindrical | cylinder-flat | equirect | fisheye.
+    #[serde(rename = "type")]
+    pub kind: Option<String>,
+    /// Centre azimuth, degrees.
+    pub azimuth: Option<f64>,
+    /// Centre elevation, degrees.
+    pub elevation: Option<f64>,
+    /// Roll, degrees.
+    pub roll: Option<f64>,
+    /// Horizontal field of view, degrees.
+    pub hfov: Option<f64>,
+    /// Width and height in pixels.
+    pub size: Option<[u32; 2]>,
+    /// nearest | bilinear | bicubic | lanczos3.
+    pub interp: Option<String>,
+    /// auto | off.
+    pub antialias: Option<String>,
+    /// png | jpeg | tiff (stills); mp4 | mkv (video).
+    pub output: Option<String>,
+    /// JPEG quality 1–100.
+    pub quality: Option<u8>,
+    /// Every Nth frame.
+    pub every: Option<u32>,
+    /// Colour outside the lens, RGB.
+    pub background: Option<[u8; 3]>,
+}
+
+/// The kinds of output view.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ViewKind {
+    /// Rectilinear.
+    Flat,
+    /// Cylindrical panorama.
+    Cylindrical,
+    /// The thesis's cylinder-to-flat view.
+    CylinderFlat,
+    /// Equirectangular panorama (full or partial).
+    Equirect,
+    /// Equidistant fisheye.
+    Fisheye,
+}
+
+impl ViewKind {
+    /// The names on the command line and in the configuration.
+    pub const NAMES: &'static str = "flat, cylindrical, cylinder-flat, equirect or fisheye";
+
+    /// Parses a view type name.
+    pub fn parse(s: &str) -> Option<ViewKind> {
+        Some(match s {
+            "flat" => ViewKind::Flat,
+            "cylindrical" => ViewKind::Cylindrical,
+            "cylinder-flat" => ViewKind::CylinderFlat,
+            "equirect" => ViewKind::Equirect,
+            "fisheye" => ViewKind::Fisheye,
+            _ => return None,
+        })
+    }
+}
+
+/// Still-image and video output formats of a view.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OutputFormat {
+    /// Lossless PNG.
+    Png,
+    /// JPEG.
+    Jpeg,
+    /// TIFF.
+    Tiff,
+    /// H.264 in MP4.
+    Mp4,
+    /// FFV1 in Matroska.
+    Mkv,
+}
+
+impl OutputFormat {
+    /// Parses a format name or file extension.
+    pub fn parse(s: &str) -> Option<OutputFormat> {
+        Some(match s.to_ascii_lowercase().as_str() {
+            "png" => OutputFormat::Png,
+            "jpg" | "jpeg" => OutputFormat::Jpeg,
+            "tif" | "tiff" => OutputFormat::Tiff,
+            "mp4" => OutputFormat::Mp4,
+            "mkv" => OutputFormat::Mkv,
+            _ => return None,
+        })
+    }
+
+    /// The file extension.
+    pub fn extension(self) -> &'static str {
+        match self {
+            OutputFormat::Png => "png",
+            OutputFormat::Jpeg => "jpg",
+            OutputFormat::Tiff => "tif",
+            OutputFormat::Mp4 => "mp4",
+            OutputFormat::Mkv => "mkv",
+        }
+    }
+
+    /// True for still-image formats.
+    pub fn is_still(self) -> bool {
+        matches!(self, OutputFormat::Png | OutputFormat::Jpeg | OutputFormat::Tiff)
+    }
+}
+
+/// A view resolved against its input: everything needed to build its table and write it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ViewPlan {
+    /// The view's name.
+    pub name: String,
+    /// The view's kind.
+    pub kind: ViewKind,
+    /// The view as a camera (projection, orientation, size).
+    pub camera: Camera,
+    /// Sampling kernel.
+    pub interp: Interp,
+    /// Antialiasing.
+    pub antialias: Antialias,
+    /// Colour outside the lens.
+    pub background: [u8; 3],
+    /// Output format.
+    pub output: OutputFormat,
+    /// JPEG quality.
+    pub quality: u8,
+    /// Every Nth frame.
+    pub every: u32,
+}
+
+fn finite(field: &str, v: Option<f64>, default: f64) -> Result<f64> {
+    match v {
+        None => Ok(default),
+        Some(x) if x.is_finite() => Ok(x),
+        Some(x) => Err(Error::param(field, x, "must be a finite number")),
+    }
+}
+
+fn positive(field: &str, v: Option<f64>, default: f64) -> Result<f64> {
+    let x = finite(field, v, default)?;
+    if x > 0.0 {
+        Ok(x)
+    } else {
+        Err(Error::param(field, x, "must be greater than 0"))
+    }
+}
+
+fn lens_model(field: &str, name: Option<&str>, k: Option<[f64; 4]>) -> Result<LensModel> {
+    let name = name.unwrap_or("equidistant");
+    let model = match name {
+        "equidistant" => LensModel::Equidistant,
+        "equisolid" => LensModel::Equisolid,
+        "stereographic" => LensModel::Stereographic,
+        "orthographic" => LensModel::Orthographic,
+        "kannala-brandt" => LensModel::KannalaBrandt { k: k.unwrap_or([0.0; 4]) },
+        other => {
+            return Err(Error::param(
+                field,
+                format!("\"{other}\""),
+                "expected equidistant, equisolid, stereographic, orthographic or kannala-brandt",
+            ))
+        }
+    };
+    if let Some(k) = k {
+        if !matches!(model, LensModel::KannalaBrandt { .. }) {
+            return Err(Error::param("k", format!("{k:?}"), "distortion coefficients need lens = \"kannala-brandt\""));
+        }
+        if k.iter().any(|v| !v.is_finite()) {
+            return Err(Error::param("k", format!("{k:?}"), "must be finite numbers"));
+        }
+    }
+    Ok(model)
+}
+
+struct LensParams<'a> {
+    lens: Option<&'a str>,
+    k: Option<[f64; 4]>,
+    fov: Option<f64>,
+    center: Option<[f64; 2]>,
+    radius: Option<f64>,
+    focal: Option<f64>,
+    focal_y: Option<f64>,
+}
+
+fn fisheye_lens(p: &LensParams<'_>, default_fov: f64, default_center: [f64; 2], default_radius: f64, w: u32, h: u32) -> Result<FisheyeLens> {
+    let model = lens_model("lens", p.lens, p.k)?;
+    let fov = positive("fov", p.fov, default_fov)?;
+    let max_fov = 2.0 * crate::geometry::deg(model.max_half_fov());
+    if fov > max_fov + 1e-9 {
+        return Err(Error::param("fov", fov, format!("this lens model covers at most {max_fov:.0} degrees")));
+    }
+    let [cx, cy] = p.center.unwrap_or(default_center);
+    if !(cx.is_finite() && cy.is_finite()) || cx < 0.0 || cy < 0.0 || cx > w as f64 || cy > h as f64 {
+        return Err(Error::param("center", format!("{cx},{cy}"), format!("must lie inside the {w}x{h} image")));
+    }
+    let mut lens = FisheyeLens::from_radius(model, cx, cy, positive("radius", p.radius, default_radius)?, rad(fov));
+    if let Some(f) = p.focal {
+        lens.fx = positive("focal", Some(f), 1.0)?;
+        lens.fy = lens.fx;
+    }
+    if let Some(fy) = p.focal_y {
+        lens.fy = positive("focal_y", Some(fy), 1.0)?;
+    }
+    Ok(lens)
+}
+
+impl CameraSpec {
+    /// The projection name, defaulting to equirect.
+    pub fn projection_name(&self) -> &str {
+        self.projection.as_deref().unwrap_or("equirect")
+    }
+
+    /// Resolves the camera for an image of `w` × `h` pixels.
+    pub fn build(&self, w: u32, h: u32) -> Result<Camera> {
+        if w == 0 || h == 0 || w > MAX_SOURCE_SIDE || h > MAX_SOURCE_SIDE {
+            return Err(Error::param("image size", format!("{w}x{h}"), format!("each side must be 1..={MAX_SOURCE_SIDE} pixels")));
+        }
+        let (wf, hf) = (w as f64, h as f64);
+        let projection_name = self.projection_name();
+        let lens_name = match &self.lens {
+            None => None,
+            Some(LensField::Model(m)) => Some(m.as_str()),
+            Some(LensField::Lenses(_)) if projection_name == "dual-fisheye" => None,
+            Some(LensField::Lenses(_)) => {
+                return Err(Error::param("lens", "[[lens]] tables", "a list of lenses needs projection = \"dual-fisheye\""))
+            }
+        };
+        let single = LensParams {
+            lens: lens_name,
+            k: self.k,
+            fov: self.fov,
+            center: self.center,
+            radius: self.radius,
+            focal: self.focal,
+            focal_y: self.focal_y,
+        };
+        let default_mount = if projection_name == "fisheye" { "ceiling" } else { "wall" };
+        let mount_pitch = match self.mount.as_deref().unwrap_or(default_mount) {
+            "ceiling" => -90.0,
+            "floor" => 90.0,
+            "wall" => 0.0,
+            other => return Err(Error::param("mount", format!("\"{other}\""), "expected ceiling, floor or wall")),
+        };
+        let orientation = Orientation {
+            yaw: rad(finite("camera_yaw", self.camera_yaw, 0.0)?),
+            pitch: rad(mount_pitch + finite("camera_pitch", self.camera_pitch, 0.0)?),
+            roll: rad(finite("camera_roll", self.camera_roll, 0.0)?),
+        };
+        let only_for = |field: &str, present: bool| -> Result<()> {
+            if present {
+                Err(Error::param(field, "given", format!("does not apply to projection = \"{projection_name}\"")))
+            } else {
+                Ok(())
+            }
+        };
+        let projection = match projection_name {
+            "equirect" => {
+                only_for("fov", self.fov.is_some())?;
+                only_for("lens", self.lens.is_some())?;
+                only_for("center", self.center.is_some())?;
+                only_for("radius", self.radius.is_some())?;
+                Projection::Equirect { hfov: 2.0 * PI, vfov: PI }
+            }
+            "fisheye" => {
+                Projection::Fisheye(fisheye_lens(&single, 180.0, [wf / 2.0, hf / 2.0], wf.min(hf) / 2.0, w, h)?)
+            }
+            "dual-fisheye" => {
+                only_for("center", self.center.is_some())?;
+                only_for("radius", self.radius.is_some())?;
+                let specs: Vec<LensSpec> = match &self.lens {
+                    Some(LensField::Lenses(l)) => l.clone(),
+                    // Default layout: two circles side by side, the second facing backwards.
+                    _ => vec![
+                        LensSpec { yaw: Some(0.0), ..LensSpec::default() },
+                        LensSpec { yaw: Some(180.0), ..LensSpec::default() },
+                    ],
+                };
+                if specs.len() != 2 {
+                    return Err(Error::param("lens", format!("{} lenses", specs.len()), "a dual-fisheye camera has exactly 2 lenses"));
+                }
+                let mut lenses = Vec::with_capacity(2);
+                for (i, s) in specs.iter().enumerate() {
+                    let ctx = format!("lens[{i}].");
+                    let default_center = [wf / 4.0 * (1 + 2 * i) as f64, hf / 2.0];
+                    let params = LensParams {
+                        lens: s.lens.as_deref().or(lens_name),
+                        k: s.k,
+                        fov: s.fov.or(self.fov),
+                        center: s.center,
+                        radius: s.radius,
+                        focal: s.focal,
+                        focal_y: s.focal_y,
+                    };
+                    let lens = fisheye_lens(&params, 190.0, default_center, (wf / 4.0).min(hf / 2.0), w, h)
+                        .map_err(|e| e.in_context(&ctx))?;
+                    let o = Orientation {
+                        yaw: rad(finite("yaw", s.yaw, if i == 0 { 0.0 } else { 180.0 }).map_err(|e| e.in_context(&ctx))?),
+                        pitch: rad(finite("pitch", s.pitch, 0.0).map_err(|e| e.in_context(&ctx))?),
+                        roll: rad(finite("roll", s.roll, 0.0).map_err(|e| e.in_context(&ctx))?),
+                    };
+                    lenses.push(DualLens { lens, rotation: o.matrix() });
+                }
+                Projection::DualFisheye([lenses[0], lenses[1]])
+            }
+            "flat" => {
+                only_for("lens", self.lens.is_some())?;
+                let fov = positive("fov", self.fov, 90.0)?;
+                if fov >= 180.0 {
+                    return Err(Error::param("fov", fov, "a flat image's horizontal field of view must be < 180 degrees"));
+                }
+                Projection::Flat { hfov: rad(fov) }
+            }
+            "cylindrical" => {
+                only_for("lens", self.lens.is_some())?;
+                let fov = positive("fov", self.fov, 360.0)?;
+                if fov > 360.0 {
+                    return Err(Error::param("fov", fov, "a cylinder covers at most 360 degrees"));
+                }
+                Projection::Cylindrical { hfov: rad(fov), elevation: 0.0 }
+            }
+            other => {
+                return Err(Error::param(
+                    "projection",
+                    format!("\"{other}\""),
+                    "expected equirect, fisheye, dual-fisheye, flat or cylindrical",
+                ))
+            }
+        };
+        Ok(Camera::new(projection, orientation, w, h))
+    }
+
+    /// Checks everything that does not depend on the image size (for configuration files).
+    pub fn check(&self) -> Result<()> {
+        // A 4096×4096 probe exercises every field; a centre outside it is reported at build.
+        match self.build(4096, 4096) {
+            Err(Error::Parameter { field, .. }) if field.ends_with("center") => Ok(()),
+            other => other.map(|_| ()),
+        }
+    }
+}
+
+/// Angular resolution of a camera near its centre, pixels per radian (for default sizes).
+fn pixels_per_radian(c: &Camera) -> f64 {
+    match c.projection {
+        Projection::Equirect { hfov, .. } => c.width as f64 / hfov,
+        Projection::Fisheye(l) => l.fx * l.model.dg(0.0),
+        Projection::DualFisheye(l) => l[0].lens.fx * l[0].lens.model.dg(0.0),
+        Projection::Flat { hfov } | Projection::CylinderFlat { hfov, .. } => (c.width as f64 / 2.0) / (hfov / 2.0).tan(),
+        Projection::Cylindrical { hfov, .. } => c.width as f64 / hfov,
+    }
+}
+
+fn even(x: f64) -> u32 {
+    ((x / 2.0).round() as u32 * 2).clamp(2, 8192)
+}
+
+impl ViewSpec {
+    /// The view type, defaulting to flat.
+    pub fn kind(&self) -> Result<ViewKind> {
+        let s = self.kind.as_deref().unwrap_or("flat");
+        ViewKind::parse(s).ok_or_else(|| Error::param("type", format!("\"{s}\""), format!("expected {}", ViewKind::NAMES)))
+    }
+
+    /// Resolves the view against its input camera.
+    pub fn build(&self, input: &Camera, default_name: &str) -> Result<ViewPlan> {
+        let kind = self.kind()?;
+        let default_hfov = match kind {
+            ViewKind::Flat | ViewKind::CylinderFlat => 90.0,
+            ViewKind::Cylindrical | ViewKind::Equirect => 360.0,
+            ViewKind::Fisheye => 180.0,
+        };
+        let hfov = positive("hfov", self.hfov, default_hfov)?;
+        let limit_ok = match kind {
+            ViewKind::Flat | ViewKind::CylinderFlat => hfov < 180.0,
+            ViewKind::Cylindrical | ViewKind::Equirect | ViewKind::Fisheye => hfov <= 360.0,
+        };
+        if !limit_ok {
+            let bound = if matches!(kind, ViewKind::Flat | ViewKind::CylinderFlat) {
+                "must be < 180 degrees for a flat or cylinder-flat view"
+            } else {
+                "must be at most 360 degrees"
+            };
+            return Err(Error::param("hfov", hfov, bound));
+        }
+        let azimuth = rad(finite("azimuth", self.azimuth, 0.0)?);
+        let elevation = finite("elevation", self.elevation, 0.0)?;
+        if elevation.abs() >= 90.0 && matches!(kind, ViewKind::Cylindrical | ViewKind::CylinderFlat) {
+            return Err(Error::param("elevation", elevation, "a cylinder's centre elevation must be within (-90, 90)"));
+        }
+        let elevation = rad(elevation);
+        let roll = rad(finite("roll", self.roll, 0.0)?);
+        let ppr = pixels_per_radian(input);
+        let [w, h] = match self.size {
+            Some(s) => s,
+            None => match kind {
+                ViewKind::Flat | ViewKind::CylinderFlat => [1920, 1080],
+                ViewKind::Cylindrical => [even(ppr * rad(hfov)), even(ppr * PI)],
+                ViewKind::Equirect => {
+                    let w = even(ppr * rad(hfov));
+                    [w, even(w as f64 / 2.0)]
+                }
+                ViewKind::Fisheye => [1024, 1024],
+            },
+        };
+        if w == 0 || h == 0 || w > MAX_VIEW_SIDE || h > MAX_VIEW_SIDE || (w as u64 * h as u64) > MAX_VIEW_PIXELS {
+            return Err(Error::param(
+                "size",
+                format!("{w}x{h}"),
+                format!("each side must be 1..={MAX_VIEW_SIDE} and the area at most {MAX_VIEW_PIXELS} pixels"),
+            ));
+        }
+        let hf = rad(hfov);
+        let (projection, orientation) = match kind {
+            ViewKind::Flat => (Projection::Flat { hfov: hf }, Orientation { yaw: azimuth, pitch: elevation, roll }),
+            ViewKind::Cylindrical => {
+                (Projection::Cylindrical { hfov: hf, elevation }, Orientation { yaw: azimuth, pitch: 0.0, roll })
+            }
+            ViewKind::CylinderFlat => {
+                (Projection::CylinderFlat { hfov: hf, elevation }, Orientation { yaw: azimuth, pitch: 0.0, roll })
+            }
+            ViewKind::Equirect => (
+                Projection::Equirect { hfov: hf, vfov: hf * h as f64 / w as f64 },
+                Orientation { yaw: azimuth, pitch: elevation, roll },
+            ),
+            ViewKind::Fisheye => (
+                Projection::Fisheye(FisheyeLens::from_radius(
+                    LensModel::Equidistant,
+                    w as f64 / 2.0,
+                    h as f64 / 2.0,
+                    w.min(h) as f64 / 2.0,
+                    hf,
+                )),
+                Orientation { yaw: azimuth, pitch: elevation, roll },
+            ),
+        };
+        if let Projection::Equirect { vfov, .. } = projection {
+            if vfov > PI + 1e-9 {
+                return Err(Error::param("size", format!("{w}x{h}"), "an equirect view taller than 180 degrees; lower the height"));
+            }
+        }
+        let interp_name = self.interp.as_deref().unwrap_or("bicubic");
+        let interp: Interp = interp_name.parse().map_err(|e: String| Error::param("interp", format!("\"{interp_name}\""), e))?;
+        let aa_name = self.antialias.as_deref().unwrap_or("auto");
+        let antialias: Antialias = aa_name.parse().map_err(|e: String| Error::param("antialias", format!("\"{aa_name}\""), e))?;
+        let out_name = self.output.as_deref().unwrap_or("png");
+        let output = OutputFormat::parse(out_name)
+            .ok_or_else(|| Error::param("output", format!("\"{out_name}\""), "expected png, jpeg, tiff, mp4 or mkv"))?;
+        let quality = self.quality.unwrap_or(95);
+        if !(1..=100).contains(&quality) {
+            return Err(Error::param("quality", quality, "must be 1..=100"));
+        }
+        let every = self.every.unwrap_or(1);
+        if every == 0 {
+            return Err(Error::param("every", every, "must be at least 1"));
+        }
+        let name = self.name.clone().unwrap_or_else(|| default_name.to_string());
+        check_name("name", &name)?;
+        Ok(ViewPlan {
+            name,
+            kind,
+            camera: Camera::new(projection, orientation, w, h),
+            interp,
+            antialias,
+            background: self.background.unwrap_or([0, 0, 0]),
+            output,
+            quality,
+            every,
+        })
+    }
+}
+
+/// Names become folder and file names: keep them to a safe alphabet.
+fn check_name(field: &str, name: &str) -> Result<()> {
+    let ok = !name.is_empty()
+        && name.len() <= 64
+        && name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        && !name.starts_with('-');
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::param(field, format!("\"{name}\""), "use 1–64 letters, digits, '-' or '_'"))
+    }
+}
+
+/// 1-based line of byte offset `at` in `text`.
+fn line_of(text: &str, at: usize) -> usize {
+    text[..at.min(text.len())].bytes().filter(|b| *b == b'\n').count() + 1
+}
+
+impl Config {
+    /// Reads and validates a configuration file.
+    pub fn load(path: &Path) -> Result<Config> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates configuration text; `path` names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Config> {
+        let cfg: Config = toml::from_str(text).map_err(|e| {
+            let place = e.span().map(|s| format!("line {}: ", line_of(text, s.start))).unwrap_or_default();
+            let msg = e.message().replace('\n', " ");
+            Error::Config { path: path.to_path_buf(), reason: format!("{place}{}", msg.trim()) }
+        })?;
+        cfg.validate().map_err(|e| Error::Config { path: path.to_path_buf(), reason: e.to_string() })?;
+        Ok(cfg)
+    }
+
+    /// Checks names, uniqueness and every camera and view field that can be checked without
+    /// an image.
+    pub fn validate(&self) -> Result<()> {
+        let mut names = std::collections::BTreeSet::new();
+        for (i, cam) in self.camera.iter().enumerate() {
+            let name = cam.name.clone().ok_or_else(|| Error::param(format!("camera[{i}].name"), "missing", "every camera needs a name"))?;
+            check_name(&format!("camera[{i}].name"), &name)?;
+            if !names.insert(name.clone()) {
+                return Err(Error::param(format!("camera[{i}].name"), format!("\"{name}\""), "used by another camera"));
+            }
+            let ctx = format!("camera '{name}': ");
+            cam.check().map_err(|e| e.in_context(&ctx))?;
+            if let Some(src) = &cam.source {
+                if src.watch.is_some() == src.url.is_some() {
+                    return Err(Error::param(format!("{ctx}source"), "{ … }", "give exactly one of watch = \"DIR\" or url = \"…\""));
+                }
+            }
+            let probe = cam.build(4096, 4096).or_else(|_| CameraSpec { center: None, ..cam.clone() }.build(4096, 4096))?;
+            let mut views = std::collections::BTreeSet::new();
+            for (k, v) in cam.view.iter().enumerate() {
+                let vname = v.name.clone().ok_or_else(|| {
+                    Error::param(format!("{ctx}view[{k}].name"), "missing", "every view needs a name")
+                })?;
+                if !views.insert(vname.clone()) {
+                    return Err(Error::param(format!("{ctx}view[{k}].name"), format!("\"{vname}\""), "used by another view of this camera"));
+                }
+                v.build(&probe, &vname).map_err(|e| e.in_context(&format!("{ctx}view '{vname}': ")))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The camera called `name`.
+    pub fn camera(&self, name: &str) -> Option<&CameraSpec> {
+        self.camera.iter().find(|c| c.name.as_deref() == Some(name))
+    }
+}

@@ -1,0 +1,18 @@
+//! Remapping: lookup tables from output pixels to source samples, their cache, the sampling
+//! kernels and the per-frame application of a table to a plane.
+//!
+//! A table is built once per (input camera, view, interpolation, antialiasing) — see
+//! [`Lut::build`] — and applied to every frame with [`remap`]. Sampling is integer-only, so
+//! the output bytes are the same for any thread count and on any machine.
+
+mod cache;
+mod kernel;
+mod lut;
+mod plane;
+mod sampler;
+
+pub use cache::{LutCache, LutKey, Origin};
+pub use kernel::{Interp, WeightTable, PHASES, PHASE_BITS, WEIGHT_BITS, WEIGHT_ONE};
+pub use lut::{Antialias, BlendEntry, Entry, Kind, Lut, FORMAT_VERSION, MAX_LEVELS, MAX_SOURCE_SIDE};
+pub use plane::Plane;
+pub use sampler::{remap, Pyramid};

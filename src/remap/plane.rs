@@ -1,0 +1,65 @@
+//! Pixel buffers: one plane of 8-bit samples with 1–4 interleaved channels (packed RGB for
+//! still images, single-channel planes for Y, U and V of video frames).
+
+/// A `width` × `height` buffer of `channels` interleaved 8-bit samples, rows packed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Plane {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Interleaved samples per pixel (1 to 4).
+    pub channels: u8,
+    /// `width × height × channels` bytes, row after row.
+    pub data: Vec<u8>,
+}
+
+impl Plane {
+    /// A plane filled with `fill` (one value per channel).
+    pub fn filled(width: u32, height: u32, fill: &[u8]) -> Self {
+        let channels = fill.len() as u8;
+        let mut data = Vec::with_capacity(width as usize * height as usize * fill.len());
+        for _ in 0..width as usize * height as usize {
+            data.extend_from_slice(fill);
+        }
+        Self { width, height, channels, data }
+    }
+
+    /// A plane around existing bytes; `None` when the length does not match.
+    pub fn from_raw(width: u32, height: u32, channels: u8, data: Vec<u8>) -> Option<Self> {
+        (data.len() == width as usize * height as usize * channels as usize && (1..=4).contains(&channels))
+            .then_some(Self { width, height, channels, data })
+    }
+
+    /// Bytes per row.
+    pub fn stride(&self) -> usize {
+        self.width as usize * self.channels as usize
+    }
+
+    /// The samples of pixel (x, y).
+    pub fn pixel(&self, x: u32, y: u32) -> &[u8] {
+        let c = self.channels as usize;
+        let i = (y as usize * self.width as usize + x as usize) * c;
+        &self.data[i..i + c]
+    }
+
+    /// Halves the plane with a 2×2 box filter (rounded), the next level of an antialiasing
+    /// pyramid. Width and height must be even.
+    pub fn half(&self) -> Plane {
+        let (w, h, c) = (self.width as usize / 2, self.height as usize / 2, self.channels as usize);
+        let stride = self.stride();
+        let mut data = vec![0u8; w * h * c];
+        for (y, row) in data.chunks_exact_mut(w * c).enumerate() {
+            let r0 = &self.data[2 * y * stride..(2 * y + 1) * stride];
+            let r1 = &self.data[(2 * y + 1) * stride..(2 * y + 2) * stride];
+            for x in 0..w {
+                for k in 0..c {
+                    let i = 2 * x * c + k;
+                    let s = r0[i] as u32 + r0[i + c] as u32 + r1[i] as u32 + r1[i + c] as u32;
+                    row[x * c + k] = ((s + 2) >> 2) as u8;
+                }
+            }
+        }
+        Plane { width: w as u32, height: h as u32, channels: self.channels, data }
+    }
+}

@@ -1,0 +1,202 @@
+//! Applies a remap table to a plane: the per-frame work. Integer arithmetic only, each output
+//! pixel computed independently of the others, so the bytes do not depend on the thread count.
+
+use super::kernel::{Interp, WeightTable, WEIGHT_BITS};
+use super::lut::{Entry, Kind, Lut};
+use super::plane::Plane;
+use crate::error::{Error, Result};
+use rayon::prelude::*;
+
+/// A source and its antialiasing pyramid: `levels[0]` is the source itself.
+pub struct Pyramid<'a> {
+    levels: Vec<std::borrow::Cow<'a, Plane>>,
+}
+
+impl<'a> Pyramid<'a> {
+    /// The source with `extra` halved levels above it (as many as a table asks for).
+    pub fn new(source: &'a Plane, extra: u8) -> Self {
+        let mut levels = vec![std::borrow::Cow::Borrowed(source)];
+        for _ in 0..extra {
+            let next = levels.last().map(|p| p.half());
+            if let Some(p) = next {
+                levels.push(std::borrow::Cow::Owned(p));
+            }
+        }
+        Self { levels }
+    }
+
+    /// Level `l` (0 = the source).
+    pub fn level(&self, l: u8) -> &Plane {
+        &self.levels[l as usize]
+    }
+
+    /// Number of levels above the source.
+    pub fn extra(&self) -> u8 {
+        (self.levels.len() - 1) as u8
+    }
+}
+
+/// Renders `lut`'s view of `pyramid` into a new plane; `background` has one value per channel.
+pub fn remap(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<Plane> {
+    let src = pyramid.level(0);
+    if src.width != lut.src_width || src.height != lut.src_height {
+        return Err(Error::Unsupported(format!(
+            "frame is {}x{} but the remap table was built for {}x{}",
+            src.width, src.height, lut.src_width, lut.src_height
+        )));
+    }
+    if pyramid.extra() < lut.levels {
+        return Err(Error::Unsupported(format!(
+            "remap table needs {} pyramid levels, {} given",
+            lut.levels,
+            pyramid.extra()
+        )));
+    }
+    if background.len() != src.channels as usize {
+        return Err(Error::Unsupported(format!(
+            "background has {} channels, the frame {}",
+            background.len(),
+            src.channels
+        )));
+    }
+    let mut out = Plane::filled(lut.width, lut.height, background);
+    let weights = WeightTable::new(lut.interp);
+    macro_rules! go {
+        ($c:literal, $n:literal) => {
+            run::<$c, $n>(lut, pyramid, &weights, background, &mut out)
+        };
+    }
+    macro_rules! by_taps {
+        ($c:literal) => {
+            match lut.interp {
+                Interp::Nearest => go!($c, 1),
+                Interp::Bilinear => go!($c, 2),
+                Interp::Bicubic => go!($c, 4),
+                Interp::Lanczos3 => go!($c, 6),
+            }
+        };
+    }
+    match src.channels {
+        1 => by_taps!(1),
+        2 => by_taps!(2),
+        3 => by_taps!(3),
+        4 => by_taps!(4),
+        c => return Err(Error::Unsupported(format!("{c} channels per pixel"))),
+    }
+    Ok(out)
+}
+
+fn run<const C: usize, const N: usize>(
+    lut: &Lut,
+    pyramid: &Pyramid<'_>,
+    weights: &WeightTable,
+    background: &[u8],
+    out: &mut Plane,
+) {
+    let w = lut.width as usize;
+    out.data.par_chunks_mut(w * C).enumerate().for_each(|(j, row)| {
+        let entries = &lut.entries[j * w..(j + 1) * w];
+        for (px, e) in row.chunks_exact_mut(C).zip(entries) {
+            match e.kind() {
+                Kind::Interior => {
+                    let s = sample_interior::<C, N>(pyramid.level(e.level), e, weights);
+                    px.copy_from_slice(&s);
+                }
+                Kind::Edge => {
+                    let s = sample_edge::<C, N>(pyramid.level(e.level), e, weights, lut.wrap);
+                    px.copy_from_slice(&s);
+                }
+                Kind::Background => px.copy_from_slice(background),
+                Kind::Blend => {}
+            }
+        }
+        let blends = &lut.blends[lut.blend_rows[j] as usize..lut.blend_rows[j + 1] as usize];
+        for b in blends {
+            let i = b.index as usize - j * w;
+            let a = sample_any::<C, N>(pyramid, &entries[i], weights, lut.wrap);
+            let z = sample_any::<C, N>(pyramid, &b.second, weights, lut.wrap);
+            let wa = b.weight as u32;
+            for (k, dst) in row[i * C..(i + 1) * C].iter_mut().enumerate() {
+                *dst = ((a[k] as u32 * wa + z[k] as u32 * (256 - wa) + 128) >> 8) as u8;
+            }
+        }
+    });
+}
+
+#[inline]
+fn sample_any<const C: usize, const N: usize>(
+    pyramid: &Pyramid<'_>,
+    e: &Entry,
+    weights: &WeightTable,
+    wrap: bool,
+) -> [u8; C] {
+    let p = pyramid.level(e.level);
+    let (x, y) = (e.x as i64, e.y as i64);
+    if x >= 0 && y >= 0 && x + N as i64 <= p.width as i64 && y + N as i64 <= p.height as i64 {
+        sample_interior::<C, N>(p, e, weights)
+    } else {
+        sample_edge::<C, N>(p, e, weights, wrap)
+    }
+}
+
+#[inline]
+fn finish<const C: usize>(acc: [i32; C]) -> [u8; C] {
+    let round = 1i32 << (2 * WEIGHT_BITS - 1);
+    acc.map(|a| ((a + round) >> (2 * WEIGHT_BITS)).clamp(0, 255) as u8)
+}
+
+/// The scalar reference kernel: all taps inside the plane.
+#[inline]
+pub(crate) fn sample_interior<const C: usize, const N: usize>(p: &Plane, e: &Entry, weights: &WeightTable) -> [u8; C] {
+    let stride = p.stride();
+    let wx = weights.phase(e.fx);
+    let wy = weights.phase(e.fy);
+    let base = e.y as usize * stride + e.x as usize * C;
+    let mut acc = [0i32; C];
+    for (ty, &wyv) in wy.iter().enumerate().take(N) {
+        let row = &p.data[base + ty * stride..base + ty * stride + N * C];
+        let mut h = [0i32; C];
+        for (tx, &wxv) in wx.iter().enumerate().take(N) {
+            for c in 0..C {
+                h[c] += wxv * row[tx * C + c] as i32;
+            }
+        }
+        for c in 0..C {
+            acc[c] += wyv * h[c];
+        }
+    }
+    finish(acc)
+}
+
+/// Taps beyond the plane wrap horizontally (`wrap`) or clamp, and always clamp vertically.
+#[inline]
+pub(crate) fn sample_edge<const C: usize, const N: usize>(
+    p: &Plane,
+    e: &Entry,
+    weights: &WeightTable,
+    wrap: bool,
+) -> [u8; C] {
+    let (pw, ph) = (p.width as i64, p.height as i64);
+    let stride = p.stride();
+    let wx = weights.phase(e.fx);
+    let wy = weights.phase(e.fy);
+    let xs: [usize; N] = std::array::from_fn(|k| {
+        let x = e.x as i64 + k as i64;
+        (if wrap { x.rem_euclid(pw) } else { x.clamp(0, pw - 1) }) as usize
+    });
+    let mut acc = [0i32; C];
+    for (ty, &wyv) in wy.iter().enumerate().take(N) {
+        let y = (e.y as i64 + ty as i64).clamp(0, ph - 1) as usize;
+        let row = &p.data[y * stride..(y + 1) * stride];
+        let mut h = [0i32; C];
+        for (tx, &wxv) in wx.iter().enumerate().take(N) {
+            for c in 0..C {
+                h[c] += wxv * row[xs[tx] * C + c] as i32;
+            }
+        }
+        for c in 0..C {
+            acc[c] += wyv * h[c];
+        }
+    }
+    finish(acc)
+}
