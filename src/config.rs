@@ -322,7 +322,14 @@ struct LensParams<'a> {
     focal_y: Option<f64>,
 }
 
-fn fisheye_lens(p: &LensParams<'_>, default_fov: f64, default_center: [f64; 2], default_radius: f64, w: u32, h: u32) -> Result<FisheyeLens> {
+fn fisheye_lens(
+    p: &LensParams<'_>,
+    default_fov: f64,
+    default_center: [f64; 2],
+    default_radius: f64,
+    w: u32,
+    h: u32,
+) -> Result<FisheyeLens> {
     let model = lens_model("lens", p.lens, p.k)?;
     let fov = positive("fov", p.fov, default_fov)?;
     let max_fov = 2.0 * crate::geometry::deg(model.max_half_fov());
@@ -353,7 +360,11 @@ impl CameraSpec {
     /// Resolves the camera for an image of `w` × `h` pixels.
     pub fn build(&self, w: u32, h: u32) -> Result<Camera> {
         if w == 0 || h == 0 || w > MAX_SOURCE_SIDE || h > MAX_SOURCE_SIDE {
-            return Err(Error::param("image size", format!("{w}x{h}"), format!("each side must be 1..={MAX_SOURCE_SIDE} pixels")));
+            return Err(Error::param(
+                "image size",
+                format!("{w}x{h}"),
+                format!("each side must be 1..={MAX_SOURCE_SIDE} pixels"),
+            ));
         }
         let (wf, hf) = (w as f64, h as f64);
         let projection_name = self.projection_name();
@@ -362,7 +373,11 @@ impl CameraSpec {
             Some(LensField::Model(m)) => Some(m.as_str()),
             Some(LensField::Lenses(_)) if projection_name == "dual-fisheye" => None,
             Some(LensField::Lenses(_)) => {
-                return Err(Error::param("lens", "[[lens]] tables", "a list of lenses needs projection = \"dual-fisheye\""))
+                return Err(Error::param(
+                    "lens",
+                    "[[lens]] tables",
+                    "a list of lenses needs projection = \"dual-fisheye\"",
+                ))
             }
         };
         let single = LensParams {
@@ -416,7 +431,11 @@ impl CameraSpec {
                     ],
                 };
                 if specs.len() != 2 {
-                    return Err(Error::param("lens", format!("{} lenses", specs.len()), "a dual-fisheye camera has exactly 2 lenses"));
+                    return Err(Error::param(
+                        "lens",
+                        format!("{} lenses", specs.len()),
+                        "a dual-fisheye camera has exactly 2 lenses",
+                    ));
                 }
                 let mut lenses = Vec::with_capacity(2);
                 for (i, s) in specs.iter().enumerate() {
@@ -434,7 +453,9 @@ impl CameraSpec {
                     let lens = fisheye_lens(&params, 190.0, default_center, (wf / 4.0).min(hf / 2.0), w, h)
                         .map_err(|e| e.in_context(&ctx))?;
                     let o = Orientation {
-                        yaw: rad(finite("yaw", s.yaw, if i == 0 { 0.0 } else { 180.0 }).map_err(|e| e.in_context(&ctx))?),
+                        yaw: rad(
+                            finite("yaw", s.yaw, if i == 0 { 0.0 } else { 180.0 }).map_err(|e| e.in_context(&ctx))?
+                        ),
                         pitch: rad(finite("pitch", s.pitch, 0.0).map_err(|e| e.in_context(&ctx))?),
                         roll: rad(finite("roll", s.roll, 0.0).map_err(|e| e.in_context(&ctx))?),
                     };
@@ -446,7 +467,11 @@ impl CameraSpec {
                 only_for("lens", self.lens.is_some())?;
                 let fov = positive("fov", self.fov, 90.0)?;
                 if fov >= 180.0 {
-                    return Err(Error::param("fov", fov, "a flat image's horizontal field of view must be < 180 degrees"));
+                    return Err(Error::param(
+                        "fov",
+                        fov,
+                        "a flat image's horizontal field of view must be < 180 degrees",
+                    ));
                 }
                 Projection::Flat { hfov: rad(fov) }
             }
@@ -485,7 +510,9 @@ fn pixels_per_radian(c: &Camera) -> f64 {
         Projection::Equirect { hfov, .. } => c.width as f64 / hfov,
         Projection::Fisheye(l) => l.fx * l.model.dg(0.0),
         Projection::DualFisheye(l) => l[0].lens.fx * l[0].lens.model.dg(0.0),
-        Projection::Flat { hfov } | Projection::CylinderFlat { hfov, .. } => (c.width as f64 / 2.0) / (hfov / 2.0).tan(),
+        Projection::Flat { hfov } | Projection::CylinderFlat { hfov, .. } => {
+            (c.width as f64 / 2.0) / (hfov / 2.0).tan()
+        }
         Projection::Cylindrical { hfov, .. } => c.width as f64 / hfov,
     }
 }
@@ -498,7 +525,8 @@ impl ViewSpec {
     /// The view type, defaulting to flat.
     pub fn kind(&self) -> Result<ViewKind> {
         let s = self.kind.as_deref().unwrap_or("flat");
-        ViewKind::parse(s).ok_or_else(|| Error::param("type", format!("\"{s}\""), format!("expected {}", ViewKind::NAMES)))
+        ViewKind::parse(s)
+            .ok_or_else(|| Error::param("type", format!("\"{s}\""), format!("expected {}", ViewKind::NAMES)))
     }
 
     /// Resolves the view against its input camera.
@@ -575,13 +603,19 @@ impl ViewSpec {
         };
         if let Projection::Equirect { vfov, .. } = projection {
             if vfov > PI + 1e-9 {
-                return Err(Error::param("size", format!("{w}x{h}"), "an equirect view taller than 180 degrees; lower the height"));
+                return Err(Error::param(
+                    "size",
+                    format!("{w}x{h}"),
+                    "an equirect view taller than 180 degrees; lower the height",
+                ));
             }
         }
         let interp_name = self.interp.as_deref().unwrap_or("bicubic");
-        let interp: Interp = interp_name.parse().map_err(|e: String| Error::param("interp", format!("\"{interp_name}\""), e))?;
+        let interp: Interp =
+            interp_name.parse().map_err(|e: String| Error::param("interp", format!("\"{interp_name}\""), e))?;
         let aa_name = self.antialias.as_deref().unwrap_or("auto");
-        let antialias: Antialias = aa_name.parse().map_err(|e: String| Error::param("antialias", format!("\"{aa_name}\""), e))?;
+        let antialias: Antialias =
+            aa_name.parse().map_err(|e: String| Error::param("antialias", format!("\"{aa_name}\""), e))?;
         let out_name = self.output.as_deref().unwrap_or("png");
         let output = OutputFormat::parse(out_name)
             .ok_or_else(|| Error::param("output", format!("\"{out_name}\""), "expected png, jpeg, tiff, mp4 or mkv"))?;
@@ -650,7 +684,10 @@ impl Config {
     pub fn validate(&self) -> Result<()> {
         let mut names = std::collections::BTreeSet::new();
         for (i, cam) in self.camera.iter().enumerate() {
-            let name = cam.name.clone().ok_or_else(|| Error::param(format!("camera[{i}].name"), "missing", "every camera needs a name"))?;
+            let name = cam
+                .name
+                .clone()
+                .ok_or_else(|| Error::param(format!("camera[{i}].name"), "missing", "every camera needs a name"))?;
             check_name(&format!("camera[{i}].name"), &name)?;
             if !names.insert(name.clone()) {
                 return Err(Error::param(format!("camera[{i}].name"), format!("\"{name}\""), "used by another camera"));
@@ -659,17 +696,26 @@ impl Config {
             cam.check().map_err(|e| e.in_context(&ctx))?;
             if let Some(src) = &cam.source {
                 if src.watch.is_some() == src.url.is_some() {
-                    return Err(Error::param(format!("{ctx}source"), "{ … }", "give exactly one of watch = \"DIR\" or url = \"…\""));
+                    return Err(Error::param(
+                        format!("{ctx}source"),
+                        "{ … }",
+                        "give exactly one of watch = \"DIR\" or url = \"…\"",
+                    ));
                 }
             }
-            let probe = cam.build(4096, 4096).or_else(|_| CameraSpec { center: None, ..cam.clone() }.build(4096, 4096))?;
+            let probe =
+                cam.build(4096, 4096).or_else(|_| CameraSpec { center: None, ..cam.clone() }.build(4096, 4096))?;
             let mut views = std::collections::BTreeSet::new();
             for (k, v) in cam.view.iter().enumerate() {
                 let vname = v.name.clone().ok_or_else(|| {
                     Error::param(format!("{ctx}view[{k}].name"), "missing", "every view needs a name")
                 })?;
                 if !views.insert(vname.clone()) {
-                    return Err(Error::param(format!("{ctx}view[{k}].name"), format!("\"{vname}\""), "used by another view of this camera"));
+                    return Err(Error::param(
+                        format!("{ctx}view[{k}].name"),
+                        format!("\"{vname}\""),
+                        "used by another view of this camera",
+                    ));
                 }
                 v.build(&probe, &vname).map_err(|e| e.in_context(&format!("{ctx}view '{vname}': ")))?;
             }

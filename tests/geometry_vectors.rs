@@ -77,8 +77,12 @@ fn world_directions_land_on_the_reference_pixels() {
 #[test]
 fn the_theta_s_pair_as_one_dual_fisheye_camera_reproduces_both_lenses() {
     let v = vectors();
-    let cases: Vec<&Value> =
-        v["camera"].as_array().unwrap().iter().filter(|c| c["name"].as_str().unwrap().starts_with("theta-s live")).collect();
+    let cases: Vec<&Value> = v["camera"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["name"].as_str().unwrap().starts_with("theta-s live"))
+        .collect();
     assert_eq!(cases.len(), 2);
     let lens = |c: &Value| LensSpec {
         center: Some([c["params"]["center"][0].as_f64().unwrap(), c["params"]["center"][1].as_f64().unwrap()]),
@@ -137,7 +141,11 @@ fn output_pixels_look_along_the_reference_directions() {
             let (ea, ee) = (num(p, "azimuth").unwrap(), num(p, "elevation").unwrap());
             let da = (flat360::geometry::deg(a) - ea + 540.0).rem_euclid(360.0) - 180.0;
             assert!(da.abs() < 1e-6, "{name}: azimuth {ea} vs {}", flat360::geometry::deg(a));
-            assert!((flat360::geometry::deg(e) - ee).abs() < 1e-6, "{name}: elevation {ee} vs {}", flat360::geometry::deg(e));
+            assert!(
+                (flat360::geometry::deg(e) - ee).abs() < 1e-6,
+                "{name}: elevation {ee} vs {}",
+                flat360::geometry::deg(e)
+            );
             checked += 1;
         }
     }

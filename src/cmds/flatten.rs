@@ -71,11 +71,6 @@ fn check_output_dir(path: &Path, field: &str) -> Result<()> {
 
 /// Runs `flatten`.
 pub fn run(a: FlattenArgs) -> Result<()> {
-    let cache = match (&a.cache_dir, a.no_cache) {
-        (_, true) => LutCache::in_memory(),
-        (Some(d), false) => LutCache::on_disk(d),
-        (None, false) => default_cache_dir().map(LutCache::on_disk).unwrap_or_else(LutCache::in_memory),
-    };
 
     // Decide what to write before doing any work, so a bad output fails fast.
     enum Target {
@@ -97,7 +92,9 @@ pub fn run(a: FlattenArgs) -> Result<()> {
             Target::One(o.clone())
         }
         (None, None, _, false) => return Err(Error::param("--output", "missing", "give -o OUTPUT (or --discard)")),
-        (None, Some(_), Some(_), _) => return Err(Error::param("--out", "given", "--out DIR goes with --config; use -o OUTPUT")),
+        (None, Some(_), Some(_), _) => {
+            return Err(Error::param("--out", "given", "--out DIR goes with --config; use -o OUTPUT"))
+        }
         (Some(_), _, Some(d), false) => {
             std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
             Target::Dir(d.clone())
@@ -123,6 +120,7 @@ pub fn run(a: FlattenArgs) -> Result<()> {
     }
     let src = still::read(&a.input)?;
 
+    let mut config_cache_dir = None;
     let (camera_spec, view_specs) = match (&a.config, &a.camera) {
         (Some(path), Some(name)) => {
             if a.cam.any() || a.view.any() {
@@ -141,6 +139,7 @@ pub fn run(a: FlattenArgs) -> Result<()> {
                 return Err(Error::param("--camera", name, "has no [[camera.view]] in the configuration"));
             }
             let views = cam.view.clone();
+            config_cache_dir = cfg.daemon.cache_dir.clone();
             (cam, views)
         }
         _ => (a.cam.spec(), vec![a.view.spec()]),
@@ -153,6 +152,11 @@ pub fn run(a: FlattenArgs) -> Result<()> {
         plans.push(v.build(&camera, &default).map_err(|e| e.in_context(&ctx))?);
     }
 
+    let cache = match (a.cache_dir.or(config_cache_dir), a.no_cache) {
+        (_, true) => LutCache::in_memory(),
+        (Some(d), false) => LutCache::on_disk(d),
+        (None, false) => default_cache_dir().map(LutCache::on_disk).unwrap_or_else(LutCache::in_memory),
+    };
     let rendered = render_views(&cache, &camera, &plans, &src)?;
     for (plan, r) in plans.iter().zip(&rendered) {
         tracing::debug!(view = %plan.name, lut = ?r.origin, bytes_per_pixel = r.lut.bytes_per_pixel(), "rendered");

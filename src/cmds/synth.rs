@@ -99,7 +99,11 @@ pub fn run(a: SynthArgs) -> Result<()> {
     }
     for p in &scene.poles {
         if !(p.height > 0.0 && p.radius > 0.0 && p.x.is_finite() && p.z.is_finite()) {
-            return Err(Error::param("--pole", format!("{},{},{},{}", p.x, p.z, p.height, p.radius), "needs a position, and a positive height and radius"));
+            return Err(Error::param(
+                "--pole",
+                format!("{},{},{},{}", p.x, p.z, p.height, p.radius),
+                "needs a position, and a positive height and radius",
+            ));
         }
     }
     if let Some(s) = a.tripod_spacing {

@@ -80,9 +80,7 @@ impl Projection {
     /// True when the image wraps around horizontally (a full 360° panorama or cylinder).
     pub fn wraps_horizontally(&self) -> bool {
         match self {
-            Projection::Equirect { hfov, .. } | Projection::Cylindrical { hfov, .. } => {
-                (*hfov - TAU).abs() < 1e-12
-            }
+            Projection::Equirect { hfov, .. } | Projection::Cylindrical { hfov, .. } => (*hfov - TAU).abs() < 1e-12,
             _ => false,
         }
     }

@@ -36,9 +36,8 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Plane> {
     if bytes.is_empty() {
         return Err(derr("empty file".into()));
     }
-    let mut reader = ImageReader::new(std::io::Cursor::new(bytes))
-        .with_guessed_format()
-        .map_err(|e| derr(e.to_string()))?;
+    let mut reader =
+        ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format().map_err(|e| derr(e.to_string()))?;
     if reader.format().is_none() {
         return Err(derr("not a JPEG, PNG or TIFF image".into()));
     }
@@ -71,7 +70,12 @@ pub fn encode(plane: &Plane, format: OutputFormat, quality: u8) -> Result<Vec<u8
         OutputFormat::Jpeg => {
             let rgb_only = if plane.channels == 4 { drop_alpha(plane) } else { plane.clone() };
             let color = if rgb_only.channels == 1 { ExtendedColorType::L8 } else { ExtendedColorType::Rgb8 };
-            JpegEncoder::new_with_quality(&mut out, quality).write_image(&rgb_only.data, rgb_only.width, rgb_only.height, color)
+            JpegEncoder::new_with_quality(&mut out, quality).write_image(
+                &rgb_only.data,
+                rgb_only.width,
+                rgb_only.height,
+                color,
+            )
         }
         OutputFormat::Tiff => {
             let mut cur = std::io::Cursor::new(&mut out);

@@ -80,7 +80,13 @@ impl LutCache {
     }
 
     /// The table for these parameters: from memory, from a valid cache file, or built.
-    pub fn get(&self, input: &Camera, view: &Camera, interp: Interp, antialias: Antialias) -> Result<(Arc<Lut>, Origin)> {
+    pub fn get(
+        &self,
+        input: &Camera,
+        view: &Camera,
+        interp: Interp,
+        antialias: Antialias,
+    ) -> Result<(Arc<Lut>, Origin)> {
         let key = LutKey::new(input, view, interp, antialias);
         if let Some(l) = self.memory.lock().map_err(|_| poisoned())?.get(&key) {
             return Ok((l.clone(), Origin::Memory));
@@ -94,7 +100,9 @@ impl LutCache {
                     lut = Some(l);
                 }
                 Ok(None) => {}
-                Err(reason) => tracing::warn!(file = %path.display(), %reason, "remap table cache file rejected; rebuilding"),
+                Err(reason) => {
+                    tracing::warn!(file = %path.display(), %reason, "remap table cache file rejected; rebuilding")
+                }
             }
         }
         let lut = match lut {

@@ -21,6 +21,9 @@ pub const FORMAT_VERSION: u32 = 1;
 /// Largest source width or height a table can address (entries hold 16-bit coordinates).
 pub const MAX_SOURCE_SIDE: u32 = 32_000;
 
+/// Bytes of [`Lut::to_bytes`] before the entries.
+const HEADER_BYTES: usize = 36;
+
 /// Most pyramid levels antialiasing may use.
 pub const MAX_LEVELS: u8 = 6;
 
@@ -226,16 +229,15 @@ impl Lut {
 
     /// Bytes of table per output pixel (entries plus blend side table).
     pub fn bytes_per_pixel(&self) -> f64 {
-        let bytes = self.entries.len() * std::mem::size_of::<Entry>()
-            + self.blends.len() * 14
-            + self.blend_rows.len() * 4;
+        let bytes =
+            self.entries.len() * std::mem::size_of::<Entry>() + self.blends.len() * 14 + self.blend_rows.len() * 4;
         bytes as f64 / (self.width as f64 * self.height as f64)
     }
 
     /// The canonical byte serialisation of the table (little-endian), as cached on disk and
     /// hashed for the ledger.
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut out = Vec::with_capacity(40 + self.entries.len() * 8 + self.blends.len() * 14);
+        let mut out = Vec::with_capacity(HEADER_BYTES + self.entries.len() * 8 + self.blends.len() * 14);
         for v in [self.width, self.height, self.src_width, self.src_height] {
             out.extend_from_slice(&v.to_le_bytes());
         }
@@ -272,7 +274,7 @@ impl Lut {
         if taps as usize != interp.taps() || n != width as usize * height as usize || levels > MAX_LEVELS {
             return None;
         }
-        if bytes.len() != 40 + n.checked_mul(8)? + nb.checked_mul(14)? {
+        if bytes.len() != HEADER_BYTES + n.checked_mul(8)? + nb.checked_mul(14)? {
             return None;
         }
         let mut entries = Vec::with_capacity(n);

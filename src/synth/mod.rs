@@ -266,7 +266,8 @@ fn ray_capsule(o: Vec3, d: Vec3, a: Vec3, b: Vec3, r: f64) -> Option<f64> {
     let (dd, de, ee) = (d.dot(d), d.dot(ab), ab.dot(ab));
     let (dw, ew) = (d.dot(ao), ab.dot(ao));
     let den = dd * ee - de * de;
-    let (mut t, mut s) = if den.abs() > 1e-12 { ((de * ew - ee * dw) / den, (dd * ew - de * dw) / den) } else { (0.0, 0.0) };
+    let (mut t, mut s) =
+        if den.abs() > 1e-12 { ((de * ew - ee * dw) / den, (dd * ew - de * dw) / den) } else { (0.0, 0.0) };
     s = s.clamp(0.0, 1.0);
     if den.abs() > 1e-12 {
         t = (a.add(ab.scale(s)).sub(o)).dot(d) / dd;
