@@ -144,7 +144,8 @@ pub struct Lut {
     pub entries: Vec<Entry>,
     /// Second samples of blended pixels, by increasing `index`.
     pub blends: Vec<BlendEntry>,
-    /// `blends[blend_rows[y]..blend_rows[y + 1]]` are the blends of output row `y`.
+    /// `blends[blend_rows[y]..blend_rows[y + 1]]` are the blends of output row `y` (empty
+    /// when there are no blends).
     pub blend_rows: Vec<u32>,
 }
 
@@ -185,6 +186,14 @@ fn max_level(w: u32, h: u32) -> u8 {
 }
 
 impl Lut {
+    /// The blends of output row `y`.
+    pub fn row_blends(&self, y: usize) -> &[BlendEntry] {
+        match (self.blend_rows.get(y), self.blend_rows.get(y + 1)) {
+            (Some(&a), Some(&b)) => &self.blends[a as usize..b as usize],
+            _ => &[],
+        }
+    }
+
     /// Builds the table that renders `view` from images of `input`.
     pub fn build(input: &Camera, view: &Camera, interp: Interp, antialias: Antialias) -> Result<Lut> {
         let (sw, sh) = (input.width, input.height);
@@ -307,6 +316,9 @@ impl Lut {
 }
 
 fn blend_rows(blends: &[BlendEntry], w: u32, h: u32) -> Vec<u32> {
+    if blends.is_empty() {
+        return Vec::new();
+    }
     let mut rows = Vec::with_capacity(h as usize + 1);
     let mut k = 0usize;
     for y in 0..=h as usize {

@@ -110,8 +110,7 @@ fn run<const C: usize, const N: usize>(
                 Kind::Blend => {}
             }
         }
-        let blends = &lut.blends[lut.blend_rows[j] as usize..lut.blend_rows[j + 1] as usize];
-        for b in blends {
+        for b in lut.row_blends(j) {
             let i = b.index as usize - j * w;
             let a = sample_any::<C, N>(pyramid, &entries[i], weights, lut.wrap);
             let z = sample_any::<C, N>(pyramid, &b.second, weights, lut.wrap);

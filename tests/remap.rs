@@ -1,0 +1,168 @@
+//! Remap tables and sampling: the cache (hit, miss, corruption, staleness), determinism
+//! across thread counts, table size, antialiasing, and kernels against first principles.
+
+mod common;
+
+use flat360::config::{CameraSpec, ViewSpec};
+use flat360::geometry::Camera;
+use flat360::remap::{remap, Antialias, Interp, Kind, Lut, LutCache, Origin, Plane, Pyramid};
+use flat360::synth::Scene;
+
+fn equirect(w: u32, h: u32) -> Camera {
+    CameraSpec::default().build(w, h).unwrap()
+}
+
+fn flat(input: &Camera, az: f64, hfov: f64, w: u32, h: u32) -> Camera {
+    ViewSpec { azimuth: Some(az), hfov: Some(hfov), size: Some([w, h]), ..ViewSpec::default() }
+        .build(input, "v")
+        .unwrap()
+        .camera
+}
+
+#[test]
+fn cache_hits_misses_and_rejects_damaged_or_stale_files() {
+    let dir = common::tempdir();
+    let input = equirect(1024, 512);
+    let view = flat(&input, 30.0, 90.0, 320, 180);
+    let args = (Interp::Bicubic, Antialias::Auto);
+
+    let cache = LutCache::on_disk(dir.path());
+    let (built, o) = cache.get(&input, &view, args.0, args.1).unwrap();
+    assert_eq!(o, Origin::Built);
+    assert_eq!(cache.get(&input, &view, args.0, args.1).unwrap().1, Origin::Memory);
+
+    // A new process (a fresh cache on the same folder) reads the file.
+    let (read, o) = LutCache::on_disk(dir.path()).get(&input, &view, args.0, args.1).unwrap();
+    assert_eq!(o, Origin::Disk);
+    assert_eq!(*read, *built);
+
+    // Another parameter is another table.
+    let other = flat(&input, 31.0, 90.0, 320, 180);
+    assert_eq!(LutCache::on_disk(dir.path()).get(&input, &other, args.0, args.1).unwrap().1, Origin::Built);
+
+    // Flip one byte in the middle of the file: detected, rebuilt, replaced.
+    let file = LutCache::on_disk(dir.path()).file_of(&flat360::remap::LutKey::new(&input, &view, args.0, args.1)).unwrap();
+    let mut bytes = std::fs::read(&file).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x40;
+    std::fs::write(&file, &bytes).unwrap();
+    let (again, o) = LutCache::on_disk(dir.path()).get(&input, &view, args.0, args.1).unwrap();
+    assert_eq!(o, Origin::Built, "a corrupt cache file must not be trusted");
+    assert_eq!(*again, *built);
+    assert_eq!(LutCache::on_disk(dir.path()).get(&input, &view, args.0, args.1).unwrap().1, Origin::Disk);
+
+    // A truncated file, and a file whose checksum is right but whose key belongs to another
+    // table (a stale or misplaced file), are rejected too.
+    std::fs::write(&file, &bytes[..bytes.len() / 3]).unwrap();
+    assert_eq!(LutCache::on_disk(dir.path()).get(&input, &view, args.0, args.1).unwrap().1, Origin::Built);
+    let other_file =
+        LutCache::on_disk(dir.path()).file_of(&flat360::remap::LutKey::new(&input, &other, args.0, args.1)).unwrap();
+    std::fs::copy(&other_file, &file).unwrap();
+    let (fixed, o) = LutCache::on_disk(dir.path()).get(&input, &view, args.0, args.1).unwrap();
+    assert_eq!(o, Origin::Built, "a table filed under another key must not be used");
+    assert_eq!(*fixed, *built);
+}
+
+fn scene_image(cam: &Camera) -> Plane {
+    Scene::default().render(cam, 1)
+}
+
+#[test]
+fn output_is_identical_for_one_and_two_threads() {
+    let input = equirect(1024, 512);
+    let src = scene_image(&input);
+    for interp in Interp::ALL {
+        let view = flat(&input, 200.0, 100.0, 400, 300);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let lut = Lut::build(&input, &view, interp, Antialias::Auto).unwrap();
+                let pyr = Pyramid::new(&src, lut.levels);
+                (lut.sha256(), remap(&lut, &pyr, &[0, 0, 0]).unwrap())
+            })
+        };
+        let (h1, a) = run(1);
+        let (h2, b) = run(2);
+        assert_eq!(h1, h2, "{interp}: tables differ between thread counts");
+        assert!(a == b, "{interp}: output differs between thread counts");
+    }
+}
+
+#[test]
+fn tables_take_at_most_eight_bytes_per_pixel_without_blending() {
+    let input = equirect(3840, 1920);
+    let view = flat(&input, 0.0, 90.0, 1920, 1080);
+    for interp in [Interp::Bilinear, Interp::Bicubic] {
+        let lut = Lut::build(&input, &view, interp, Antialias::Auto).unwrap();
+        let bpp = lut.bytes_per_pixel();
+        eprintln!("{interp}: {bpp:.3} B per output pixel");
+        assert!(bpp <= 8.0, "{interp}: {bpp} B per pixel");
+    }
+}
+
+#[test]
+fn sampling_a_linear_ramp_is_exact_for_every_kernel() {
+    // Every kernel reproduces a linear function between pixel centres (bilinear exactly,
+    // the cubic and Lanczos kernels up to their partition-of-unity rounding).
+    let (w, h) = (256u32, 64u32);
+    let data: Vec<u8> = (0..h).flat_map(|_| (0..w).map(|i| i as u8)).collect();
+    let src = Plane::from_raw(w, h, 1, data).unwrap();
+    let input = CameraSpec { projection: Some("flat".into()), fov: Some(90.0), ..Default::default() }.build(w, h).unwrap();
+    // A view that shifts by a quarter pixel: a flat view of the same flat camera, slightly turned.
+    let view = ViewSpec { hfov: Some(90.0), size: Some([w, h]), azimuth: Some(0.05), ..ViewSpec::default() }
+        .build(&input, "v")
+        .unwrap()
+        .camera;
+    for interp in [Interp::Bilinear, Interp::Bicubic, Interp::Lanczos3] {
+        let lut = Lut::build(&input, &view, interp, Antialias::Off).unwrap();
+        let out = remap(&lut, &Pyramid::new(&src, 0), &[0]).unwrap();
+        let mut worst = 0.0f64;
+        for j in 0..h {
+            for i in 8..w - 8 {
+                let e = lut.entries[(j * w + i) as usize];
+                if e.kind() != Kind::Interior {
+                    continue;
+                }
+                // The exact sample position from the table: first tap + centre offset + phase.
+                let taps = interp.taps() as f64;
+                let u = e.x as f64 + (taps / 2.0 - 1.0) + e.fx as f64 / 256.0 + 0.5;
+                let expect = u - 0.5;
+                worst = worst.max((out.data[(j * w + i) as usize] as f64 - expect).abs());
+            }
+        }
+        assert!(worst <= 0.5 + 1e-9, "{interp}: off by {worst}");
+    }
+}
+
+#[test]
+fn antialiasing_suppresses_aliasing_when_the_view_shrinks_the_source() {
+    // One-pixel vertical stripes, seen by a view 6× smaller: point sampling aliases into
+    // strong low-frequency bands, the antialiased view is close to the mean grey.
+    let (w, h) = (2048u32, 1024u32);
+    let data: Vec<u8> = (0..h).flat_map(|_| (0..w).map(|i| if i % 2 == 0 { 0 } else { 255 })).collect();
+    let src = Plane::from_raw(w, h, 1, data).unwrap();
+    let input = equirect(w, h);
+    let view = flat(&input, 10.0, 90.0, 54, 40);
+    let spread = |aa: Antialias| {
+        let lut = Lut::build(&input, &view, Interp::Bilinear, aa).unwrap();
+        let out = remap(&lut, &Pyramid::new(&src, lut.levels), &[0]).unwrap();
+        let mean = out.data.iter().map(|v| *v as f64).sum::<f64>() / out.data.len() as f64;
+        (out.data.iter().map(|v| (*v as f64 - mean).powi(2)).sum::<f64>() / out.data.len() as f64).sqrt()
+    };
+    let (off, auto) = (spread(Antialias::Off), spread(Antialias::Auto));
+    eprintln!("stripe spread: off {off:.1}, auto {auto:.1}");
+    assert!(off > 20.0, "the test pattern should alias without filtering ({off})");
+    assert!(auto < off / 4.0, "antialiasing left {auto} of {off}");
+}
+
+#[test]
+fn background_fills_what_the_lens_does_not_see() {
+    let fe = CameraSpec { projection: Some("fisheye".into()), fov: Some(180.0), ..Default::default() }.build(256, 256).unwrap();
+    let src = Plane::filled(256, 256, &[200, 200, 200]);
+    // Looking at the horizon and above: the upper half lies outside a 180° ceiling lens.
+    let view = flat(&fe, 0.0, 90.0, 64, 64);
+    let lut = Lut::build(&fe, &view, Interp::Bicubic, Antialias::Auto).unwrap();
+    let out = remap(&lut, &Pyramid::new(&src, lut.levels), &[10, 20, 30]).unwrap();
+    assert_eq!(out.pixel(32, 5), &[10, 20, 30]);
+    assert_eq!(out.pixel(32, 60), &[200, 200, 200]);
+}
