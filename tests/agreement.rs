@@ -15,7 +15,18 @@ fn flatten_bilinear(input: &Path, out: &Path, camera: &[&str], az: f64, el: f64,
     let mut args = vec!["flatten", input.to_str().unwrap(), "-o", out.to_str().unwrap()];
     args.extend_from_slice(camera);
     args.extend_from_slice(&[
-        "--azimuth", &az, "--elevation", &el, "--hfov", &hfov, "--size", size, "--interp", "bilinear", "--antialias", "off",
+        "--azimuth",
+        &az,
+        "--elevation",
+        &el,
+        "--hfov",
+        &hfov,
+        "--size",
+        size,
+        "--interp",
+        "bilinear",
+        "--antialias",
+        "off",
     ]);
     run_ok(&args);
 }
@@ -87,9 +98,27 @@ fn ceiling_fisheye_agrees_with_the_reference() {
     let views = [(0.0, -30.0), (90.0, -45.0), (200.0, -20.0), (0.0, -89.0)];
     let dir = tempdir();
     let synth = dir.path().join("fe.png");
-    run_ok(&["synth", "-o", synth.to_str().unwrap(), "--size", "1024x1024", "--camera-height", "280", "--projection", "fisheye"]);
+    run_ok(&[
+        "synth",
+        "-o",
+        synth.to_str().unwrap(),
+        "--size",
+        "1024x1024",
+        "--camera-height",
+        "280",
+        "--projection",
+        "fisheye",
+    ]);
     let model = |w: f64| {
-        Source::Fisheyes(vec![FisheyeRef { cx: w / 2.0, cy: w / 2.0, radius: w / 2.0, fov: 180.0, yaw: 0.0, pitch: -90.0, roll: 0.0 }])
+        Source::Fisheyes(vec![FisheyeRef {
+            cx: w / 2.0,
+            cy: w / 2.0,
+            radius: w / 2.0,
+            fov: 180.0,
+            yaw: 0.0,
+            pitch: -90.0,
+            roll: 0.0,
+        }])
     };
     check_against_reference("synth-fisheye", &synth, &cam, &model(1024.0), &views);
     if let Some(real) = shared_data("ceiling_fisheye_lunch.jpg") {
@@ -114,7 +143,13 @@ fn theta_dual_fisheye_agrees_with_the_reference_including_the_blended_overlap() 
         std::fs::write(&cfg, toml).unwrap();
         let outdir = dir.path().join(format!("out{az}"));
         run_ok(&[
-            "flatten", real.to_str().unwrap(), "--config", cfg.to_str().unwrap(), "--camera", "theta", "--out",
+            "flatten",
+            real.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--camera",
+            "theta",
+            "--out",
             outdir.to_str().unwrap(),
         ]);
         std::fs::rename(outdir.join("v.png"), &out).unwrap();

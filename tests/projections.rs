@@ -71,7 +71,12 @@ fn cameras() -> Vec<(&'static str, Camera)> {
         (
             "equirect tilted",
             cam(
-                CameraSpec { camera_yaw: Some(20.0), camera_pitch: Some(5.0), camera_roll: Some(-3.0), ..Default::default() },
+                CameraSpec {
+                    camera_yaw: Some(20.0),
+                    camera_pitch: Some(5.0),
+                    camera_roll: Some(-3.0),
+                    ..Default::default()
+                },
                 3840,
                 1920,
             ),
@@ -82,8 +87,14 @@ fn cameras() -> Vec<(&'static str, Camera)> {
         ("fisheye orthographic", cam(fisheye("orthographic", 180.0), 1024, 1024)),
         ("fisheye kannala-brandt", cam(kb, 2592, 1944)),
         ("dual fisheye", cam(theta(), 1920, 1080)),
-        ("flat input", cam(CameraSpec { projection: Some("flat".into()), fov: Some(100.0), ..Default::default() }, 1280, 720)),
-        ("cylindrical input", cam(CameraSpec { projection: Some("cylindrical".into()), ..Default::default() }, 2048, 1024)),
+        (
+            "flat input",
+            cam(CameraSpec { projection: Some("flat".into()), fov: Some(100.0), ..Default::default() }, 1280, 720),
+        ),
+        (
+            "cylindrical input",
+            cam(CameraSpec { projection: Some("cylindrical".into()), ..Default::default() }, 2048, 1024),
+        ),
         ("flat view", view("flat", 75.0, 135.0, -30.0, 10.0, 1280, 960)),
         ("cylindrical view", view("cylindrical", 360.0, 40.0, -35.0, 0.0, 3000, 600)),
         ("cylinder-flat view", view("cylinder-flat", 100.0, -60.0, 0.0, 0.0, 800, 1024)),

@@ -41,7 +41,8 @@ fn cache_hits_misses_and_rejects_damaged_or_stale_files() {
     assert_eq!(LutCache::on_disk(dir.path()).get(&input, &other, args.0, args.1).unwrap().1, Origin::Built);
 
     // Flip one byte in the middle of the file: detected, rebuilt, replaced.
-    let file = LutCache::on_disk(dir.path()).file_of(&flat360::remap::LutKey::new(&input, &view, args.0, args.1)).unwrap();
+    let file =
+        LutCache::on_disk(dir.path()).file_of(&flat360::remap::LutKey::new(&input, &view, args.0, args.1)).unwrap();
     let mut bytes = std::fs::read(&file).unwrap();
     let mid = bytes.len() / 2;
     bytes[mid] ^= 0x40;
@@ -107,7 +108,8 @@ fn sampling_a_linear_ramp_is_exact_for_every_kernel() {
     let (w, h) = (256u32, 64u32);
     let data: Vec<u8> = (0..h).flat_map(|_| (0..w).map(|i| i as u8)).collect();
     let src = Plane::from_raw(w, h, 1, data).unwrap();
-    let input = CameraSpec { projection: Some("flat".into()), fov: Some(90.0), ..Default::default() }.build(w, h).unwrap();
+    let input =
+        CameraSpec { projection: Some("flat".into()), fov: Some(90.0), ..Default::default() }.build(w, h).unwrap();
     // A view that shifts by a quarter pixel: a flat view of the same flat camera, slightly turned.
     let view = ViewSpec { hfov: Some(90.0), size: Some([w, h]), azimuth: Some(0.05), ..ViewSpec::default() }
         .build(&input, "v")
@@ -157,7 +159,9 @@ fn antialiasing_suppresses_aliasing_when_the_view_shrinks_the_source() {
 
 #[test]
 fn background_fills_what_the_lens_does_not_see() {
-    let fe = CameraSpec { projection: Some("fisheye".into()), fov: Some(180.0), ..Default::default() }.build(256, 256).unwrap();
+    let fe = CameraSpec { projection: Some("fisheye".into()), fov: Some(180.0), ..Default::default() }
+        .build(256, 256)
+        .unwrap();
     let src = Plane::filled(256, 256, &[200, 200, 200]);
     // Looking at the horizon and above: the upper half lies outside a 180° ceiling lens.
     let view = flat(&fe, 0.0, 90.0, 64, 64);

@@ -19,6 +19,14 @@ pub fn parse_list(s: &str, n: usize) -> Result<Vec<f64>, String> {
     parts.iter().map(|p| p.parse::<f64>().map_err(|_| format!("\"{p}\" is not a number"))).collect()
 }
 
+/// Parses a comma-separated list of exactly `N` numbers into an array.
+pub fn parse_array<const N: usize>(s: &str) -> Result<[f64; N], String> {
+    let v = parse_list(s, N)?;
+    let mut out = [0.0; N];
+    out.copy_from_slice(&v);
+    Ok(out)
+}
+
 /// Parses `WxH`.
 pub fn parse_size(s: &str) -> Result<[u32; 2], String> {
     let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WIDTHxHEIGHT, got \"{s}\""))?;
@@ -48,8 +56,8 @@ pub struct CameraArgs {
     #[arg(long, value_name = "PX", allow_negative_numbers = true)]
     pub focal: Option<f64>,
     /// Kannala–Brandt distortion coefficients.
-    #[arg(long, value_name = "K1,K2,K3,K4", value_parser = |s: &str| parse_list(s, 4), allow_negative_numbers = true)]
-    pub kb: Option<Vec<f64>>,
+    #[arg(long, value_name = "K1,K2,K3,K4", value_parser = parse_array::<4>, allow_negative_numbers = true)]
+    pub kb: Option<[f64; 4]>,
     /// ceiling | floor | wall [default: ceiling for fisheye, wall otherwise]
     #[arg(long, value_name = "MOUNT")]
     pub mount: Option<String>,
@@ -74,7 +82,7 @@ impl CameraArgs {
             center: self.center,
             radius: self.radius,
             focal: self.focal,
-            k: self.kb.as_ref().map(|k| [k[0], k[1], k[2], k[3]]),
+            k: self.kb,
             mount: self.mount.clone(),
             camera_yaw: self.camera_yaw,
             camera_pitch: self.camera_pitch,

@@ -71,7 +71,6 @@ fn check_output_dir(path: &Path, field: &str) -> Result<()> {
 
 /// Runs `flatten`.
 pub fn run(a: FlattenArgs) -> Result<()> {
-
     // Decide what to write before doing any work, so a bad output fails fast.
     enum Target {
         One(PathBuf),

@@ -1,7 +1,7 @@
 //! `flat360 synth`: renders the synthetic test room into any camera model, with a JSON file
 //! of its known points (pole feet and tops, tripod feet) and where they appear in the image.
 
-use super::args::{parse_list, parse_size, CameraArgs};
+use super::args::{parse_array, parse_list, parse_size, CameraArgs};
 use crate::error::{Error, Result};
 use crate::geometry::Vec3;
 use crate::media::still;
@@ -19,14 +19,14 @@ pub struct SynthArgs {
     #[arg(long, value_name = "WxH", value_parser = parse_size)]
     pub size: Option<[u32; 2]>,
     /// Height of the lens centre above the floor, cm.
-    #[arg(long, value_name = "CM", default_value_t = 150.0)]
+    #[arg(long, value_name = "CM", default_value_t = 150.0, allow_negative_numbers = true)]
     pub camera_height: f64,
     /// Camera position on the floor plan, cm (x right, z forward).
-    #[arg(long, value_name = "X,Z", value_parser = |s: &str| super::args::parse_pair(s), allow_negative_numbers = true)]
+    #[arg(long, value_name = "X,Z", value_parser = parse_array::<2>, allow_negative_numbers = true)]
     pub camera_pos: Option<[f64; 2]>,
     /// Room width, depth and height, cm.
-    #[arg(long, value_name = "W,D,H", value_parser = |s: &str| parse_list(s, 3))]
-    pub room: Option<Vec<f64>>,
+    #[arg(long, value_name = "W,D,H", value_parser = parse_array::<3>)]
+    pub room: Option<[f64; 3]>,
     /// A pole at X,Z of height H (cm), optionally radius R; repeatable [default: three poles].
     #[arg(long = "pole", value_name = "X,Z,H[,R]", value_parser = parse_pole, allow_negative_numbers = true)]
     pub poles: Vec<Pole>,

@@ -81,7 +81,7 @@ impl LensModel {
 
     /// `θ` from `g = r / f`, for `0 ≤ θ ≤ theta_max`; `None` when no angle maps there.
     pub fn inverse_g(&self, g: f64, theta_max: f64) -> Option<f64> {
-        if !(g >= 0.0) {
+        if g.is_nan() || g < 0.0 {
             return None;
         }
         let t = match self {
@@ -155,7 +155,7 @@ impl FisheyeLens {
     pub fn project(&self, c: Vec3) -> Option<(f64, f64, f64)> {
         let rho = math::hypot(c.x, c.y);
         let theta = math::atan2(rho, c.z);
-        if !(theta <= self.half_fov) {
+        if theta.is_nan() || theta > self.half_fov {
             return None;
         }
         let g = self.model.g(theta);

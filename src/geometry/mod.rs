@@ -106,12 +106,12 @@ impl Vec3 {
     }
 
     /// Component-wise sum.
-    pub fn add(self, o: Self) -> Self {
+    pub fn plus(self, o: Self) -> Self {
         Self::new(self.x + o.x, self.y + o.y, self.z + o.z)
     }
 
     /// Component-wise difference.
-    pub fn sub(self, o: Self) -> Self {
+    pub fn minus(self, o: Self) -> Self {
         Self::new(self.x - o.x, self.y - o.y, self.z - o.z)
     }
 
@@ -200,7 +200,7 @@ mod tests {
     use super::*;
 
     fn close(a: Vec3, b: Vec3) -> bool {
-        a.sub(b).norm() < 1e-12
+        a.minus(b).norm() < 1e-12
     }
 
     #[test]

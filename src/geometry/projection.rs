@@ -16,6 +16,8 @@ pub struct DualLens {
 }
 
 /// The pixel ↔ camera-direction mapping of one image kind. Angles in radians.
+// A plain `Copy` value built once per camera; boxing the dual-lens variant would buy nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub enum Projection {
     /// Equirectangular, `hfov` × `vfov` centred on the optical axis; a full panorama is 2π × π.

@@ -38,8 +38,12 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Plane> {
     }
     let mut reader =
         ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format().map_err(|e| derr(e.to_string()))?;
-    if reader.format().is_none() {
-        return Err(derr("not a JPEG, PNG or TIFF image".into()));
+    match reader.format() {
+        None => return Err(derr("not a JPEG, PNG or TIFF image".into())),
+        Some(image::ImageFormat::Jpeg) if !jpeg_is_complete(bytes) => {
+            return Err(derr("truncated JPEG: no end-of-image marker after the last scan".into()))
+        }
+        Some(_) => {}
     }
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_SOURCE_SIDE);
@@ -53,6 +57,18 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Plane> {
         return Err(derr(format!("image size {w}x{h}")));
     }
     Plane::from_raw(w, h, 3, rgb.into_raw()).ok_or_else(|| derr("inconsistent pixel buffer".into()))
+}
+
+/// True when a JPEG's last scan (SOS, `FF DA`) is followed by an end-of-image marker
+/// (`FF D9`). The JPEG decoder fills a cut-off scan with grey instead of failing; evidence must
+/// not be flattened from a partial file without saying so. Markers cannot occur inside
+/// entropy-coded data (0xFF is stuffed there), so the last SOS is the main image's.
+fn jpeg_is_complete(bytes: &[u8]) -> bool {
+    let last_sos = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]);
+    match last_sos {
+        Some(at) => bytes[at..].windows(2).any(|w| w == [0xFF, 0xD9]),
+        None => false,
+    }
 }
 
 /// Encodes an RGB (or grey) plane as `format` into bytes.

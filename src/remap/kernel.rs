@@ -183,9 +183,22 @@ mod tests {
             for q in 0..PHASES {
                 assert_eq!(t.phase(q as u8).iter().sum::<i32>(), WEIGHT_ONE);
             }
-            // Two passes of 255 × Σ|w| must fit in an i32.
-            let bound = 255i64 * t.max_abs_sum() as i64 * t.max_abs_sum() as i64;
-            assert!(bound < i32::MAX as i64, "{interp}: {bound}");
+            // The two integer passes must not overflow: for 8-bit pixels the horizontal sum h
+            // lies in [255·Σneg(wx), 255·Σpos(wx)]; the vertical sum's extreme pairs each
+            // vertical weight with the extreme h of its sign. Checked for every phase pair.
+            let mut worst = 0i64;
+            for qx in 0..PHASES {
+                let wx = t.phase(qx as u8);
+                let hmax = 255 * wx.iter().filter(|w| **w > 0).map(|w| *w as i64).sum::<i64>();
+                let hmin = 255 * wx.iter().filter(|w| **w < 0).map(|w| *w as i64).sum::<i64>();
+                for qy in 0..PHASES {
+                    let wy = t.phase(qy as u8);
+                    let hi: i64 = wy.iter().map(|w| (*w as i64 * hmax).max(*w as i64 * hmin)).sum();
+                    let lo: i64 = wy.iter().map(|w| (*w as i64 * hmax).min(*w as i64 * hmin)).sum();
+                    worst = worst.max(hi).max(-lo);
+                }
+            }
+            assert!(worst + (1 << 21) < i32::MAX as i64, "{interp}: {worst}");
         }
     }
 

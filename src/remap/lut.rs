@@ -8,7 +8,7 @@
 //! and take the fast path; the few near the borders are [`Kind::Edge`] and wrap or clamp each
 //! tap.
 
-use super::kernel::{Interp, PHASES};
+use super::kernel::Interp;
 use crate::error::{Error, Result};
 use crate::geometry::{Camera, Hit};
 use rayon::prelude::*;
@@ -486,7 +486,6 @@ impl BuildContext<'_> {
         let (y, fy) = self.interp.split(v / scale);
         let n = self.interp.taps() as i64;
         let interior = x >= 0 && y >= 0 && x + n <= lw && y + n <= lh;
-        debug_assert!(PHASES == 256);
         Entry {
             x: x.clamp(i16::MIN as i64, i16::MAX as i64) as i16,
             y: y.clamp(i16::MIN as i64, i16::MAX as i64) as i16,
@@ -501,7 +500,7 @@ impl BuildContext<'_> {
 /// The pyramid level for a pixel that covers `scale` source pixels: the nearest power of two,
 /// so the remaining shrink stays within [0.7, 1.4].
 fn level_for(scale: f64, allowed: u8) -> u8 {
-    if !(scale >= std::f64::consts::SQRT_2) {
+    if scale.is_nan() || scale < std::f64::consts::SQRT_2 {
         return 0;
     }
     let l = libm::log2(scale * std::f64::consts::SQRT_2).floor();

@@ -114,12 +114,12 @@ impl Scene {
         // Floor and ceiling.
         if d.y < 0.0 {
             let t = -o.y / d.y;
-            let p = o.add(d.scale(t));
+            let p = o.plus(d.scale(t));
             let c = if (libm::floor(p.x / 50.0) + libm::floor(p.z / 50.0)) as i64 % 2 == 0 { 0.85 } else { 0.25 };
             consider(RayHit { t, color: [c, c * 0.95, c * 0.9], normal: Vec3::new(0.0, 1.0, 0.0) });
         } else if d.y > 0.0 {
             let t = (self.room_height - o.y) / d.y;
-            let p = o.add(d.scale(t));
+            let p = o.plus(d.scale(t));
             let line = grid_line(p.x, 100.0, 1.5) || grid_line(p.z, 100.0, 1.5);
             let c = if line { 0.5 } else { 0.95 };
             consider(RayHit { t, color: [c, c, c], normal: Vec3::new(0.0, -1.0, 0.0) });
@@ -137,7 +137,7 @@ impl Scene {
             }
             let oc = if is_x { o.x } else { o.z };
             let t = (plane - oc) / dc;
-            let p = o.add(d.scale(t));
+            let p = o.plus(d.scale(t));
             let along = if is_x { p.z } else { p.x };
             let mut color = base;
             if grid_line(along, 50.0, 1.0) || grid_line(p.y, 50.0, 1.0) {
@@ -180,15 +180,15 @@ impl Scene {
                         let Some(d) = camera.direction(u, v) else { continue };
                         if let Some(hit) = self.trace(d) {
                             let shade = 0.65 + 0.35 * hit.normal.dot(light).abs();
-                            for c in 0..3 {
-                                acc[c] += hit.color[c] * shade;
+                            for (a, c) in acc.iter_mut().zip(hit.color) {
+                                *a += c * shade;
                             }
                         }
                     }
                 }
                 let n = (ss * ss) as f64;
-                for c in 0..3 {
-                    row[i * 3 + c] = (acc[c] / n * 255.0).round().clamp(0.0, 255.0) as u8;
+                for (dst, a) in row[i * 3..i * 3 + 3].iter_mut().zip(acc) {
+                    *dst = (a / n * 255.0).round().clamp(0.0, 255.0) as u8;
                 }
             }
         });
@@ -197,7 +197,7 @@ impl Scene {
 
     /// Where `p` (world, cm) appears in `camera`'s image (the first lens for a dual fisheye).
     pub fn pixel_of(&self, camera: &Camera, p: Vec3) -> Option<[f64; 2]> {
-        match camera.locate(p.sub(self.camera).normalized()) {
+        match camera.locate(p.minus(self.camera).normalized()) {
             Hit::Miss => None,
             Hit::One(u, v) => Some([u, v]),
             Hit::Blend { first, .. } => Some([first.0, first.1]),
@@ -261,8 +261,8 @@ fn ray_vertical_cylinder(o: Vec3, d: Vec3, pole: &Pole) -> Option<RayHit> {
 /// Distance along the ray to a capsule of radius `r` around segment a–b (approximate: the
 /// point of closest approach when within `r`).
 fn ray_capsule(o: Vec3, d: Vec3, a: Vec3, b: Vec3, r: f64) -> Option<f64> {
-    let ab = b.sub(a);
-    let ao = o.sub(a);
+    let ab = b.minus(a);
+    let ao = o.minus(a);
     let (dd, de, ee) = (d.dot(d), d.dot(ab), ab.dot(ab));
     let (dw, ew) = (d.dot(ao), ab.dot(ao));
     let den = dd * ee - de * de;
@@ -270,12 +270,12 @@ fn ray_capsule(o: Vec3, d: Vec3, a: Vec3, b: Vec3, r: f64) -> Option<f64> {
         if den.abs() > 1e-12 { ((de * ew - ee * dw) / den, (dd * ew - de * dw) / den) } else { (0.0, 0.0) };
     s = s.clamp(0.0, 1.0);
     if den.abs() > 1e-12 {
-        t = (a.add(ab.scale(s)).sub(o)).dot(d) / dd;
+        t = (a.plus(ab.scale(s)).minus(o)).dot(d) / dd;
     }
     if t <= 0.0 {
         return None;
     }
-    let p = o.add(d.scale(t));
-    let q = a.add(ab.scale(s));
-    (p.sub(q).norm() <= r).then_some(t)
+    let p = o.plus(d.scale(t));
+    let q = a.plus(ab.scale(s));
+    (p.minus(q).norm() <= r).then_some(t)
 }

@@ -16,7 +16,11 @@ pub fn bin() -> Command {
 
 /// Runs the binary with `args`, returning its output.
 pub fn run(args: &[&str]) -> Output {
-    bin().args(args).env("FLAT360_CACHE_DIR", std::env::temp_dir().join("flat360-test-cache")).output().expect("run flat360")
+    bin()
+        .args(args)
+        .env("FLAT360_CACHE_DIR", std::env::temp_dir().join("flat360-test-cache"))
+        .output()
+        .expect("run flat360")
 }
 
 /// Runs the binary and asserts success.
