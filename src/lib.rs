@@ -13,6 +13,7 @@ pub mod cmds;
 pub mod config;
 pub mod error;
 pub mod geometry;
+pub mod measure;
 pub mod media;
 pub mod pipeline;
 pub mod remap;

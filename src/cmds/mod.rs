@@ -3,6 +3,7 @@
 
 pub mod args;
 pub mod flatten;
+pub mod measure;
 pub mod synth;
 
 use crate::error::Result;
@@ -25,6 +26,8 @@ pub struct Cli {
 pub enum Command {
     /// Flatten a 360° image into one view, or into all views of a configured camera.
     Flatten(flatten::FlattenArgs),
+    /// Measure the height of a person or object from clicks on one image.
+    Measure(measure::MeasureArgs),
     /// Render a synthetic room (floor, walls, poles, tripod) into any camera model.
     Synth(synth::SynthArgs),
 }
@@ -37,6 +40,7 @@ pub fn run(cli: Cli) -> Result<()> {
     }
     match cli.command {
         Command::Flatten(a) => flatten::run(a),
+        Command::Measure(a) => measure::run(a),
         Command::Synth(a) => synth::run(a),
     }
 }

@@ -4,6 +4,7 @@
 #![allow(dead_code)]
 
 pub mod reference;
+pub mod scenes;
 
 use flat360::remap::Plane;
 use std::path::{Path, PathBuf};

@@ -1,0 +1,423 @@
+//! Height of a person or object from a single 360° image (SPEC §4): clicked pixels become
+//! world directions through the image's camera model, a reference (the camera height, the
+//! thesis's tripod, or a vertical object of known height) fixes the scale, and the click and
+//! reference uncertainties are propagated through the whole chain to a one-sigma result.
+//!
+//! Geometry: with the camera level and the person upright on a flat floor, feet seen at
+//! depression δ and the head at elevation ε give `D = Hc / tan δ` and `Ho = Hc + D tan ε`.
+//! Segments known to be vertical in the world (door frames, studs) estimate the camera's tilt,
+//! which is removed before the angles are read.
+//!
+//! Pure computation: no I/O.
+
+mod annotate;
+mod font;
+
+pub use annotate::annotate;
+
+use crate::error::{Error, Result};
+use crate::geometry::{deg, Camera, Mat3, Vec3};
+
+/// A clicked point in the image's pixel frame (pixel (i, j) has its centre at (i + .5, j + .5)).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Click {
+    /// Column coordinate.
+    pub u: f64,
+    /// Row coordinate.
+    pub v: f64,
+}
+
+/// What fixes the scale of the scene.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[serde(tag = "method", rename_all = "kebab-case")]
+pub enum Reference {
+    /// The lens centre's height above the floor.
+    CameraHeight {
+        /// Height.
+        height: f64,
+        /// Its one-sigma uncertainty.
+        sigma: f64,
+    },
+    /// The thesis's reference: an equilateral tripod centred under the camera.
+    Tripod {
+        /// Distance between two leg tips.
+        spacing: f64,
+        /// Its one-sigma uncertainty.
+        sigma: f64,
+        /// One leg tip's pixel.
+        foot: Click,
+    },
+    /// A vertical object of known height standing on the same floor.
+    Object {
+        /// Where it meets the floor.
+        base: Click,
+        /// Its top.
+        top: Click,
+        /// Its height.
+        height: f64,
+        /// Its one-sigma uncertainty.
+        sigma: f64,
+    },
+}
+
+/// Everything a measurement needs besides the camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Request {
+    /// Where the person touches the floor.
+    pub feet: Click,
+    /// The top of the head.
+    pub head: Click,
+    /// The scale.
+    pub reference: Reference,
+    /// Image segments that are vertical in the world, for levelling.
+    pub verticals: Vec<(Click, Click)>,
+    /// One-sigma uncertainty of each click coordinate, pixels.
+    pub click_sigma: f64,
+}
+
+/// The result, in the reference's unit.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Measurement {
+    /// Height of the person or object.
+    pub height: f64,
+    /// Its one-sigma uncertainty.
+    pub height_sigma: f64,
+    /// Height of the lens centre above the floor.
+    pub camera_height: f64,
+    /// Its one-sigma uncertainty.
+    pub camera_height_sigma: f64,
+    /// Horizontal distance from the point below the camera to the feet.
+    pub ground_distance: f64,
+    /// Its one-sigma uncertainty.
+    pub ground_distance_sigma: f64,
+    /// Depression of the feet below the horizon, degrees (after levelling).
+    pub feet_depression: f64,
+    /// Elevation of the head, degrees (after levelling).
+    pub head_elevation: f64,
+    /// Azimuth of the feet, degrees.
+    pub azimuth: f64,
+    /// Estimated camera tilt from the verticals, degrees (0 without verticals).
+    pub tilt: f64,
+    /// The levelled "up" direction in the camera's world frame.
+    pub up: [f64; 3],
+}
+
+/// The scalar quantities of one evaluation.
+struct Solution {
+    height: f64,
+    camera_height: f64,
+    distance: f64,
+    depression: f64,
+    elevation: f64,
+    azimuth: f64,
+    up: Vec3,
+}
+
+fn click_param(_name: &str, c: Click) -> String {
+    format!("{},{}", c.u, c.v)
+}
+
+/// World direction of a click, or an error naming the option.
+fn direction(camera: &Camera, name: &str, c: Click) -> Result<Vec3> {
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    if !(c.u.is_finite() && c.v.is_finite()) || c.u < 0.0 || c.v < 0.0 || c.u > w || c.v > h {
+        return Err(Error::param(
+            name,
+            click_param(name, c),
+            format!("outside the {}x{} image", camera.width, camera.height),
+        ));
+    }
+    camera.direction(c.u, c.v).ok_or_else(|| Error::param(name, click_param(name, c), "outside the lens"))
+}
+
+/// The rotation that takes `up` to +y (Rodrigues' formula), as a matrix.
+pub fn leveller(up: Vec3) -> Mat3 {
+    let y = Vec3::new(0.0, 1.0, 0.0);
+    let axis = up.cross(y);
+    let s = axis.norm();
+    let c = up.dot(y);
+    if s < 1e-15 {
+        return Mat3::IDENTITY;
+    }
+    let k = axis.scale(1.0 / s);
+    let (kx, ky, kz) = (k.x, k.y, k.z);
+    let t = 1.0 - c;
+    Mat3([
+        [c + kx * kx * t, kx * ky * t - kz * s, kx * kz * t + ky * s],
+        [ky * kx * t + kz * s, c + ky * ky * t, ky * kz * t - kx * s],
+        [kz * kx * t - ky * s, kz * ky * t + kx * s, c + kz * kz * t],
+    ])
+}
+
+/// The eigenvector of the smallest eigenvalue of a symmetric 3×3 matrix (cyclic Jacobi).
+fn smallest_eigenvector(m: [[f64; 3]; 3]) -> Vec3 {
+    let mut a = m;
+    let mut v = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    for _ in 0..64 {
+        let off = a[0][1].abs() + a[0][2].abs() + a[1][2].abs();
+        if off < 1e-300 {
+            break;
+        }
+        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
+            if a[p][q].abs() < 1e-300 {
+                continue;
+            }
+            let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+            let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+            let t = if theta == 0.0 { 1.0 } else { t };
+            let c = 1.0 / (t * t + 1.0).sqrt();
+            let s = t * c;
+            for row in a.iter_mut() {
+                let (akp, akq) = (row[p], row[q]);
+                row[p] = c * akp - s * akq;
+                row[q] = s * akp + c * akq;
+            }
+            let (rp, rq) = (a[p], a[q]);
+            a[p] = std::array::from_fn(|k| c * rp[k] - s * rq[k]);
+            a[q] = std::array::from_fn(|k| s * rp[k] + c * rq[k]);
+            for row in v.iter_mut() {
+                let (vkp, vkq) = (row[p], row[q]);
+                row[p] = c * vkp - s * vkq;
+                row[q] = s * vkp + c * vkq;
+            }
+        }
+    }
+    let i = (0..3).min_by(|&x, &y| a[x][x].total_cmp(&a[y][y])).unwrap_or(0);
+    Vec3::new(v[0][i], v[1][i], v[2][i]).normalized()
+}
+
+/// The world's true "up" in the camera's world frame, from segments vertical in the world.
+fn estimate_up(camera: &Camera, verticals: &[(Click, Click)]) -> Result<Vec3> {
+    let y = Vec3::new(0.0, 1.0, 0.0);
+    if verticals.is_empty() {
+        return Ok(y);
+    }
+    let mut normals = Vec::with_capacity(verticals.len());
+    for (k, (a, b)) in verticals.iter().enumerate() {
+        let name = format!("--vertical[{k}]");
+        let n = direction(camera, &name, *a)?.cross(direction(camera, &name, *b)?);
+        if n.norm() < 1e-9 {
+            return Err(Error::param(
+                name,
+                format!("{},{},{},{}", a.u, a.v, b.u, b.v),
+                "the two ends must be distinct points",
+            ));
+        }
+        normals.push(n.normalized());
+    }
+    let up = if normals.len() == 1 {
+        // One segment: the up direction closest to the camera's that lies in its plane.
+        let n = normals[0];
+        y.minus(n.scale(n.dot(y))).normalized()
+    } else {
+        let mut m = [[0.0; 3]; 3];
+        for n in &normals {
+            let c = [n.x, n.y, n.z];
+            for (i, row) in m.iter_mut().enumerate() {
+                for (j, cell) in row.iter_mut().enumerate() {
+                    *cell += c[i] * c[j];
+                }
+            }
+        }
+        smallest_eigenvector(m)
+    };
+    let up = if up.y < 0.0 { up.scale(-1.0) } else { up };
+    if up.y < (60f64).to_radians().cos() {
+        return Err(Error::param(
+            "--vertical",
+            format!("{} segments", verticals.len()),
+            "they imply a tilt over 60°; check the clicks",
+        ));
+    }
+    Ok(up)
+}
+
+/// Azimuth and elevation in the levelled frame.
+fn level_angles(level: &Mat3, d: Vec3) -> (f64, f64) {
+    level.apply(d).angles()
+}
+
+fn positive(name: &str, v: f64) -> Result<f64> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(Error::param(name, v, "must be a positive length"))
+    }
+}
+
+/// One evaluation of the whole chain from clicks and reference length.
+fn solve(camera: &Camera, req: &Request) -> Result<Solution> {
+    let up = estimate_up(camera, &req.verticals)?;
+    let level = leveller(up);
+    let (azimuth, feet_e) = level_angles(&level, direction(camera, "--feet", req.feet)?);
+    let (_, head_e) = level_angles(&level, direction(camera, "--head", req.head)?);
+    let depression = -feet_e;
+    if depression <= 1e-6 {
+        return Err(Error::param("--feet", click_param("--feet", req.feet), "the feet must be seen below the horizon"));
+    }
+    if head_e <= feet_e {
+        return Err(Error::param("--head", click_param("--head", req.head), "the head must be seen above the feet"));
+    }
+    let camera_height = match req.reference {
+        Reference::CameraHeight { height, .. } => positive("--camera-height", height)?,
+        Reference::Tripod { spacing, foot, .. } => {
+            let s = positive("--tripod-spacing", spacing)?;
+            let (_, e) = level_angles(&level, direction(camera, "--tripod-foot", foot)?);
+            if -e <= 1e-6 {
+                return Err(Error::param(
+                    "--tripod-foot",
+                    click_param("--tripod-foot", foot),
+                    "the leg tip must be seen below the horizon",
+                ));
+            }
+            // d = s / (2 cos 30°); seen at θ0 from the nadir: Hc = d / tan θ0 = d tan δ.
+            let d = s / (2.0 * (std::f64::consts::PI / 6.0).cos());
+            d * (-e).tan()
+        }
+        Reference::Object { base, top, height, .. } => {
+            let h = positive("--reference-height", height)?;
+            let (_, be) = level_angles(&level, direction(camera, "--reference-base", base)?);
+            let (_, te) = level_angles(&level, direction(camera, "--reference-top", top)?);
+            if -be <= 1e-6 {
+                return Err(Error::param(
+                    "--reference-base",
+                    click_param("--reference-base", base),
+                    "the base must be seen below the horizon",
+                ));
+            }
+            if te <= be {
+                return Err(Error::param(
+                    "--reference-top",
+                    click_param("--reference-top", top),
+                    "the top must be seen above the base",
+                ));
+            }
+            h / (1.0 + te.tan() / (-be).tan())
+        }
+    };
+    let distance = camera_height / depression.tan();
+    let height = camera_height + distance * head_e.tan();
+    Ok(Solution { height, camera_height, distance, depression, elevation: head_e, azimuth, up })
+}
+
+/// The request's inputs as a flat vector (clicks, then the reference length) and back.
+fn params(req: &Request) -> (Vec<f64>, Vec<f64>) {
+    let mut p = vec![req.feet.u, req.feet.v, req.head.u, req.head.v];
+    let mut s = vec![req.click_sigma; 4];
+    match req.reference {
+        Reference::CameraHeight { height, sigma } => {
+            p.push(height);
+            s.push(sigma);
+        }
+        Reference::Tripod { spacing, sigma, foot } => {
+            p.extend([foot.u, foot.v, spacing]);
+            s.extend([req.click_sigma, req.click_sigma, sigma]);
+        }
+        Reference::Object { base, top, height, sigma } => {
+            p.extend([base.u, base.v, top.u, top.v, height]);
+            s.extend([req.click_sigma, req.click_sigma, req.click_sigma, req.click_sigma, sigma]);
+        }
+    }
+    for (a, b) in &req.verticals {
+        p.extend([a.u, a.v, b.u, b.v]);
+        s.extend([req.click_sigma; 4]);
+    }
+    (p, s)
+}
+
+fn with_params(req: &Request, p: &[f64]) -> Request {
+    let c = |i: usize| Click { u: p[i], v: p[i + 1] };
+    let mut r = req.clone();
+    r.feet = c(0);
+    r.head = c(2);
+    let mut at = 4;
+    r.reference = match req.reference {
+        Reference::CameraHeight { sigma, .. } => {
+            at += 1;
+            Reference::CameraHeight { height: p[4], sigma }
+        }
+        Reference::Tripod { sigma, .. } => {
+            at += 3;
+            Reference::Tripod { spacing: p[6], sigma, foot: c(4) }
+        }
+        Reference::Object { sigma, .. } => {
+            at += 5;
+            Reference::Object { base: c(4), top: c(6), height: p[8], sigma }
+        }
+    };
+    for k in 0..r.verticals.len() {
+        r.verticals[k] = (c(at + 4 * k), c(at + 4 * k + 2));
+    }
+    r
+}
+
+/// Measures, propagating every input's uncertainty to first order (numerical Jacobian).
+pub fn measure(camera: &Camera, req: &Request) -> Result<Measurement> {
+    if !(req.click_sigma.is_finite() && req.click_sigma >= 0.0) {
+        return Err(Error::param("--click-sigma", req.click_sigma, "must be zero or a positive number of pixels"));
+    }
+    let base = solve(camera, req)?;
+    let (p, sig) = params(req);
+    let mut var = [0.0f64; 3];
+    for i in 0..p.len() {
+        if sig[i] == 0.0 {
+            continue;
+        }
+        // Central difference; one-sided where a step leaves the image or the lens.
+        let h = if is_length_param(req, i) { 1e-4 * p[i].abs().max(1.0) } else { 1e-3 };
+        let eval = |delta: f64| {
+            let mut q = p.clone();
+            q[i] += delta;
+            solve(camera, &with_params(req, &q)).ok().map(|s| [s.height, s.camera_height, s.distance])
+        };
+        let centre = [base.height, base.camera_height, base.distance];
+        let grad = match (eval(h), eval(-h)) {
+            (Some(a), Some(b)) => [0, 1, 2].map(|k| (a[k] - b[k]) / (2.0 * h)),
+            (Some(a), None) => [0, 1, 2].map(|k| (a[k] - centre[k]) / h),
+            (None, Some(b)) => [0, 1, 2].map(|k| (centre[k] - b[k]) / h),
+            (None, None) => [0.0; 3],
+        };
+        for k in 0..3 {
+            var[k] += (grad[k] * sig[i]).powi(2);
+        }
+    }
+    Ok(Measurement {
+        height: base.height,
+        height_sigma: var[0].sqrt(),
+        camera_height: base.camera_height,
+        camera_height_sigma: var[1].sqrt(),
+        ground_distance: base.distance,
+        ground_distance_sigma: var[2].sqrt(),
+        feet_depression: deg(base.depression),
+        head_elevation: deg(base.elevation),
+        azimuth: deg(base.azimuth),
+        tilt: deg(base.up.y.clamp(-1.0, 1.0).acos()),
+        up: [base.up.x, base.up.y, base.up.z],
+    })
+}
+
+fn is_length_param(req: &Request, i: usize) -> bool {
+    match req.reference {
+        Reference::CameraHeight { .. } => i == 4,
+        Reference::Tripod { .. } => i == 6,
+        Reference::Object { .. } => i == 8,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn eigenvector_of_a_diagonal_matrix() {
+        let v = smallest_eigenvector([[3.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 2.0]]);
+        assert!((v.y.abs() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn leveller_takes_up_to_y() {
+        let up = Vec3::new(0.1, 0.98, -0.05).normalized();
+        let r = leveller(up).apply(up);
+        assert!((r.y - 1.0).abs() < 1e-12 && r.x.abs() < 1e-12 && r.z.abs() < 1e-12);
+    }
+}

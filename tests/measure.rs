@@ -1,0 +1,388 @@
+//! Height measurement on rendered scenes with known geometry (SPEC §4, issue acceptance):
+//! exact clicks within 0.1 %, whole-pixel clicks within 1 % (mean under 0.5 %), the reference
+//! object agreeing with the camera height, an honest sigma, and the tilt correction.
+
+mod common;
+
+use common::scenes::*;
+use flat360::config::CameraSpec;
+use flat360::geometry::Vec3;
+use flat360::measure::{measure, Click, Reference, Request};
+use flat360::synth::Pole;
+
+fn rel_err(est: f64, truth: f64) -> f64 {
+    (est - truth).abs() / truth
+}
+
+fn situations() -> Vec<Situation> {
+    let mut all = Vec::new();
+    for h in THESIS_HEIGHTS {
+        for d in THESIS_DEPTHS {
+            for o in THESIS_OFFSETS {
+                all.push(thesis(h, d, o));
+            }
+        }
+    }
+    for hc in [250.0, 275.0, 300.0] {
+        for dist in [80.0, 150.0, 250.0, 350.0] {
+            for az in [0.0, 75.0, 160.0, 250.0] {
+                all.push(ceiling(hc, dist, az, 175.0));
+            }
+        }
+    }
+    all
+}
+
+#[test]
+fn exact_clicks_give_the_true_height_within_a_tenth_of_a_percent() {
+    let mut rng = Rng(1);
+    for s in situations() {
+        let m = measure(&s.camera, &by_camera_height(&s, Clicking::Exact, 1.0, &mut rng)).unwrap();
+        assert!(rel_err(m.height, s.subject.height) < 1e-3, "{} vs {}", m.height, s.subject.height);
+        assert!(rel_err(m.camera_height, s.scene.camera.y) < 1e-9);
+        if s.scene.tripod_spacing.is_some() {
+            let m = measure(&s.camera, &by_tripod(&s, Clicking::Exact, 1.0, &mut rng)).unwrap();
+            assert!(rel_err(m.height, s.subject.height) < 1e-3, "tripod: {} vs {}", m.height, s.subject.height);
+            assert!(rel_err(m.camera_height, s.scene.camera.y) < 1e-6, "tripod camera height {}", m.camera_height);
+        }
+    }
+}
+
+#[test]
+fn whole_pixel_clicks_stay_within_one_percent_on_equirect_and_ceiling_fisheye() {
+    let mut rng = Rng(2);
+    for (label, filter) in [("equirect", true), ("ceiling fisheye", false)] {
+        let mut errs = Vec::new();
+        for s in situations().into_iter().filter(|s| s.scene.tripod_spacing.is_some() == filter) {
+            let req = if filter {
+                by_tripod(&s, Clicking::WholePixel, 0.29, &mut rng)
+            } else {
+                by_camera_height(&s, Clicking::WholePixel, 0.29, &mut rng)
+            };
+            let m = measure(&s.camera, &req).unwrap();
+            errs.push(rel_err(m.height, s.subject.height));
+        }
+        let worst = errs.iter().cloned().fold(0.0, f64::max);
+        let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+        eprintln!(
+            "{label}: whole-pixel clicks, {} scenes: mean error {:.3} %, worst {:.3} %",
+            errs.len(),
+            mean * 100.0,
+            worst * 100.0
+        );
+        assert!(worst < 0.01, "{label}: worst {worst}");
+        assert!(mean < 0.005, "{label}: mean {mean}");
+    }
+}
+
+#[test]
+fn the_reference_object_method_agrees_with_the_camera_height_method() {
+    let mut rng = Rng(3);
+    for (hc, dist) in [(150.0, 200.0), (280.0, 150.0), (120.0, 90.0)] {
+        let mut s = thesis(hc, dist, 40.0);
+        let reference = Pole { x: -120.0, z: 250.0, height: 200.0, radius: 3.0 };
+        s.scene.poles.push(reference);
+        let req = by_camera_height(&s, Clicking::WholePixel, 0.5, &mut rng);
+        let by_height = measure(&s.camera, &req).unwrap();
+        let base = click(&s, Vec3::new(reference.x, 0.0, reference.z), Clicking::WholePixel, &mut rng);
+        let top = click(&s, Vec3::new(reference.x, reference.height, reference.z), Clicking::WholePixel, &mut rng);
+        let by_object = measure(
+            &s.camera,
+            &Request { reference: Reference::Object { base, top, height: 200.0, sigma: 0.0 }, ..req.clone() },
+        )
+        .unwrap();
+        assert!(
+            (by_object.camera_height - hc).abs() / hc < 0.005,
+            "camera height from the object: {}",
+            by_object.camera_height
+        );
+        let diff = (by_object.height - by_height.height).abs();
+        let sigma = (by_object.height_sigma.powi(2) + by_height.height_sigma.powi(2)).sqrt();
+        assert!(
+            diff < 3.0 * sigma.max(0.1) && diff / 180.0 < 0.01,
+            "object {} vs camera height {}",
+            by_object.height,
+            by_height.height
+        );
+    }
+}
+
+#[test]
+fn the_reported_sigma_is_honest_under_jittered_clicks() {
+    // Over many jittered repetitions the truth lies within two reported sigmas ≈ 95 % of the
+    // time, for both references and both camera kinds.
+    let mut rng = Rng(4);
+    let sigma = 1.5;
+    let cases = [
+        thesis(150.0, 60.0, 30.0),
+        thesis(120.0, 120.0, -60.0),
+        ceiling(275.0, 150.0, 40.0, 175.0),
+        ceiling(300.0, 300.0, 200.0, 160.0),
+    ];
+    let mut inside = 0;
+    let mut total = 0;
+    for s in &cases {
+        for k in 0..400 {
+            let req = if s.scene.tripod_spacing.is_some() && k % 2 == 0 {
+                by_tripod(s, Clicking::Jitter(sigma), sigma, &mut rng)
+            } else {
+                by_camera_height(s, Clicking::Jitter(sigma), sigma, &mut rng)
+            };
+            let m = measure(&s.camera, &req).unwrap();
+            total += 1;
+            if (m.height - s.subject.height).abs() <= 2.0 * m.height_sigma {
+                inside += 1;
+            }
+        }
+    }
+    let coverage = inside as f64 / total as f64;
+    eprintln!("jittered clicks (σ = {sigma} px): truth within 2σ in {:.1} % of {total}", coverage * 100.0);
+    assert!((0.92..=0.98).contains(&coverage), "coverage {coverage}");
+}
+
+#[test]
+fn two_verticals_correct_a_three_degree_tilt_to_within_one_percent() {
+    let mut rng = Rng(5);
+    for (pitch, roll) in [(3.0, 0.0), (0.0, 3.0), (-2.1, 2.1)] {
+        // The camera truly is tilted; the examiner's model of it is level.
+        let mut s = thesis(150.0, 90.0, 20.0);
+        let level = s.camera;
+        s.camera = CameraSpec { camera_pitch: Some(pitch), camera_roll: Some(roll), ..CameraSpec::default() }
+            .build(5376, 2688)
+            .unwrap();
+        let studs = [
+            Pole { x: -150.0, z: 200.0, height: 250.0, radius: 3.0 },
+            Pole { x: 180.0, z: 120.0, height: 250.0, radius: 3.0 },
+        ];
+        let verticals: Vec<(Click, Click)> = studs
+            .iter()
+            .map(|p| {
+                (
+                    click(&s, Vec3::new(p.x, 20.0, p.z), Clicking::WholePixel, &mut rng),
+                    click(&s, Vec3::new(p.x, 230.0, p.z), Clicking::WholePixel, &mut rng),
+                )
+            })
+            .collect();
+        let req = by_camera_height(&s, Clicking::WholePixel, 0.5, &mut rng);
+        let naive = measure(&level, &req).unwrap();
+        let corrected = measure(&level, &Request { verticals, ..req }).unwrap();
+        eprintln!(
+            "tilt pitch {pitch} roll {roll}: uncorrected {:.2} cm, corrected {:.2} ± {:.2} cm (estimated tilt {:.2}°)",
+            naive.height, corrected.height, corrected.height_sigma, corrected.tilt
+        );
+        assert!(rel_err(corrected.height, 180.0) < 0.01, "corrected {}", corrected.height);
+        assert!((corrected.tilt - (pitch * pitch + roll * roll as f64).sqrt()).abs() < 0.3, "tilt {}", corrected.tilt);
+        assert!(rel_err(naive.height, 180.0) > rel_err(corrected.height, 180.0), "the correction must help");
+    }
+}
+
+fn fails_cleanly(args: &[&str], expect: &str) {
+    let out = common::run(args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{args:?} should fail");
+    assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    assert_eq!(err.lines().filter(|l| !l.trim().is_empty()).count(), 1, "{args:?}: {err}");
+    assert!(err.contains(expect), "{args:?}: {err:?} does not mention {expect:?}");
+}
+
+#[test]
+fn measure_on_a_rendered_image_from_the_command_line() {
+    let dir = common::tempdir();
+    let img = dir.path().join("room.png");
+    let json = dir.path().join("room.json");
+    common::run_ok(&[
+        "synth",
+        "-o",
+        img.to_str().unwrap(),
+        "--size",
+        "2688x1344",
+        "--supersample",
+        "1",
+        "--camera-height",
+        "150",
+        "--pole",
+        "40,150,180,3",
+        "--tripod-spacing",
+        "60",
+        "--tripod-azimuth",
+        "150",
+        "--scene-json",
+        json.to_str().unwrap(),
+    ]);
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let px = |k: usize| {
+        let p = &doc["landmarks"][k]["pixel"];
+        format!("{},{}", p[0].as_f64().unwrap().floor() + 0.5, p[1].as_f64().unwrap().floor() + 0.5)
+    };
+    let (feet, head, tripod) = (px(0), px(1), px(2));
+    let ann = dir.path().join("ann.png");
+    let out = common::run_ok(&[
+        "measure",
+        img.to_str().unwrap(),
+        "--feet",
+        &feet,
+        "--head",
+        &head,
+        "--tripod-spacing",
+        "60",
+        "--tripod-foot",
+        &tripod,
+        "--click-sigma",
+        "0.5",
+        "--json",
+        "--annotate",
+        ann.to_str().unwrap(),
+    ]);
+    let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for k in ["height", "height_sigma", "camera_height", "ground_distance"] {
+        assert!(m[k].is_number(), "missing {k}");
+    }
+    let h = m["height"].as_f64().unwrap();
+    assert!((h - 180.0).abs() / 180.0 < 0.01, "height {h}");
+    assert!((m["camera_height"].as_f64().unwrap() - 150.0).abs() < 1.5);
+    assert!((m["ground_distance"].as_f64().unwrap() - (40f64.hypot(150.0))).abs() < 2.0);
+    let pic = common::read(&ann);
+    assert_eq!((pic.width, pic.height), (900, 1000));
+
+    // A flattened view of the same image is measured through its view parameters.
+    let flat = dir.path().join("flat.png");
+    common::run_ok(&[
+        "flatten",
+        img.to_str().unwrap(),
+        "-o",
+        flat.to_str().unwrap(),
+        "--azimuth",
+        "15",
+        "--elevation",
+        "-20",
+        "--hfov",
+        "80",
+        "--size",
+        "1200x1200",
+    ]);
+    let plan = flat360::config::ViewSpec {
+        azimuth: Some(15.0),
+        elevation: Some(-20.0),
+        hfov: Some(80.0),
+        size: Some([1200, 1200]),
+        ..Default::default()
+    }
+    .build(&CameraSpec::default().build(2688, 1344).unwrap(), "v")
+    .unwrap();
+    let at = |k: usize| {
+        let w = &doc["landmarks"][k]["world"];
+        let p = Vec3::new(w[0].as_f64().unwrap(), w[1].as_f64().unwrap() - 150.0, w[2].as_f64().unwrap());
+        match plan.camera.locate(p.normalized()) {
+            flat360::geometry::Hit::One(u, v) => format!("{},{}", u.floor() + 0.5, v.floor() + 0.5),
+            other => panic!("landmark not in the flat view: {other:?}"),
+        }
+    };
+    let out = common::run_ok(&[
+        "measure",
+        flat.to_str().unwrap(),
+        "--view",
+        "flat",
+        "--azimuth",
+        "15",
+        "--elevation",
+        "-20",
+        "--hfov",
+        "80",
+        "--feet",
+        &at(0),
+        "--head",
+        &at(1),
+        "--camera-height",
+        "150",
+        "--json",
+    ]);
+    let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let h = m["height"].as_f64().unwrap();
+    assert!((h - 180.0).abs() / 180.0 < 0.01, "height on the flattened view {h}");
+}
+
+#[test]
+fn measure_rejects_impossible_clicks_and_references() {
+    let dir = common::tempdir();
+    let eq = dir.path().join("eq.png");
+    common::run_ok(&["synth", "-o", eq.to_str().unwrap(), "--size", "512x256", "--supersample", "1"]);
+    let fe = dir.path().join("fe.png");
+    common::run_ok(&[
+        "synth",
+        "-o",
+        fe.to_str().unwrap(),
+        "--size",
+        "256x256",
+        "--supersample",
+        "1",
+        "--projection",
+        "fisheye",
+    ]);
+    let (eq, fe) = (eq.to_str().unwrap(), fe.to_str().unwrap());
+    let m = |extra: &[&'static str]| {
+        let mut a = vec!["measure", eq];
+        a.extend_from_slice(extra);
+        a
+    };
+    fails_cleanly(
+        &m(&["--feet", "600,200", "--head", "256,100", "--camera-height", "150"]),
+        "--feet = 600,200: outside the 512x256 image",
+    );
+    fails_cleanly(&m(&["--feet", "256,200", "--head", "256,-3", "--camera-height", "150"]), "--head = 256,-3");
+    fails_cleanly(&m(&["--feet", "256,100", "--head", "256,90", "--camera-height", "150"]), "below the horizon");
+    fails_cleanly(&m(&["--feet", "256,200", "--head", "256,210", "--camera-height", "150"]), "above the feet");
+    fails_cleanly(&m(&["--feet", "256,200", "--head", "256,100", "--camera-height", "0"]), "--camera-height = 0");
+    fails_cleanly(&m(&["--feet", "256,200", "--head", "256,100", "--camera-height", "-150"]), "--camera-height = -150");
+    fails_cleanly(
+        &m(&["--feet", "256,200", "--head", "256,100", "--tripod-spacing", "-60", "--tripod-foot", "256,250"]),
+        "--tripod-spacing = -60",
+    );
+    fails_cleanly(
+        &m(&["--feet", "256,200", "--head", "256,100", "--tripod-spacing", "60", "--tripod-foot", "256,100"]),
+        "--tripod-foot",
+    );
+    fails_cleanly(
+        &m(&[
+            "--feet",
+            "256,200",
+            "--head",
+            "256,100",
+            "--reference-base",
+            "300,200",
+            "--reference-top",
+            "300,220",
+            "--reference-height",
+            "200",
+        ]),
+        "--reference-top",
+    );
+    fails_cleanly(
+        &m(&[
+            "--feet",
+            "256,200",
+            "--head",
+            "256,100",
+            "--reference-base",
+            "300,200",
+            "--reference-top",
+            "300,120",
+            "--reference-height",
+            "0",
+        ]),
+        "--reference-height = 0",
+    );
+    fails_cleanly(&m(&["--feet", "256,200", "--head", "256,100"]), "reference = missing");
+    fails_cleanly(
+        &m(&["--feet", "256,200", "--head", "256,100", "--camera-height", "150", "--click-sigma", "-1"]),
+        "--click-sigma = -1",
+    );
+    fails_cleanly(
+        &m(&["--feet", "256,200", "--head", "256,100", "--camera-height", "150", "--vertical", "10,10,10,10"]),
+        "distinct",
+    );
+    // Outside the lens of a ceiling fisheye: a corner of the frame.
+    fails_cleanly(
+        &["measure", fe, "--projection", "fisheye", "--feet", "3,3", "--head", "128,20", "--camera-height", "250"],
+        "--feet = 3,3: outside the lens",
+    );
+}
