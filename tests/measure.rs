@@ -171,7 +171,7 @@ fn two_verticals_correct_a_three_degree_tilt_to_within_one_percent() {
             naive.height, corrected.height, corrected.height_sigma, corrected.tilt
         );
         assert!(rel_err(corrected.height, 180.0) < 0.01, "corrected {}", corrected.height);
-        assert!((corrected.tilt - (pitch * pitch + roll * roll as f64).sqrt()).abs() < 0.3, "tilt {}", corrected.tilt);
+        assert!((corrected.tilt - (pitch * pitch + roll * roll).sqrt()).abs() < 0.3, "tilt {}", corrected.tilt);
         assert!(rel_err(naive.height, 180.0) > rel_err(corrected.height, 180.0), "the correction must help");
     }
 }
