@@ -37,7 +37,8 @@ fn main() {
     println!("| depth (cm) | thesis mean (cm) | thesis error | exact clicks mean | whole-pixel mean | whole-pixel worst | jittered mean | jittered range | mean reported σ (1 px) |");
     println!("|---|---|---|---|---|---|---|---|---|");
     for (k, depth) in THESIS_DEPTHS.iter().enumerate() {
-        let (mut exact, mut whole, mut whole_worst, mut jit, mut sig) = (Vec::new(), Vec::new(), 0.0f64, Vec::new(), Vec::new());
+        let (mut exact, mut whole, mut whole_worst, mut jit, mut sig) =
+            (Vec::new(), Vec::new(), 0.0f64, Vec::new(), Vec::new());
         for h in THESIS_HEIGHTS {
             for o in THESIS_OFFSETS {
                 let s = thesis(h, *depth, o);
@@ -93,7 +94,14 @@ fn main() {
             let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
             let rms = (jit.iter().map(|e| e * e).sum::<f64>() / jit.len() as f64).sqrt();
             let worst = errs.iter().cloned().fold(0.0, f64::max);
-            println!("| {hc:.0} | {dist:.0} | {} | {:.3} % | {:.3} % | {:.2} cm | {:.2} cm |", errs.len(), mean(&errs), worst, rms, mean(&sig));
+            println!(
+                "| {hc:.0} | {dist:.0} | {} | {:.3} % | {:.3} % | {:.2} cm | {:.2} cm |",
+                errs.len(),
+                mean(&errs),
+                worst,
+                rms,
+                mean(&sig)
+            );
         }
     }
 
@@ -102,7 +110,9 @@ fn main() {
     println!("the truth is within one and two reported sigmas (ideal: 68.3 % and 95.4 %).\n");
     println!("| scenes | click σ | reference | within 1σ | within 2σ |");
     println!("|---|---|---|---|---|");
-    for (label, tripod) in [("thesis grid (every 3rd scene)", true), ("thesis grid (every 3rd scene)", false), ("ceiling fisheye", false)] {
+    for (label, tripod) in
+        [("thesis grid (every 3rd scene)", true), ("thesis grid (every 3rd scene)", false), ("ceiling fisheye", false)]
+    {
         for sigma in [1.0, 3.0] {
             let mut scenes = Vec::new();
             if label.starts_with("thesis") {
@@ -135,7 +145,12 @@ fn main() {
                 }
             }
             let refname = if tripod { "tripod" } else { "camera height" };
-            println!("| {label}, {} | {sigma} px | {refname} | {:.1} % | {:.1} % |", scenes.len(), 100.0 * in1 as f64 / n as f64, 100.0 * in2 as f64 / n as f64);
+            println!(
+                "| {label}, {} | {sigma} px | {refname} | {:.1} % | {:.1} % |",
+                scenes.len(),
+                100.0 * in1 as f64 / n as f64,
+                100.0 * in2 as f64 / n as f64
+            );
         }
     }
 
@@ -148,9 +163,10 @@ fn main() {
     for (pitch, roll) in [(3.0, 0.0), (0.0, 3.0), (-2.1, 2.1), (5.0, -2.0)] {
         let mut s = thesis(150.0, 90.0, 20.0);
         let level = s.camera;
-        s.camera = flat360::config::CameraSpec { camera_pitch: Some(pitch), camera_roll: Some(roll), ..Default::default() }
-            .build(5376, 2688)
-            .unwrap();
+        s.camera =
+            flat360::config::CameraSpec { camera_pitch: Some(pitch), camera_roll: Some(roll), ..Default::default() }
+                .build(5376, 2688)
+                .unwrap();
         let studs = [(-150.0, 200.0), (180.0, 120.0)];
         let verticals = studs
             .iter()

@@ -17,6 +17,8 @@ PACKAGES=(
   libavdevice-dev
   libswscale-dev
   libswresample-dev
+  python3
+  python3-cryptography
 )
 
 missing=()

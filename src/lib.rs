@@ -16,6 +16,7 @@ pub mod geometry;
 pub mod measure;
 pub mod media;
 pub mod pipeline;
+pub mod provenance;
 pub mod remap;
 pub mod synth;
 

@@ -2,12 +2,18 @@
 //! view of a configured camera (`--config FILE --camera NAME --out DIR`).
 
 use super::args::{CameraArgs, ViewArgs};
-use crate::config::{Config, ViewPlan};
+use crate::config::{CameraSpec, Config, ViewPlan, ViewSpec};
 use crate::error::{Error, Result};
+use crate::geometry::Camera;
 use crate::media::still;
 use crate::pipeline::render_views;
+use crate::provenance::record::sha256_hex;
+use crate::provenance::reproduce::still_recipe;
+use crate::provenance::{absolute, keys, Ledger};
 use crate::remap::LutCache;
+use crate::remap::Plane;
 use clap::Args;
+use serde_json::json;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `flatten`.
@@ -39,6 +45,12 @@ pub struct FlattenArgs {
     /// Keep remap tables in memory only.
     #[arg(long)]
     pub no_cache: bool,
+    /// Append provenance records (input, frame, outputs with their recipes) to this ledger.
+    #[arg(long, value_name = "FILE")]
+    pub ledger: Option<PathBuf>,
+    /// Sign the ledger's checkpoints with this Ed25519 key (from `flat360 keygen`).
+    #[arg(long, value_name = "FILE", requires = "ledger")]
+    pub signing_key: Option<PathBuf>,
     /// Camera options.
     #[command(flatten)]
     pub cam: CameraArgs,
@@ -72,11 +84,6 @@ fn check_output_dir(path: &Path, field: &str) -> Result<()> {
 /// Runs `flatten`.
 pub fn run(a: FlattenArgs) -> Result<()> {
     // Decide what to write before doing any work, so a bad output fails fast.
-    enum Target {
-        One(PathBuf),
-        Dir(PathBuf),
-        Nothing,
-    }
     let target = match (&a.config, &a.output, &a.out, a.discard) {
         (_, _, _, true) => Target::Nothing,
         (None, Some(o), None, false) => {
@@ -151,18 +158,67 @@ pub fn run(a: FlattenArgs) -> Result<()> {
         plans.push(v.build(&camera, &default).map_err(|e| e.in_context(&ctx))?);
     }
 
-    let cache = match (a.cache_dir.or(config_cache_dir), a.no_cache) {
+    let cache = match (a.cache_dir.clone().or(config_cache_dir), a.no_cache) {
         (_, true) => LutCache::in_memory(),
         (Some(d), false) => LutCache::on_disk(d),
         (None, false) => default_cache_dir().map(LutCache::on_disk).unwrap_or_else(LutCache::in_memory),
     };
-    let rendered = render_views(&cache, &camera, &plans, &src)?;
-    for (plan, r) in plans.iter().zip(&rendered) {
+    let mut ledger = match &a.ledger {
+        Some(path) => {
+            let key = a.signing_key.as_deref().map(keys::read_signing).transpose()?;
+            Some(Ledger::open(path, key)?.0)
+        }
+        None => None,
+    };
+    let result =
+        render_and_write(&a, &cache, &camera_spec, &camera, &view_specs, &plans, &src, &target, ledger.as_mut());
+    if let Some(mut l) = ledger {
+        if let Err(e) = &result {
+            l.append(
+                "error",
+                json!({ "command": "flatten", "input": absolute(&a.input).to_string_lossy(), "error": e.to_string() }),
+            )?;
+        }
+        l.close()?;
+    }
+    result
+}
+
+/// Where `flatten` writes.
+enum Target {
+    One(PathBuf),
+    Dir(PathBuf),
+    Nothing,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn render_and_write(
+    a: &FlattenArgs,
+    cache: &LutCache,
+    camera_spec: &CameraSpec,
+    camera: &Camera,
+    view_specs: &[ViewSpec],
+    plans: &[ViewPlan],
+    src: &Plane,
+    target: &Target,
+    mut ledger: Option<&mut Ledger>,
+) -> Result<()> {
+    let mut input_sha = String::new();
+    if let Some(l) = ledger.as_deref_mut() {
+        let (_, sum) = l.record_input(&a.input, json!({ "command": "flatten" }))?;
+        input_sha = sum;
+        l.append(
+            "frame",
+            json!({ "index": 0, "width": src.width, "height": src.height, "pixel_format": "rgb24", "sha256": sha256_hex(&src.data) }),
+        )?;
+    }
+    let rendered = render_views(cache, camera, plans, src)?;
+    for ((plan, spec), r) in plans.iter().zip(view_specs).zip(&rendered) {
         tracing::debug!(view = %plan.name, lut = ?r.origin, bytes_per_pixel = r.lut.bytes_per_pixel(), "rendered");
         let quality = a.quality.unwrap_or(plan.quality);
-        match &target {
-            Target::Nothing => {}
-            Target::One(path) => still::write(path, &r.plane, quality)?,
+        let path = match target {
+            Target::Nothing => continue,
+            Target::One(path) => path.clone(),
             Target::Dir(dir) => {
                 if !plan.output.is_still() {
                     return Err(Error::param(
@@ -171,8 +227,26 @@ pub fn run(a: FlattenArgs) -> Result<()> {
                         "a still input gives still outputs: use png, jpeg or tiff",
                     ));
                 }
-                let path = dir.join(format!("{}.{}", plan.name, plan.output.extension()));
-                still::write(&path, &r.plane, quality)?;
+                dir.join(format!("{}.{}", plan.name, plan.output.extension()))
+            }
+        };
+        let format = still::format_of(&path).unwrap_or(plan.output);
+        let bytes = still::encode(&r.plane, format, quality)?;
+        match ledger.as_deref_mut() {
+            None => still::write_atomic(&path, &bytes)?,
+            Some(l) => {
+                let recipe = still_recipe(&a.input, &input_sha, camera_spec, spec, format, quality);
+                let body = json!({
+                    "view": plan.name,
+                    "frame": 0,
+                    "input_sha256": input_sha,
+                    "lut_sha256": r.lut.sha256(),
+                    "lut_bytes_per_pixel": r.lut.bytes_per_pixel(),
+                    "camera": camera,
+                    "plan": plan,
+                    "recipe": recipe,
+                });
+                l.publish(&path, &bytes, body)?;
             }
         }
     }

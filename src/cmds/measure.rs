@@ -7,7 +7,9 @@ use crate::error::{Error, Result};
 use crate::geometry::Camera;
 use crate::measure::{annotate, measure, Click, Reference, Request};
 use crate::media::still;
+use crate::provenance::{absolute, keys, Ledger};
 use clap::Args;
+use serde_json::json;
 use std::path::PathBuf;
 
 /// Arguments of `measure`.
@@ -55,6 +57,12 @@ pub struct MeasureArgs {
     /// Write a picture of the measurement here (.png, .jpg).
     #[arg(long, value_name = "OUT")]
     pub annotate: Option<PathBuf>,
+    /// Record the image, the clicks, the reference and the result in this ledger.
+    #[arg(long, value_name = "FILE")]
+    pub ledger: Option<PathBuf>,
+    /// Sign the ledger's checkpoints with this Ed25519 key.
+    #[arg(long, value_name = "FILE", requires = "ledger")]
+    pub signing_key: Option<PathBuf>,
     /// Camera options (the image's projection).
     #[command(flatten)]
     pub cam: CameraArgs,
@@ -135,12 +143,41 @@ pub fn run(a: MeasureArgs) -> Result<()> {
         click_sigma: a.click_sigma,
     };
     let m = measure(&camera, &req)?;
+    let mut ledger = match &a.ledger {
+        Some(p) => Some(Ledger::open(p, a.signing_key.as_deref().map(keys::read_signing).transpose()?)?.0),
+        None => None,
+    };
+    if let Some(l) = ledger.as_mut() {
+        l.record_input(&a.image, json!({ "command": "measure" }))?;
+    }
     if let Some(out) = &a.annotate {
         let pic = annotate(&img, &camera, &req, &m)?;
-        still::write(out, &pic, 92)?;
+        let bytes = still::encode(&pic, still::format_of(out).unwrap_or(crate::config::OutputFormat::Png), 92)?;
+        match ledger.as_mut() {
+            Some(l) => {
+                l.publish(out, &bytes, json!({ "view": "measurement annotation" }))?;
+            }
+            None => still::write_atomic(out, &bytes)?,
+        }
+    }
+    if let Some(mut l) = ledger {
+        l.append(
+            "measure",
+            json!({
+                "image": absolute(&a.image).to_string_lossy(),
+                "camera": camera,
+                "feet": req.feet,
+                "head": req.head,
+                "verticals": req.verticals,
+                "reference": req.reference,
+                "click_sigma": req.click_sigma,
+                "result": m,
+            }),
+        )?;
+        l.close()?;
     }
     if a.json {
-        let doc = serde_json::json!({
+        let doc = json!({
             "image": a.image,
             "height": m.height,
             "height_sigma": m.height_sigma,

@@ -3,6 +3,7 @@
 
 pub mod args;
 pub mod flatten;
+pub mod ledger;
 pub mod measure;
 pub mod synth;
 
@@ -28,6 +29,12 @@ pub enum Command {
     Flatten(flatten::FlattenArgs),
     /// Measure the height of a person or object from clicks on one image.
     Measure(measure::MeasureArgs),
+    /// Verify a provenance ledger: chain, hashes, checkpoints, signatures, files.
+    Verify(ledger::VerifyArgs),
+    /// Create an Ed25519 signing key (FILE) and its public key (FILE.pub).
+    Keygen(ledger::KeygenArgs),
+    /// Inclusion proofs of single records.
+    Ledger(ledger::LedgerArgs),
     /// Render a synthetic room (floor, walls, poles, tripod) into any camera model.
     Synth(synth::SynthArgs),
 }
@@ -42,5 +49,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Flatten(a) => flatten::run(a),
         Command::Measure(a) => measure::run(a),
         Command::Synth(a) => synth::run(a),
+        Command::Verify(a) => ledger::run_verify(a),
+        Command::Keygen(a) => ledger::keygen(a),
+        Command::Ledger(a) => ledger::run_ledger(a),
     }
 }

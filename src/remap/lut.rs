@@ -177,7 +177,7 @@ fn max_level(w: u32, h: u32) -> u8 {
     while l < MAX_LEVELS {
         let next = l + 1;
         let m = 1u32 << next;
-        if w % m != 0 || h % m != 0 || (w >> next) < 8 || (h >> next) < 8 {
+        if !w.is_multiple_of(m) || !h.is_multiple_of(m) || (w >> next) < 8 || (h >> next) < 8 {
             break;
         }
         l = next;

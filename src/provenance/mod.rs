@@ -1,0 +1,22 @@
+//! Provenance: the tamper-evident ledger of every input, frame and output (SPEC §5).
+//!
+//! JSON Lines, hash-chained, with RFC 9162 Merkle checkpoints signed by Ed25519 when a key is
+//! configured; one writer per ledger with group commit; crash recovery; verification and
+//! inclusion proofs. The format is published in `docs/ledger.md` and checked by the
+//! independent verifier `scripts/verify_ledger.py`.
+//!
+//! This module never rewrites an existing record: a ledger damaged anywhere but in a torn last
+//! line is refused, not repaired.
+
+pub mod keys;
+mod ledger;
+pub mod merkle;
+pub mod record;
+pub mod reproduce;
+pub mod time;
+mod verify;
+mod writer;
+
+pub use ledger::{absolute, merge, program, Ledger, Recovery, DEFAULT_CHECKPOINT_EVERY};
+pub use verify::{read_records, verify, Options, Report};
+pub use writer::{LedgerClient, LedgerWriter};
