@@ -4,7 +4,8 @@
 set -euo pipefail
 
 # Debian packages: ffmpeg (the v360 oracle and benchmark peer, and for making test videos),
-# the FFmpeg development libraries with clang/pkg-config for the ffmpeg-next bindings.
+# the FFmpeg development libraries with clang/pkg-config for the ffmpeg-next bindings,
+# Python with `cryptography` for the independent ledger verifier, GStreamer's RTSP server.
 PACKAGES=(
   ffmpeg
   pkg-config
@@ -19,6 +20,14 @@ PACKAGES=(
   libswresample-dev
   python3
   python3-cryptography
+  # a real RTSP server for the stream tests (GStreamer's, scripted from Python)
+  python3-gi
+  gir1.2-gst-rtsp-server-1.0
+  gstreamer1.0-plugins-base
+  gstreamer1.0-plugins-good
+  gstreamer1.0-plugins-bad
+  gstreamer1.0-plugins-ugly
+  gstreamer1.0-libav
 )
 
 missing=()

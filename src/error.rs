@@ -48,6 +48,15 @@ pub enum Error {
         /// The operating system's error.
         source: std::io::Error,
     },
+    /// Work that was done only in part (a recording damaged in the middle): what could be
+    /// decoded was processed and recorded.
+    #[error("{path}: incomplete: {reason}")]
+    Incomplete {
+        /// The input.
+        path: PathBuf,
+        /// What was missed, with frame numbers.
+        reason: String,
+    },
     /// A request beyond what flat360 supports (sizes, formats).
     #[error("{0}")]
     Unsupported(String),

@@ -31,7 +31,8 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", e.to_string().replace('\n', " "));
-            ExitCode::from(1)
+            // 3 = done in part (damaged input); 1 = nothing or not all could be done.
+            ExitCode::from(if matches!(e, flat360::Error::Incomplete { .. }) { 3 } else { 1 })
         }
     }
 }

@@ -2,18 +2,25 @@
 //! view of a configured camera (`--config FILE --camera NAME --out DIR`).
 
 use super::args::{CameraArgs, ViewArgs};
-use crate::config::{CameraSpec, Config, ViewPlan, ViewSpec};
+use crate::config::{CameraSpec, Config, OutputFormat, ViewPlan, ViewSpec};
 use crate::error::{Error, Result};
 use crate::geometry::Camera;
 use crate::media::still;
+use crate::media::video::{self, VideoCodec};
 use crate::pipeline::render_views;
+use crate::pipeline::{
+    self,
+    video::{Sink, VideoJob, VideoView},
+};
 use crate::provenance::record::sha256_hex;
 use crate::provenance::reproduce::still_recipe;
+use crate::provenance::LedgerWriter;
 use crate::provenance::{absolute, keys, Ledger};
 use crate::remap::LutCache;
 use crate::remap::Plane;
 use clap::Args;
 use serde_json::json;
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `flatten`.
@@ -51,6 +58,15 @@ pub struct FlattenArgs {
     /// Sign the ledger's checkpoints with this Ed25519 key (from `flat360 keygen`).
     #[arg(long, value_name = "FILE", requires = "ledger")]
     pub signing_key: Option<PathBuf>,
+    /// Video: flatten every Nth frame only.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub every: u64,
+    /// Video: stop after this many frames (for live streams).
+    #[arg(long, value_name = "N")]
+    pub max_frames: Option<u64>,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
     /// Camera options.
     #[command(flatten)]
     pub cam: CameraArgs,
@@ -83,6 +99,10 @@ fn check_output_dir(path: &Path, field: &str) -> Result<()> {
 
 /// Runs `flatten`.
 pub fn run(a: FlattenArgs) -> Result<()> {
+    let input_str = a.input.to_string_lossy().to_string();
+    if video::is_url(&input_str) || video::is_video_path(&a.input) {
+        return run_video(a);
+    }
     // Decide what to write before doing any work, so a bad output fails fast.
     let target = match (&a.config, &a.output, &a.out, a.discard) {
         (_, _, _, true) => Target::Nothing,
@@ -115,17 +135,35 @@ pub fn run(a: FlattenArgs) -> Result<()> {
         }
     }
 
-    if !still::is_still(&a.input) {
-        let ext = a.input.extension().and_then(|e| e.to_str()).unwrap_or("");
-        if ["mp4", "mkv", "avi", "mjpeg", "mov", "ts"].contains(&ext.to_ascii_lowercase().as_str()) {
-            return Err(Error::Unsupported(format!(
-                "{}: video input is not supported by this build yet (still images: .jpg, .png, .tif)",
-                a.input.display()
-            )));
-        }
-    }
     let src = still::read(&a.input)?;
+    let (camera_spec, view_specs, config_cache_dir) = resolve_specs(&a)?;
+    let camera = camera_spec.build(src.width, src.height)?;
+    let plans = build_plans(&camera, &view_specs)?;
+    let cache = open_cache(&a, config_cache_dir);
+    let mut ledger = match &a.ledger {
+        Some(path) => {
+            let key = a.signing_key.as_deref().map(keys::read_signing).transpose()?;
+            Some(Ledger::open(path, key)?.0)
+        }
+        None => None,
+    };
+    let result =
+        render_and_write(&a, &cache, &camera_spec, &camera, &view_specs, &plans, &src, &target, ledger.as_mut());
+    if let Some(mut l) = ledger {
+        if let Err(e) = &result {
+            l.append(
+                "error",
+                json!({ "command": "flatten", "input": absolute(&a.input).to_string_lossy(), "error": e.to_string() }),
+            )?;
+        }
+        l.close()?;
+    }
+    result
+}
 
+/// The camera and view specifications from the configuration file or the command line, and
+/// the configuration's cache folder.
+fn resolve_specs(a: &FlattenArgs) -> Result<(CameraSpec, Vec<ViewSpec>, Option<PathBuf>)> {
     let mut config_cache_dir = None;
     let (camera_spec, view_specs) = match (&a.config, &a.camera) {
         (Some(path), Some(name)) => {
@@ -150,38 +188,25 @@ pub fn run(a: FlattenArgs) -> Result<()> {
         }
         _ => (a.cam.spec(), vec![a.view.spec()]),
     };
-    let camera = camera_spec.build(src.width, src.height)?;
+    Ok((camera_spec, view_specs, config_cache_dir))
+}
+
+fn build_plans(camera: &Camera, view_specs: &[ViewSpec]) -> Result<Vec<ViewPlan>> {
     let mut plans: Vec<ViewPlan> = Vec::new();
     for (i, v) in view_specs.iter().enumerate() {
         let default = if view_specs.len() == 1 { "view".to_string() } else { format!("view{i}") };
         let ctx = v.name.as_ref().map(|n| format!("view '{n}': ")).unwrap_or_default();
-        plans.push(v.build(&camera, &default).map_err(|e| e.in_context(&ctx))?);
+        plans.push(v.build(camera, &default).map_err(|e| e.in_context(&ctx))?);
     }
+    Ok(plans)
+}
 
-    let cache = match (a.cache_dir.clone().or(config_cache_dir), a.no_cache) {
+fn open_cache(a: &FlattenArgs, config_cache_dir: Option<PathBuf>) -> LutCache {
+    match (a.cache_dir.clone().or(config_cache_dir), a.no_cache) {
         (_, true) => LutCache::in_memory(),
         (Some(d), false) => LutCache::on_disk(d),
         (None, false) => default_cache_dir().map(LutCache::on_disk).unwrap_or_else(LutCache::in_memory),
-    };
-    let mut ledger = match &a.ledger {
-        Some(path) => {
-            let key = a.signing_key.as_deref().map(keys::read_signing).transpose()?;
-            Some(Ledger::open(path, key)?.0)
-        }
-        None => None,
-    };
-    let result =
-        render_and_write(&a, &cache, &camera_spec, &camera, &view_specs, &plans, &src, &target, ledger.as_mut());
-    if let Some(mut l) = ledger {
-        if let Err(e) = &result {
-            l.append(
-                "error",
-                json!({ "command": "flatten", "input": absolute(&a.input).to_string_lossy(), "error": e.to_string() }),
-            )?;
-        }
-        l.close()?;
     }
-    result
 }
 
 /// Where `flatten` writes.
@@ -251,4 +276,148 @@ fn render_and_write(
         }
     }
     Ok(())
+}
+
+/// Where a video view goes, from `-o`, `--out DIR` or `--discard`.
+fn video_sink(a: &FlattenArgs, plan: &ViewPlan, stem: &str) -> Result<Sink> {
+    if a.discard {
+        return Ok(Sink::Discard);
+    }
+    let quality = a.quality.unwrap_or(plan.quality);
+    if a.config.is_some() {
+        let dir = a
+            .out
+            .as_ref()
+            .ok_or_else(|| Error::param("--out", "missing", "with --config give --out DIR (or --discard)"))?;
+        let vdir = dir.join(&plan.name);
+        std::fs::create_dir_all(&vdir).map_err(|e| Error::io(&vdir, e))?;
+        return Ok(match plan.output {
+            OutputFormat::Mp4 => Sink::Video { path: vdir.join(format!("{stem}.mp4")), codec: VideoCodec::H264 },
+            OutputFormat::Mkv => Sink::Video { path: vdir.join(format!("{stem}.mkv")), codec: VideoCodec::Ffv1 },
+            f => Sink::Images { pattern: vdir.join(format!("{stem}_%06d.{}", f.extension())), format: f, quality },
+        });
+    }
+    let o = a.output.as_ref().ok_or_else(|| Error::param("--output", "missing", "give -o OUTPUT (or --discard)"))?;
+    check_output_dir(o, "--output")?;
+    let ext = o.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let name = o.to_string_lossy();
+    match OutputFormat::parse(&ext) {
+        Some(OutputFormat::Mp4) => Ok(Sink::Video { path: o.clone(), codec: VideoCodec::H264 }),
+        Some(OutputFormat::Mkv) => Ok(Sink::Video { path: o.clone(), codec: VideoCodec::Ffv1 }),
+        Some(f) if name.contains('%') || name.contains("{index}") => {
+            Ok(Sink::Images { pattern: o.clone(), format: f, quality })
+        }
+        Some(_) => Err(Error::param(
+            "--output",
+            o.display(),
+            "a video gives many frames: use a pattern such as out_%06d.png, or .mp4/.mkv",
+        )),
+        None => Err(Error::param(
+            "--output",
+            o.display(),
+            "unknown output extension: use .mp4, .mkv or an image pattern such as out_%06d.png",
+        )),
+    }
+}
+
+/// `flatten` of a video file or stream.
+fn run_video(a: FlattenArgs) -> Result<()> {
+    if let Some(q) = a.quality {
+        if !(1..=100).contains(&q) {
+            return Err(Error::param("--quality", q, "must be 1..=100"));
+        }
+    }
+    if a.every == 0 {
+        return Err(Error::param("--every", 0, "must be at least 1"));
+    }
+    let source = a.input.to_string_lossy().to_string();
+    if !video::is_url(&source) && !a.input.exists() {
+        return Err(Error::io(&a.input, std::io::Error::from(std::io::ErrorKind::NotFound)));
+    }
+    let (camera_spec, view_specs, cache_dir) = resolve_specs(&a)?;
+    let cache = open_cache(&a, cache_dir);
+    let stem = a.input.file_stem().and_then(|s| s.to_str()).unwrap_or("video").to_string();
+    // Bad options fail before any decoding: resolve the views against a probe-sized camera.
+    if let Ok(probe) = camera_spec.build(3840, 1920) {
+        for plan in build_plans(&probe, &view_specs)? {
+            video_sink(&a, &plan, &stem)?;
+        }
+    }
+    let first_frame_camera = |w: u32, h: u32| camera_spec.build(w, h);
+    let make_views = |camera: &Camera| -> Result<Vec<VideoView>> {
+        build_plans(camera, &view_specs)?
+            .into_iter()
+            .zip(&view_specs)
+            .map(|(plan, spec)| {
+                Ok(VideoView {
+                    sink: video_sink(&a, &plan, &stem)?,
+                    spec: serde_json::to_value(spec).unwrap_or_default(),
+                    plan,
+                })
+            })
+            .collect()
+    };
+    let writer = match &a.ledger {
+        Some(path) => {
+            let key = a.signing_key.as_deref().map(keys::read_signing).transpose()?;
+            let (mut l, _) = Ledger::open(path, key)?;
+            if video::is_url(&source) {
+                l.append("input", json!({ "url": source, "command": "flatten" }))?;
+            } else {
+                l.record_input(&a.input, json!({ "command": "flatten" }))?;
+            }
+            l.commit()?;
+            Some(LedgerWriter::spawn(l))
+        }
+        None => None,
+    };
+    let job = VideoJob {
+        source: source.clone(),
+        camera: &first_frame_camera,
+        camera_spec: serde_json::to_value(&camera_spec).unwrap_or_default(),
+        views: &make_views,
+        every: a.every,
+        cache: &cache,
+        ledger: writer.as_ref().map(|w| w.client()),
+        progress: std::io::stderr().is_terminal() && !a.quiet,
+        max_frames: a.max_frames,
+    };
+    let result = pipeline::video::run(job);
+    let outcome = match &result {
+        Ok(summary) if !summary.damage.is_empty() => {
+            let list: Vec<String> = summary.damage.iter().take(10).map(|(f, r)| format!("frame {f}: {r}")).collect();
+            Err(Error::Incomplete {
+                path: a.input.clone(),
+                reason: format!(
+                    "{} frames decoded, damage at {}{}",
+                    summary.frames,
+                    list.join("; "),
+                    if summary.damage.len() > 10 { "; …" } else { "" }
+                ),
+            })
+        }
+        Ok(summary) => {
+            tracing::info!(frames = summary.frames, outputs = summary.outputs, "flattened");
+            Ok(())
+        }
+        Err(e) => Err(Error::Unsupported(e.to_string())),
+    };
+    if let Some(w) = writer {
+        let client = w.client();
+        if let Ok(summary) = &result {
+            client.append(
+                "summary",
+                json!({ "input": source, "frames": summary.frames, "processed": summary.processed, "outputs": summary.outputs,
+                        "damage": summary.damage.iter().map(|(f, r)| json!({"frame": f, "reason": r})).collect::<Vec<_>>() }),
+            )?;
+        }
+        if let Err(e) = &outcome {
+            client.append("error", json!({ "command": "flatten", "input": source, "error": e.to_string() }))?;
+        }
+        w.close()?;
+    }
+    match result {
+        Err(e) => Err(e),
+        Ok(_) => outcome,
+    }
 }

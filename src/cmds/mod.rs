@@ -2,6 +2,7 @@
 //! [`run`]; every verb returns a typed error that `main` prints as one line.
 
 pub mod args;
+pub mod extract;
 pub mod flatten;
 pub mod ledger;
 pub mod measure;
@@ -27,6 +28,8 @@ pub struct Cli {
 pub enum Command {
     /// Flatten a 360° image into one view, or into all views of a configured camera.
     Flatten(flatten::FlattenArgs),
+    /// Extract one frame of a recording, untouched and flattened, with its provenance.
+    Extract(extract::ExtractArgs),
     /// Measure the height of a person or object from clicks on one image.
     Measure(measure::MeasureArgs),
     /// Verify a provenance ledger: chain, hashes, checkpoints, signatures, files.
@@ -48,6 +51,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Flatten(a) => flatten::run(a),
         Command::Measure(a) => measure::run(a),
+        Command::Extract(a) => extract::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Verify(a) => ledger::run_verify(a),
         Command::Keygen(a) => ledger::keygen(a),

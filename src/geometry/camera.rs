@@ -80,6 +80,22 @@ impl Camera {
         }
     }
 
+    /// The same camera for an image scaled by `k` (for example the half-size chroma planes of
+    /// 4:2:0 video): pixel sizes and pixel-valued lens parameters scale, angles do not.
+    pub fn scaled(&self, k: f64, width: u32, height: u32) -> Camera {
+        let lens =
+            |l: super::FisheyeLens| super::FisheyeLens { fx: l.fx * k, fy: l.fy * k, cx: l.cx * k, cy: l.cy * k, ..l };
+        let projection = match self.projection {
+            Projection::Fisheye(l) => Projection::Fisheye(lens(l)),
+            Projection::DualFisheye([a, b]) => Projection::DualFisheye([
+                super::DualLens { lens: lens(a.lens), ..a },
+                super::DualLens { lens: lens(b.lens), ..b },
+            ]),
+            other => other,
+        };
+        Camera { projection, rotation: self.rotation, width, height }
+    }
+
     /// True when sampling wraps around the left and right edges.
     pub fn wraps_horizontally(&self) -> bool {
         self.projection.wraps_horizontally()

@@ -5,3 +5,4 @@
 //! folder and are renamed into place once complete.
 
 pub mod still;
+pub mod video;

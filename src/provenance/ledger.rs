@@ -232,26 +232,11 @@ impl Ledger {
     /// into place. After a crash the next writer finishes or records any rename left undone.
     pub fn publish(&mut self, path: &Path, bytes: &[u8], mut body: Value) -> Result<u64> {
         let abs = absolute(path);
-        let dir = abs.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
-        let name = abs.file_name().and_then(|n| n.to_str()).unwrap_or("out").to_string();
-        let tmp = dir.join(format!(".{name}.tmp.{}", std::process::id()));
-        let werr = |e: std::io::Error| Error::Encode { path: abs.clone(), reason: e.to_string() };
-        {
-            let mut f = File::create(&tmp).map_err(werr)?;
-            f.write_all(bytes).and_then(|_| f.sync_all()).map_err(werr)?;
-        }
-        if let Some(o) = body.as_object_mut() {
-            o.insert("path".into(), json!(abs.to_string_lossy()));
-            o.insert("tmp".into(), json!(tmp.to_string_lossy()));
-            o.insert("size".into(), json!(bytes.len()));
-            o.insert("sha256".into(), json!(sha256_hex(bytes)));
-        }
+        let tmp = write_temp(&abs, bytes)?;
+        describe_output(&mut body, &abs, &tmp, bytes);
         let seq = self.append("output", body)?;
         self.commit()?;
-        std::fs::rename(&tmp, &abs).map_err(werr)?;
-        if let Ok(d) = File::open(&dir) {
-            let _ = d.sync_all();
-        }
+        rename_into_place(&tmp, &abs)?;
         Ok(seq)
     }
 
@@ -270,6 +255,43 @@ impl Ledger {
         self.checkpoint()?;
         self.commit()
     }
+}
+
+/// Writes `bytes` to a temporary name beside `abs` and flushes it to disk.
+pub(crate) fn write_temp(abs: &Path, bytes: &[u8]) -> Result<PathBuf> {
+    let tmp = temp_name(abs);
+    let werr = |e: std::io::Error| Error::Encode { path: abs.to_path_buf(), reason: e.to_string() };
+    let mut f = File::create(&tmp).map_err(werr)?;
+    f.write_all(bytes).and_then(|_| f.sync_all()).map_err(werr)?;
+    Ok(tmp)
+}
+
+/// The temporary name an output is written under before its record is durable.
+pub fn temp_name(abs: &Path) -> PathBuf {
+    let dir = abs.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
+    let name = abs.file_name().and_then(|n| n.to_str()).unwrap_or("out");
+    dir.join(format!(".{name}.tmp.{}", std::process::id()))
+}
+
+/// Adds the output's path, temporary name, size and SHA-256 to its record body.
+pub(crate) fn describe_output(body: &mut Value, abs: &Path, tmp: &Path, bytes: &[u8]) {
+    if let Some(o) = body.as_object_mut() {
+        o.insert("path".into(), json!(abs.to_string_lossy()));
+        o.insert("tmp".into(), json!(tmp.to_string_lossy()));
+        o.insert("size".into(), json!(bytes.len()));
+        o.insert("sha256".into(), json!(sha256_hex(bytes)));
+    }
+}
+
+/// Renames a recorded output into place and flushes its folder.
+pub(crate) fn rename_into_place(tmp: &Path, abs: &Path) -> Result<()> {
+    std::fs::rename(tmp, abs).map_err(|e| Error::Encode { path: abs.to_path_buf(), reason: e.to_string() })?;
+    if let Some(dir) = abs.parent() {
+        if let Ok(d) = File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
 }
 
 /// Adds `extra`'s members to `body`.

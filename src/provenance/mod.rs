@@ -17,6 +17,6 @@ pub mod time;
 mod verify;
 mod writer;
 
-pub use ledger::{absolute, merge, program, Ledger, Recovery, DEFAULT_CHECKPOINT_EVERY};
+pub use ledger::{absolute, merge, program, temp_name, Ledger, Recovery, DEFAULT_CHECKPOINT_EVERY};
 pub use verify::{read_records, verify, Options, Report};
 pub use writer::{LedgerClient, LedgerWriter};

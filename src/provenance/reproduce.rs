@@ -35,9 +35,74 @@ fn field<'a>(recipe: &'a Value, key: &str) -> Result<&'a Value> {
 /// The bytes the recipe produces.
 pub fn output_bytes(recipe: &Value) -> Result<Vec<u8>> {
     match recipe["op"].as_str() {
-        Some("flatten-still") => {}
-        other => return Err(Error::Unsupported(format!("unknown recipe {other:?}"))),
+        Some("flatten-still") => still_output(recipe),
+        Some("extract-frame") => extract_output(recipe),
+        Some("flatten-video-frame") => video_frame_output(recipe),
+        other => Err(Error::Unsupported(format!("unknown recipe {other:?}"))),
     }
+}
+
+fn specs(recipe: &Value) -> Result<(CameraSpec, Option<ViewSpec>, OutputFormat, u8)> {
+    let camera: CameraSpec = serde_json::from_value(field(recipe, "camera")?.clone())
+        .map_err(|e| Error::param("recipe.camera", "…", e.to_string()))?;
+    let view = match recipe.get("view") {
+        None | Some(Value::Null) => None,
+        Some(v) => {
+            Some(serde_json::from_value(v.clone()).map_err(|e| Error::param("recipe.view", "…", e.to_string()))?)
+        }
+    };
+    let format = recipe["format"]
+        .as_str()
+        .and_then(OutputFormat::parse)
+        .ok_or_else(|| Error::param("recipe.format", recipe["format"].clone(), "unknown"))?;
+    let quality = recipe["quality"].as_u64().unwrap_or(95).clamp(1, 100) as u8;
+    Ok((camera, view, format, quality))
+}
+
+/// The recorded frame of a recorded video, checked against the input's hash when recorded.
+fn recorded_frame(recipe: &Value) -> Result<crate::media::video::VideoFrame> {
+    let input = field(recipe, "input")?;
+    let path = Path::new(input["path"].as_str().unwrap_or(""));
+    if let Some(sum) = input["sha256"].as_str() {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        if super::record::sha256_hex(&bytes) != sum {
+            return Err(Error::Decode {
+                path: path.to_path_buf(),
+                reason: "input no longer matches its recorded SHA-256".into(),
+            });
+        }
+    }
+    let index = recipe["frame"].as_u64().ok_or_else(|| Error::param("recipe.frame", "missing", "needed"))?;
+    crate::media::video::frame_at(&path.to_string_lossy(), crate::media::video::FrameTarget::Index(index))
+}
+
+fn extract_output(recipe: &Value) -> Result<Vec<u8>> {
+    let frame = recorded_frame(recipe)?;
+    let rgb = crate::media::video::to_rgb(&frame.planes, frame.full_range)?;
+    let (camera, view, format, quality) = specs(recipe)?;
+    let Some(view) = view else { return still::encode(&rgb, format, quality) };
+    let cam = camera.build(rgb.width, rgb.height)?;
+    let plan = view.build(&cam, "view")?;
+    let rendered = render_views(&LutCache::in_memory(), &cam, std::slice::from_ref(&plan), &rgb)?;
+    let plane = &rendered.first().ok_or_else(|| Error::Unsupported("nothing rendered".into()))?.plane;
+    still::encode(plane, format, quality)
+}
+
+fn video_frame_output(recipe: &Value) -> Result<Vec<u8>> {
+    let frame = recorded_frame(recipe)?;
+    let (camera, view, format, quality) = specs(recipe)?;
+    let view = view.ok_or_else(|| Error::param("recipe.view", "missing", "needed"))?;
+    let cam = camera.build(frame.width(), frame.height())?;
+    let plan = view.build(&cam, "view")?;
+    let luts = crate::pipeline::video::yuv_luts(&LutCache::in_memory(), &cam, &plan)?;
+    let bg = crate::pipeline::video::background_yuv(plan.background, frame.full_range);
+    let planes = crate::pipeline::video::render_yuv(&frame, &[(&luts, bg)])?;
+    let first = planes.first().ok_or_else(|| Error::Unsupported("nothing rendered".into()))?;
+    let rgb = crate::media::video::to_rgb(first, frame.full_range)?;
+    still::encode(&rgb, format, quality)
+}
+
+fn still_output(recipe: &Value) -> Result<Vec<u8>> {
     let input = field(recipe, "input")?;
     let path = Path::new(input["path"].as_str().unwrap_or(""));
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;

@@ -7,6 +7,7 @@ use super::Ledger;
 use crate::error::{Error, Result};
 use crossbeam_channel::{bounded, Receiver, Sender};
 use serde_json::Value;
+use std::path::Path;
 use std::thread::JoinHandle;
 
 /// Most records one group commit takes.
@@ -95,6 +96,27 @@ impl LedgerWriter {
 }
 
 impl LedgerClient {
+    /// Records the finished file `tmp` as the output `path` and renames it into place once its
+    /// record is durable (see [`Ledger::publish`]).
+    pub fn publish_file(&self, path: &Path, tmp: &Path, mut body: Value) -> Result<u64> {
+        let bytes = std::fs::read(tmp).map_err(|e| Error::io(tmp, e))?;
+        if let Ok(f) = std::fs::File::open(tmp) {
+            let _ = f.sync_all();
+        }
+        let abs = super::absolute(path);
+        super::ledger::describe_output(&mut body, &abs, tmp, &bytes);
+        let seq = self.append("output", body)?;
+        super::ledger::rename_into_place(tmp, &abs)?;
+        Ok(seq)
+    }
+
+    /// Writes `bytes` under a temporary name beside `path`, records it and renames it.
+    pub fn publish(&self, path: &Path, bytes: &[u8], body: Value) -> Result<u64> {
+        let abs = super::absolute(path);
+        let tmp = super::ledger::write_temp(&abs, bytes)?;
+        self.publish_file(&abs, &tmp, body)
+    }
+
     /// Appends a record and returns its sequence number once it is durable.
     pub fn append(&self, kind: &str, body: Value) -> Result<u64> {
         let (ack, rx) = bounded(1);

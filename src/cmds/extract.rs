@@ -1,0 +1,144 @@
+//! `flat360 extract`: one frame of a recording — a suspect's frame — exactly as decoded and
+//! flattened into the views the examiner asks for, with its provenance.
+
+use crate::config::{Config, ViewPlan};
+use crate::error::{Error, Result};
+use crate::media::still;
+use crate::media::video::{frame_at, to_rgb, FrameTarget};
+use crate::pipeline::render_views;
+use crate::provenance::{absolute, keys, Ledger};
+use crate::remap::LutCache;
+use clap::Args;
+use serde_json::json;
+use std::path::PathBuf;
+
+/// Arguments of `extract`.
+#[derive(Debug, Args)]
+pub struct ExtractArgs {
+    /// The recording.
+    pub video: PathBuf,
+    /// Which frame: HH:MM:SS.mmm or seconds (the frame shown at that time) or frame:N.
+    #[arg(long, value_name = "TIME|frame:N")]
+    pub at: FrameTarget,
+    /// The configuration file.
+    #[arg(long, value_name = "FILE")]
+    pub config: PathBuf,
+    /// The camera in it.
+    #[arg(long, value_name = "NAME")]
+    pub camera: String,
+    /// Where the frame and its views go.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Only these views (repeatable; default: all of the camera's views).
+    #[arg(long = "view", value_name = "NAME")]
+    pub views: Vec<String>,
+    /// The ledger (default: the configuration's).
+    #[arg(long, value_name = "FILE")]
+    pub ledger: Option<PathBuf>,
+    /// Sign checkpoints with this key (default: the configuration's signing_key).
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
+}
+
+/// Runs `extract`.
+pub fn run(a: ExtractArgs) -> Result<()> {
+    let cfg = Config::load(&a.config)?;
+    let cam = cfg.camera(&a.camera).cloned().ok_or_else(|| {
+        let known: Vec<_> = cfg.camera.iter().filter_map(|c| c.name.clone()).collect();
+        Error::param("--camera", &a.camera, format!("not in {} (cameras: {})", a.config.display(), known.join(", ")))
+    })?;
+    let specs: Vec<_> = if a.views.is_empty() {
+        cam.view.clone()
+    } else {
+        a.views
+            .iter()
+            .map(|n| {
+                cam.view.iter().find(|v| v.name.as_deref() == Some(n)).cloned().ok_or_else(|| {
+                    let known: Vec<_> = cam.view.iter().filter_map(|v| v.name.clone()).collect();
+                    Error::param("--view", n, format!("camera '{}' has views: {}", a.camera, known.join(", ")))
+                })
+            })
+            .collect::<Result<_>>()?
+    };
+    if !a.video.exists() {
+        return Err(Error::io(&a.video, std::io::Error::from(std::io::ErrorKind::NotFound)));
+    }
+    std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
+    let source = a.video.to_string_lossy().to_string();
+    let frame = frame_at(&source, a.at)?;
+    let rgb = to_rgb(&frame.planes, frame.full_range)?;
+    let camera = cam.build(rgb.width, rgb.height)?;
+    let plans: Vec<ViewPlan> = specs
+        .iter()
+        .map(|v| {
+            let name = v.name.clone().unwrap_or_default();
+            v.build(&camera, &name).map_err(|e| e.in_context(&format!("view '{name}': ")))
+        })
+        .collect::<Result<_>>()?;
+    let cache =
+        LutCache::on_disk(cfg.daemon.cache_dir.clone().unwrap_or_else(|| std::env::temp_dir().join("flat360-cache")));
+    let rendered = render_views(&cache, &camera, &plans, &rgb)?;
+
+    let ledger_path = a.ledger.clone().or(cfg.daemon.ledger.clone());
+    let key_path = a.signing_key.clone().or(cfg.daemon.signing_key.clone());
+    let mut ledger = match &ledger_path {
+        Some(p) => Some(Ledger::open(p, key_path.as_deref().map(keys::read_signing).transpose()?)?.0),
+        None => None,
+    };
+    let nnnnnn = format!("{:06}", frame.index);
+    let original = a.out.join(format!("frame_{nnnnnn}_original.png"));
+    let original_bytes = still::encode(&rgb, crate::config::OutputFormat::Png, 95)?;
+    let input_abs = absolute(&a.video);
+    let frame_body = json!({
+        "index": frame.index, "pts": frame.pts, "time_base": format!("{}/{}", frame.time_base.0, frame.time_base.1),
+        "time": frame.time, "width": frame.width(), "height": frame.height(),
+        "pixel_format": if frame.full_range { "yuvj420p" } else { "yuv420p" }, "sha256": frame.sha256(),
+    });
+    match ledger.as_mut() {
+        Some(l) => {
+            let (_, input_sha) = l.record_input(&a.video, json!({ "command": "extract" }))?;
+            l.append("frame", frame_body.clone())?;
+            l.append("extract", json!({ "at": format!("{:?}", a.at), "frame": frame.index, "camera": a.camera, "config": absolute(&a.config).to_string_lossy() }))?;
+            let recipe = |view: serde_json::Value| {
+                json!({ "op": "extract-frame", "input": { "path": input_abs.to_string_lossy(), "sha256": input_sha }, "frame": frame.index,
+                        "camera": cam_spec_json(&cam), "view": view, "format": "png", "quality": 95 })
+            };
+            l.publish(&original, &original_bytes, json!({ "view": "original", "frame": frame.index, "frame_sha256": frame.sha256(), "recipe": recipe(serde_json::Value::Null) }))?;
+            for ((plan, spec), r) in plans.iter().zip(&specs).zip(&rendered) {
+                let path = a.out.join(format!("frame_{nnnnnn}_{}.png", plan.name));
+                let bytes = still::encode(&r.plane, crate::config::OutputFormat::Png, 95)?;
+                l.publish(
+                    &path,
+                    &bytes,
+                    json!({ "view": plan.name, "frame": frame.index, "lut_sha256": r.lut.sha256(), "camera": camera, "plan": plan,
+                            "recipe": recipe(serde_json::to_value(spec).unwrap_or_default()) }),
+                )?;
+            }
+        }
+        None => {
+            still::write_atomic(&original, &original_bytes)?;
+            for (plan, r) in plans.iter().zip(&rendered) {
+                still::write(&a.out.join(format!("frame_{nnnnnn}_{}.png", plan.name)), &r.plane, 95)?;
+            }
+        }
+    }
+    if let Some(l) = ledger {
+        l.close()?;
+    }
+    println!("frame {} (pts {:?}, {:.3} s): {}", frame.index, frame.pts, frame.time, original.display());
+    for p in &plans {
+        println!("view {}: {}", p.name, a.out.join(format!("frame_{nnnnnn}_{}.png", p.name)).display());
+    }
+    if let Some(p) = ledger_path {
+        println!("ledger: {}", p.display());
+    }
+    Ok(())
+}
+
+fn cam_spec_json(cam: &crate::config::CameraSpec) -> serde_json::Value {
+    let mut c = cam.clone();
+    c.view.clear();
+    c.name = None;
+    c.source = None;
+    serde_json::to_value(c).unwrap_or_default()
+}

@@ -1,0 +1,615 @@
+//! Video input and output through the system's FFmpeg (`ffmpeg-next`): decoding files and
+//! network streams (RTSP over TCP, HTTP/HTTPS, MPEG-TS, MJPEG over HTTP) into planar YUV 4:2:0
+//! frames that keep their index, presentation time and time base; frame-exact positioning;
+//! and encoding views as H.264 in MP4 or FFV1 in Matroska with the input's frame timing.
+//!
+//! Inputs are opened read-only. FFmpeg's own log is silenced unless `FLAT360_LOG` asks for
+//! debug output, so a damaged file gives flat360's one-line errors, not decoder chatter.
+
+use crate::error::{Error, Result};
+use crate::remap::Plane;
+use ff::format::Pixel;
+use ff::software::scaling;
+use ffmpeg_next as ff;
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+static INIT: Once = Once::new();
+
+/// Initialises FFmpeg once per process.
+pub fn init() {
+    INIT.call_once(|| {
+        let _ = ff::init();
+        let debug = std::env::var("FLAT360_LOG").map(|v| v.contains("debug") || v.contains("trace")).unwrap_or(false);
+        ff::util::log::set_level(if debug { ff::util::log::Level::Info } else { ff::util::log::Level::Quiet });
+    });
+}
+
+/// A decoded frame in planar YUV 4:2:0.
+#[derive(Debug, Clone)]
+pub struct VideoFrame {
+    /// 0-based index in presentation order.
+    pub index: u64,
+    /// Presentation timestamp in `time_base` units, as the container gave it.
+    pub pts: Option<i64>,
+    /// The stream's time base (numerator, denominator).
+    pub time_base: (i32, i32),
+    /// Seconds since the first frame's presentation time.
+    pub time: f64,
+    /// Y, U and V planes (U and V at half width and height, rounded up).
+    pub planes: [Plane; 3],
+    /// Full-range (JPEG) levels rather than limited (studio) range.
+    pub full_range: bool,
+}
+
+impl VideoFrame {
+    /// Frame width.
+    pub fn width(&self) -> u32 {
+        self.planes[0].width
+    }
+
+    /// Frame height.
+    pub fn height(&self) -> u32 {
+        self.planes[0].height
+    }
+
+    /// SHA-256 of the decoded pixels: the Y, U and V planes, rows packed without padding.
+    pub fn sha256(&self) -> String {
+        let mut h = Sha256::new();
+        for p in &self.planes {
+            h.update(&p.data);
+        }
+        hex::encode(h.finalize())
+    }
+
+    /// The black of this frame's range, as (Y, U, V).
+    pub fn black(&self) -> [u8; 3] {
+        if self.full_range {
+            [0, 128, 128]
+        } else {
+            [16, 128, 128]
+        }
+    }
+}
+
+/// A source is a file path or a stream URL.
+pub fn is_url(s: &str) -> bool {
+    ["rtsp://", "rtsps://", "http://", "https://", "rtmp://", "udp://", "tcp://", "srt://"]
+        .iter()
+        .any(|p| s.starts_with(p))
+}
+
+/// True when `path`'s extension names a video container flat360 reads.
+pub fn is_video_path(path: &Path) -> bool {
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    ["mp4", "mkv", "avi", "mjpeg", "mjpg", "mov", "ts", "m4v", "h264", "264", "h265", "265", "hevc", "webm"]
+        .contains(&ext.as_str())
+}
+
+/// Options for opening a source.
+#[derive(Debug, Clone, Default)]
+pub struct OpenOptions {
+    /// Socket/read timeout for network sources, seconds (default 10).
+    pub timeout_s: Option<u32>,
+}
+
+fn derr(src: &str, reason: impl std::fmt::Display) -> Error {
+    Error::Decode { path: PathBuf::from(src), reason: reason.to_string() }
+}
+
+/// A damaged stretch found while decoding.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Damage {
+    /// The index the next good frame gets (damage lies just before it).
+    pub at_frame: u64,
+    /// What the demuxer or decoder said.
+    pub reason: String,
+}
+
+/// Decodes one video stream into [`VideoFrame`]s in presentation order.
+pub struct Decoder {
+    src: String,
+    ictx: ff::format::context::Input,
+    stream: usize,
+    decoder: ff::decoder::Video,
+    time_base: ff::Rational,
+    scaler: Option<(Pixel, u32, u32, scaling::Context)>,
+    next_index: u64,
+    first_pts: Option<i64>,
+    eof_sent: bool,
+    finished: bool,
+    /// Damage found so far.
+    pub damage: Vec<Damage>,
+    /// Frames the container says the stream has (0 when unknown).
+    pub declared_frames: u64,
+    /// Average frame rate, when known.
+    pub frame_rate: Option<(i32, i32)>,
+}
+
+impl Decoder {
+    /// Opens a file or URL and its best video stream.
+    pub fn open(src: &str, opts: &OpenOptions) -> Result<Decoder> {
+        init();
+        let mut dict = ff::Dictionary::new();
+        if is_url(src) {
+            let t = opts.timeout_s.unwrap_or(10).max(1) as u64 * 1_000_000;
+            if src.starts_with("rtsp") {
+                dict.set("rtsp_transport", "tcp");
+                dict.set("timeout", &t.to_string());
+            } else {
+                dict.set("rw_timeout", &t.to_string());
+            }
+        } else {
+            let p = Path::new(src);
+            let meta = std::fs::metadata(p).map_err(|e| Error::io(p, e))?;
+            if meta.len() == 0 {
+                return Err(derr(src, "empty file"));
+            }
+        }
+        let ictx = ff::format::input_with_dictionary(&src, dict).map_err(|e| derr(src, format!("cannot open: {e}")))?;
+        let st = ictx.streams().best(ff::media::Type::Video).ok_or_else(|| derr(src, "no video stream"))?;
+        let stream = st.index();
+        let time_base = st.time_base();
+        let declared_frames = st.frames().max(0) as u64;
+        let rate = st.avg_frame_rate();
+        let frame_rate =
+            (rate.numerator() > 0 && rate.denominator() > 0).then(|| (rate.numerator(), rate.denominator()));
+        let mut ctx = ff::codec::context::Context::from_parameters(st.parameters()).map_err(|e| derr(src, e))?;
+        // FFmpeg's decoders are bit-exact whatever the thread count, so decode on every core.
+        ctx.set_threading(ff::codec::threading::Config {
+            kind: ff::codec::threading::Type::Frame,
+            count: 0,
+            safe: false,
+        });
+        let decoder = ctx.decoder().video().map_err(|e| derr(src, format!("no decoder: {e}")))?;
+        Ok(Decoder {
+            src: src.to_string(),
+            ictx,
+            stream,
+            decoder,
+            time_base,
+            scaler: None,
+            next_index: 0,
+            first_pts: None,
+            eof_sent: false,
+            finished: false,
+            damage: Vec::new(),
+            declared_frames,
+            frame_rate,
+        })
+    }
+
+    /// The source as given.
+    pub fn source(&self) -> &str {
+        &self.src
+    }
+
+    /// The stream's time base.
+    pub fn time_base(&self) -> (i32, i32) {
+        (self.time_base.numerator(), self.time_base.denominator())
+    }
+
+    /// The next frame, or `None` at the end.
+    pub fn next_frame(&mut self) -> Result<Option<VideoFrame>> {
+        let mut frame = ff::frame::Video::empty();
+        loop {
+            match self.decoder.receive_frame(&mut frame) {
+                Ok(()) => {
+                    if frame.is_corrupt() || frame.has_decode_errors() {
+                        self.damage
+                            .push(Damage { at_frame: self.next_index, reason: "frame decoded with errors".into() });
+                    }
+                    return self.convert(&frame).map(Some);
+                }
+                Err(ff::Error::Eof) => {
+                    self.finished = true;
+                    return Ok(None);
+                }
+                Err(ff::Error::Other { errno }) if errno == ff::util::error::EAGAIN => {}
+                Err(e) => {
+                    self.damage.push(Damage { at_frame: self.next_index, reason: format!("decoder: {e}") });
+                }
+            }
+            if self.eof_sent {
+                // Drained after EOF and nothing more comes.
+                if self.finished {
+                    return Ok(None);
+                }
+            }
+            self.feed()?;
+        }
+    }
+
+    /// Reads packets until one of the video stream is sent to the decoder (or EOF is sent).
+    fn feed(&mut self) -> Result<()> {
+        if self.eof_sent {
+            self.finished = true;
+            return Ok(());
+        }
+        loop {
+            let mut packet = ff::Packet::empty();
+            match packet.read(&mut self.ictx) {
+                Ok(()) => {
+                    if packet.stream() != self.stream {
+                        continue;
+                    }
+                    if let Err(e) = self.decoder.send_packet(&packet) {
+                        self.damage.push(Damage { at_frame: self.next_index, reason: format!("packet rejected: {e}") });
+                    }
+                    return Ok(());
+                }
+                Err(ff::Error::Eof) => {
+                    let _ = self.decoder.send_eof();
+                    self.eof_sent = true;
+                    return Ok(());
+                }
+                Err(e) => {
+                    // A read error: for a file, damage or truncation; for a stream, a drop.
+                    self.damage.push(Damage { at_frame: self.next_index, reason: format!("read error: {e}") });
+                    let _ = self.decoder.send_eof();
+                    self.eof_sent = true;
+                    return Ok(());
+                }
+            }
+        }
+    }
+
+    fn convert(&mut self, frame: &ff::frame::Video) -> Result<VideoFrame> {
+        let (w, h) = (frame.width(), frame.height());
+        let fmt = frame.format();
+        let full_range = matches!(fmt, Pixel::YUVJ420P | Pixel::YUVJ422P | Pixel::YUVJ444P)
+            || frame.color_range() == ff::util::color::Range::JPEG;
+        let yuv: std::borrow::Cow<'_, ff::frame::Video> = if matches!(fmt, Pixel::YUV420P | Pixel::YUVJ420P) {
+            std::borrow::Cow::Borrowed(frame)
+        } else {
+            let stale = !matches!(&self.scaler, Some((f, sw, sh, _)) if *f == fmt && *sw == w && *sh == h);
+            if stale {
+                let ctx = scaling::Context::get(
+                    fmt,
+                    w,
+                    h,
+                    Pixel::YUV420P,
+                    w,
+                    h,
+                    scaling::Flags::BICUBIC | scaling::Flags::ACCURATE_RND | scaling::Flags::BITEXACT,
+                )
+                .map_err(|e| derr(&self.src, format!("pixel format {fmt:?}: {e}")))?;
+                self.scaler = Some((fmt, w, h, ctx));
+            }
+            let mut out = ff::frame::Video::empty();
+            if let Some((_, _, _, ctx)) = self.scaler.as_mut() {
+                ctx.run(frame, &mut out).map_err(|e| derr(&self.src, e))?;
+            }
+            std::borrow::Cow::Owned(out)
+        };
+        let plane = |i: usize, pw: u32, ph: u32| -> Plane {
+            let stride = yuv.stride(i);
+            let data = yuv.data(i);
+            let mut out = Vec::with_capacity((pw * ph) as usize);
+            for row in 0..ph as usize {
+                out.extend_from_slice(&data[row * stride..row * stride + pw as usize]);
+            }
+            Plane { width: pw, height: ph, channels: 1, data: out }
+        };
+        let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
+        let planes = [plane(0, w, h), plane(1, cw, ch), plane(2, cw, ch)];
+        let pts = frame.timestamp().or(frame.pts());
+        if self.first_pts.is_none() {
+            self.first_pts = pts;
+        }
+        let tb = self.time_base;
+        let time = match (pts, self.first_pts) {
+            (Some(p), Some(f)) => (p - f) as f64 * tb.numerator() as f64 / tb.denominator().max(1) as f64,
+            _ => self.frame_rate.map(|(n, d)| self.next_index as f64 * d as f64 / n as f64).unwrap_or(0.0),
+        };
+        let index = self.next_index;
+        self.next_index += 1;
+        Ok(VideoFrame { index, pts, time_base: (tb.numerator(), tb.denominator()), time, planes, full_range })
+    }
+
+    /// Frames delivered so far.
+    pub fn frames_decoded(&self) -> u64 {
+        self.next_index
+    }
+}
+
+/// Converts a YUV 4:2:0 frame to packed RGB with FFmpeg's scaler (bicubic chroma upsampling,
+/// bit-exact, BT.601 matrix as FFmpeg's default), as `ffmpeg -i … frame.png` does.
+pub fn to_rgb(frame_planes: &[Plane; 3], full_range: bool) -> Result<Plane> {
+    init();
+    let (w, h) = (frame_planes[0].width, frame_planes[0].height);
+    let fmt = if full_range { Pixel::YUVJ420P } else { Pixel::YUV420P };
+    let mut src = ff::frame::Video::new(fmt, w, h);
+    for (i, p) in frame_planes.iter().enumerate() {
+        let stride = src.stride(i);
+        let dst = src.data_mut(i);
+        for row in 0..p.height as usize {
+            dst[row * stride..row * stride + p.width as usize]
+                .copy_from_slice(&p.data[row * p.width as usize..(row + 1) * p.width as usize]);
+        }
+    }
+    let mut ctx = scaling::Context::get(fmt, w, h, Pixel::RGB24, w, h, scaling::Flags::BICUBIC)
+        .map_err(|e| Error::Unsupported(format!("YUV to RGB: {e}")))?;
+    let mut out = ff::frame::Video::empty();
+    ctx.run(&src, &mut out).map_err(|e| Error::Unsupported(format!("YUV to RGB: {e}")))?;
+    let stride = out.stride(0);
+    let data = out.data(0);
+    let mut rgb = Vec::with_capacity((w * h * 3) as usize);
+    for row in 0..h as usize {
+        rgb.extend_from_slice(&data[row * stride..row * stride + 3 * w as usize]);
+    }
+    Ok(Plane { width: w, height: h, channels: 3, data: rgb })
+}
+
+/// One packet's timing, from a demux-only scan.
+#[derive(Debug, Clone, Copy)]
+struct PacketInfo {
+    pts: i64,
+    key: bool,
+}
+
+/// Positions a decoder on exactly frame `index` (presentation order) or the frame whose
+/// presentation interval contains `seconds` after the first frame, seeking to the preceding
+/// keyframe and decoding forward; falls back to decoding from the start when the container's
+/// timestamps cannot be trusted. The frame is the one a full decode from the start gives.
+pub fn frame_at(src: &str, target: FrameTarget) -> Result<VideoFrame> {
+    // A demux-only scan gives every frame's presentation timestamp.
+    let mut dec = Decoder::open(src, &OpenOptions::default())?;
+    let mut packets = Vec::new();
+    let mut untimed = false;
+    loop {
+        let mut p = ff::Packet::empty();
+        match p.read(&mut dec.ictx) {
+            Ok(()) if p.stream() == dec.stream => match p.pts() {
+                Some(pts) => packets.push(PacketInfo { pts, key: p.is_key() }),
+                None => untimed = true,
+            },
+            Ok(()) => {}
+            Err(_) => break,
+        }
+    }
+    let mut sorted: Vec<i64> = packets.iter().map(|p| p.pts).collect();
+    sorted.sort_unstable();
+    sorted.dedup();
+    let distinct = sorted.len() == packets.len();
+    let tb = dec.time_base;
+    let secs = |pts: i64| {
+        (pts - sorted.first().copied().unwrap_or(0)) as f64 * tb.numerator() as f64 / tb.denominator().max(1) as f64
+    };
+    let wanted_index = match target {
+        FrameTarget::Index(n) => n,
+        FrameTarget::Seconds(t) => {
+            if !(t.is_finite() && t >= 0.0) {
+                return Err(Error::param("--at", t, "must be a time at or after the start"));
+            }
+            if untimed || !distinct || sorted.is_empty() {
+                // Without timestamps: by the nominal frame rate.
+                let (n, d) =
+                    dec.frame_rate.ok_or_else(|| derr(src, "no timestamps and no frame rate: use --at frame:N"))?;
+                (t * n as f64 / d as f64 + 1e-9).floor() as u64
+            } else {
+                let k = sorted.partition_point(|&p| secs(p) <= t + 1e-9);
+                if k == 0 {
+                    0
+                } else {
+                    (k - 1) as u64
+                }
+            }
+        }
+    };
+    if !untimed && distinct && !sorted.is_empty() {
+        let Some(&target_pts) = sorted.get(wanted_index as usize) else {
+            return Err(Error::param("--at", describe(target), format!("past the end ({} frames)", sorted.len())));
+        };
+        // The last keyframe at or before the target in presentation time.
+        let key_pts = packets.iter().filter(|p| p.key && p.pts <= target_pts).map(|p| p.pts).max();
+        if let Some(kp) = key_pts {
+            let mut d = Decoder::open(src, &OpenOptions::default())?;
+            // Seek in stream time base: avformat_seek_file with the video stream's units needs
+            // the stream index; ffmpeg-next seeks in AV_TIME_BASE units, so rescale.
+            let ts = rescale(kp, tb, ff::Rational(1, 1_000_000));
+            if d.ictx.seek(ts, ..ts.saturating_add(1)).is_ok() {
+                d.decoder.flush();
+                d.first_pts = sorted.first().copied();
+                while let Some(mut f) = d.next_frame()? {
+                    match f.pts {
+                        Some(p) if p == target_pts => {
+                            f.index = wanted_index;
+                            return Ok(f);
+                        }
+                        Some(p) if p > target_pts => break,
+                        _ => {}
+                    }
+                }
+            }
+        }
+    }
+    // Fallback: decode from the start and count.
+    let mut d = Decoder::open(src, &OpenOptions::default())?;
+    while let Some(f) = d.next_frame()? {
+        if f.index == wanted_index {
+            return Ok(f);
+        }
+    }
+    Err(Error::param("--at", describe(target), format!("past the end ({} frames)", d.frames_decoded())))
+}
+
+fn rescale(v: i64, from: ff::Rational, to: ff::Rational) -> i64 {
+    let num = v as i128 * from.numerator() as i128 * to.denominator() as i128;
+    let den = from.denominator() as i128 * to.numerator() as i128;
+    if den == 0 {
+        return v;
+    }
+    num.div_euclid(den) as i64
+}
+
+/// Which frame to extract.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FrameTarget {
+    /// 0-based index in presentation order.
+    Index(u64),
+    /// Seconds after the first frame's presentation time.
+    Seconds(f64),
+}
+
+fn describe(t: FrameTarget) -> String {
+    match t {
+        FrameTarget::Index(n) => format!("frame:{n}"),
+        FrameTarget::Seconds(s) => format!("{s}"),
+    }
+}
+
+impl std::str::FromStr for FrameTarget {
+    type Err = String;
+    /// `frame:N`, `HH:MM:SS.mmm`, `MM:SS.mmm` or seconds.
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        if let Some(n) = s.strip_prefix("frame:") {
+            return n
+                .trim()
+                .parse::<u64>()
+                .map(FrameTarget::Index)
+                .map_err(|_| format!("\"{s}\": frame:N needs a whole number"));
+        }
+        let parts: Vec<&str> = s.split(':').collect();
+        let num = |p: &str| p.parse::<f64>().ok().filter(|v| v.is_finite() && *v >= 0.0);
+        let secs = match parts.as_slice() {
+            [sec] => num(sec),
+            [m, sec] => num(m).zip(num(sec)).map(|(m, s)| m * 60.0 + s),
+            [h, m, sec] => num(h).zip(num(m)).zip(num(sec)).map(|((h, m), s)| h * 3600.0 + m * 60.0 + s),
+            _ => None,
+        };
+        secs.map(FrameTarget::Seconds).ok_or_else(|| format!("\"{s}\": expected HH:MM:SS.mmm, seconds or frame:N"))
+    }
+}
+
+/// Video codecs for view outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VideoCodec {
+    /// H.264 (libx264) in MP4.
+    H264,
+    /// FFV1 (lossless) in Matroska.
+    Ffv1,
+}
+
+/// Writes YUV 4:2:0 frames of one view to a video file, keeping the input's frame timing.
+pub struct VideoWriter {
+    octx: ff::format::context::Output,
+    encoder: ff::encoder::Video,
+    in_tb: ff::Rational,
+    ost_tb: ff::Rational,
+    width: u32,
+    height: u32,
+    full_range: bool,
+    path: PathBuf,
+    last_pts: Option<i64>,
+}
+
+impl VideoWriter {
+    /// Creates `path` (its container from the extension) for frames of `width`×`height` whose
+    /// timestamps are in `time_base`.
+    pub fn create(
+        path: &Path,
+        codec: VideoCodec,
+        width: u32,
+        height: u32,
+        time_base: (i32, i32),
+        frame_rate: Option<(i32, i32)>,
+        full_range: bool,
+    ) -> Result<VideoWriter> {
+        init();
+        let werr = |e: ff::Error| Error::Encode { path: path.to_path_buf(), reason: e.to_string() };
+        let mut octx = ff::format::output(&path).map_err(werr)?;
+        let global = octx.format().flags().contains(ff::format::Flags::GLOBAL_HEADER);
+        let (codec_id, name) = match codec {
+            VideoCodec::H264 => (ff::codec::Id::H264, "libx264"),
+            VideoCodec::Ffv1 => (ff::codec::Id::FFV1, "ffv1"),
+        };
+        let enc_codec = ff::encoder::find_by_name(name)
+            .or_else(|| ff::encoder::find(codec_id))
+            .ok_or_else(|| Error::Unsupported(format!("this FFmpeg has no {name} encoder")))?;
+        let mut ost = octx.add_stream(enc_codec).map_err(werr)?;
+        let mut enc = ff::codec::context::Context::new_with_codec(enc_codec).encoder().video().map_err(werr)?;
+        enc.set_width(width);
+        enc.set_height(height);
+        enc.set_format(if full_range { Pixel::YUVJ420P } else { Pixel::YUV420P });
+        let in_tb = ff::Rational(time_base.0, time_base.1.max(1));
+        enc.set_time_base(in_tb);
+        if let Some((n, d)) = frame_rate {
+            enc.set_frame_rate(Some(ff::Rational(n, d)));
+        }
+        if global {
+            enc.set_flags(ff::codec::Flags::GLOBAL_HEADER);
+        }
+        let mut opts = ff::Dictionary::new();
+        match codec {
+            VideoCodec::H264 => {
+                opts.set("preset", "veryfast");
+                opts.set("crf", "18");
+                opts.set("threads", "1");
+            }
+            VideoCodec::Ffv1 => {
+                opts.set("level", "3");
+                opts.set("slicecrc", "1");
+                opts.set("threads", "1");
+            }
+        }
+        let encoder = enc.open_with(opts).map_err(werr)?;
+        ost.set_parameters(&encoder);
+        ost.set_time_base(in_tb);
+        octx.write_header().map_err(werr)?;
+        let ost_tb = octx.stream(0).map(|s| s.time_base()).unwrap_or(in_tb);
+        Ok(VideoWriter {
+            octx,
+            encoder,
+            in_tb,
+            ost_tb,
+            width,
+            height,
+            full_range,
+            path: path.to_path_buf(),
+            last_pts: None,
+        })
+    }
+
+    fn drain(&mut self) -> Result<()> {
+        let mut pkt = ff::Packet::empty();
+        while self.encoder.receive_packet(&mut pkt).is_ok() {
+            pkt.set_stream(0);
+            pkt.rescale_ts(self.in_tb, self.ost_tb);
+            pkt.write_interleaved(&mut self.octx)
+                .map_err(|e| Error::Encode { path: self.path.clone(), reason: e.to_string() })?;
+        }
+        Ok(())
+    }
+
+    /// Encodes one frame (Y, U, V planes) with presentation timestamp `pts` (input time base).
+    pub fn write(&mut self, planes: &[Plane; 3], pts: i64) -> Result<()> {
+        let fmt = if self.full_range { Pixel::YUVJ420P } else { Pixel::YUV420P };
+        let mut f = ff::frame::Video::new(fmt, self.width, self.height);
+        for (i, p) in planes.iter().enumerate() {
+            let stride = f.stride(i);
+            let dst = f.data_mut(i);
+            for row in 0..p.height as usize {
+                dst[row * stride..row * stride + p.width as usize]
+                    .copy_from_slice(&p.data[row * p.width as usize..(row + 1) * p.width as usize]);
+            }
+        }
+        // Timestamps must increase; a repeated or missing one continues from the last.
+        let pts = match self.last_pts {
+            Some(l) if pts <= l => l + 1,
+            _ => pts,
+        };
+        self.last_pts = Some(pts);
+        f.set_pts(Some(pts));
+        self.encoder.send_frame(&f).map_err(|e| Error::Encode { path: self.path.clone(), reason: e.to_string() })?;
+        self.drain()
+    }
+
+    /// Flushes the encoder and writes the trailer.
+    pub fn finish(mut self) -> Result<()> {
+        self.encoder.send_eof().map_err(|e| Error::Encode { path: self.path.clone(), reason: e.to_string() })?;
+        self.drain()?;
+        self.octx.write_trailer().map_err(|e| Error::Encode { path: self.path.clone(), reason: e.to_string() })
+    }
+}

@@ -1,0 +1,431 @@
+//! The video pipeline: a decode thread, remapping on `rayon`, one encode thread per view, and
+//! bounded `crossbeam-channel` queues between them so memory stays bounded when a stage is
+//! slow. Frames are remapped in planar YUV 4:2:0 — luma at full and chroma at half
+//! resolution, each plane with its own table — straight from the decoder's planes.
+
+use crate::config::{OutputFormat, ViewPlan};
+use crate::error::{Error, Result};
+use crate::geometry::Camera;
+use crate::media::still;
+use crate::media::video::{to_rgb, Decoder, OpenOptions, VideoCodec, VideoFrame, VideoWriter};
+use crate::provenance::{temp_name, LedgerClient};
+use crate::remap::{remap, Lut, LutCache, Plane, Pyramid};
+use crossbeam_channel::{bounded, Receiver, Sender};
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Frames waiting between two stages.
+const QUEUE: usize = 4;
+
+/// The luma and chroma tables of one view.
+#[derive(Clone)]
+pub struct YuvLuts {
+    /// Table for the Y plane.
+    pub luma: Arc<Lut>,
+    /// Table for the U and V planes.
+    pub chroma: Arc<Lut>,
+}
+
+/// The chroma-plane camera of a 4:2:0 frame seen by `camera`.
+fn chroma_camera(camera: &Camera) -> Camera {
+    camera.scaled(0.5, camera.width.div_ceil(2), camera.height.div_ceil(2))
+}
+
+/// Fetches (or builds) both tables of a view for frames of `input`.
+pub fn yuv_luts(cache: &LutCache, input: &Camera, plan: &ViewPlan) -> Result<YuvLuts> {
+    if !plan.camera.width.is_multiple_of(2) || !plan.camera.height.is_multiple_of(2) {
+        return Err(Error::param(
+            format!("view '{}': size", plan.name),
+            format!("{}x{}", plan.camera.width, plan.camera.height),
+            "video views need an even width and height (4:2:0 chroma)",
+        ));
+    }
+    let (luma, _) = cache.get(input, &plan.camera, plan.interp, plan.antialias)?;
+    let (chroma, _) = cache.get(&chroma_camera(input), &chroma_camera(&plan.camera), plan.interp, plan.antialias)?;
+    Ok(YuvLuts { luma, chroma })
+}
+
+/// Renders views of one frame, sharing each plane's pyramid between them.
+pub fn render_yuv(frame: &VideoFrame, views: &[(&YuvLuts, [u8; 3])]) -> Result<Vec<[Plane; 3]>> {
+    let luma_levels = views.iter().map(|(l, _)| l.luma.levels).max().unwrap_or(0);
+    let chroma_levels = views.iter().map(|(l, _)| l.chroma.levels).max().unwrap_or(0);
+    let py = Pyramid::new(&frame.planes[0], luma_levels);
+    let pu = Pyramid::new(&frame.planes[1], chroma_levels);
+    let pv = Pyramid::new(&frame.planes[2], chroma_levels);
+    views
+        .iter()
+        .map(|(l, bg)| {
+            Ok([remap(&l.luma, &py, &[bg[0]])?, remap(&l.chroma, &pu, &[bg[1]])?, remap(&l.chroma, &pv, &[bg[2]])?])
+        })
+        .collect()
+}
+
+/// Where one view's frames go.
+#[derive(Debug, Clone)]
+pub enum Sink {
+    /// Numbered still images: `pattern` with `%0Nd` (or `{index}`) replaced by the frame index.
+    Images {
+        /// File name pattern, a full path.
+        pattern: PathBuf,
+        /// Image format.
+        format: OutputFormat,
+        /// JPEG quality.
+        quality: u8,
+    },
+    /// One video file.
+    Video {
+        /// The file.
+        path: PathBuf,
+        /// Its codec.
+        codec: VideoCodec,
+    },
+    /// Nothing (benchmarking).
+    Discard,
+}
+
+/// Expands `%06d`-style or `{index}` placeholders with the frame index.
+pub fn expand_pattern(pattern: &str, index: u64) -> String {
+    if let Some(at) = pattern.find('%') {
+        let rest = &pattern[at + 1..];
+        let digits: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
+        if rest[digits.len()..].starts_with('d') {
+            let width: usize = digits.trim_start_matches('0').parse().unwrap_or(0);
+            let n = if digits.starts_with('0') { format!("{index:0width$}") } else { format!("{index:width$}") };
+            return format!("{}{}{}", &pattern[..at], n, &rest[digits.len() + 1..]);
+        }
+    }
+    pattern.replace("{index}", &format!("{index:06}"))
+}
+
+/// One view of a video job.
+pub struct VideoView {
+    /// The resolved view.
+    pub plan: ViewPlan,
+    /// Its spec as given (for recipes).
+    pub spec: Value,
+    /// Where it goes.
+    pub sink: Sink,
+}
+
+/// A whole video job.
+pub struct VideoJob<'a> {
+    /// File path or URL.
+    pub source: String,
+    /// Builds the input camera once the frame size is known.
+    pub camera: &'a (dyn Fn(u32, u32) -> Result<Camera> + Sync),
+    /// The input camera's spec as given (for recipes).
+    pub camera_spec: Value,
+    /// Resolves the views against the input camera once the frame size is known.
+    pub views: &'a (dyn Fn(&Camera) -> Result<Vec<VideoView>> + Sync),
+    /// Process every Nth frame (1 = all).
+    pub every: u64,
+    /// Remap tables.
+    pub cache: &'a LutCache,
+    /// Provenance records go here when given.
+    pub ledger: Option<LedgerClient>,
+    /// Show a progress bar.
+    pub progress: bool,
+    /// Stop after this many frames (live streams).
+    pub max_frames: Option<u64>,
+}
+
+/// What a video job did.
+#[derive(Debug, Clone, Default)]
+pub struct VideoSummary {
+    /// Frames decoded.
+    pub frames: u64,
+    /// Frames remapped (after `every`).
+    pub processed: u64,
+    /// Outputs written.
+    pub outputs: u64,
+    /// Damaged places, as (frame index, reason).
+    pub damage: Vec<(u64, String)>,
+    /// Frames the container declared (0 = unknown).
+    pub declared_frames: u64,
+}
+
+struct Rendered {
+    index: u64,
+    pts: i64,
+    planes: [Plane; 3],
+    full_range: bool,
+}
+
+fn sink_thread(
+    view: &VideoView,
+    rx: Receiver<Rendered>,
+    ledger: Option<LedgerClient>,
+    info: (Value, (i32, i32), Option<(i32, i32)>),
+) -> Result<u64> {
+    let (base_body, time_base, rate) = info;
+    let mut outputs = 0;
+    let mut writer: Option<(VideoWriter, PathBuf, PathBuf)> = None;
+    let body = |index: u64| {
+        let mut b = base_body.clone();
+        crate::provenance::merge(&mut b, json!({ "frame": index }));
+        b
+    };
+    for r in rx {
+        match &view.sink {
+            Sink::Discard => {}
+            Sink::Images { pattern, format, quality } => {
+                let path = PathBuf::from(expand_pattern(&pattern.to_string_lossy(), r.index));
+                let rgb = to_rgb(&r.planes, r.full_range)?;
+                let bytes = still::encode(&rgb, *format, *quality)?;
+                match &ledger {
+                    Some(l) => {
+                        let mut b = body(r.index);
+                        if let Some(recipe) = b.get_mut("recipe") {
+                            crate::provenance::merge(recipe, json!({ "frame": r.index }));
+                        }
+                        l.publish(&path, &bytes, b)?;
+                    }
+                    None => still::write_atomic(&path, &bytes)?,
+                }
+                outputs += 1;
+            }
+            Sink::Video { path, codec } => {
+                if writer.is_none() {
+                    let abs = crate::provenance::absolute(path);
+                    let tmp = temp_name(&abs).with_extension(abs.extension().unwrap_or_default());
+                    let w = VideoWriter::create(
+                        &tmp,
+                        *codec,
+                        r.planes[0].width,
+                        r.planes[0].height,
+                        time_base,
+                        rate,
+                        r.full_range,
+                    )?;
+                    writer = Some((w, abs, tmp));
+                }
+                if let Some((w, _, _)) = writer.as_mut() {
+                    w.write(&r.planes, r.pts)?;
+                }
+            }
+        }
+    }
+    if let Some((w, abs, tmp)) = writer {
+        w.finish()?;
+        let mut b = base_body.clone();
+        if let Some(o) = b.as_object_mut() {
+            o.remove("recipe");
+        }
+        match &ledger {
+            Some(l) => {
+                l.publish_file(&abs, &tmp, b)?;
+            }
+            None => {
+                std::fs::rename(&tmp, &abs).map_err(|e| Error::Encode { path: abs.clone(), reason: e.to_string() })?
+            }
+        }
+        outputs += 1;
+    }
+    Ok(outputs)
+}
+
+struct StreamInfo {
+    declared: u64,
+    time_base: (i32, i32),
+    rate: Option<(i32, i32)>,
+}
+
+/// Runs a video job to the end of the source.
+pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
+    let source = job.source.clone();
+    let max_frames = job.max_frames;
+    let (itx, irx) = bounded::<StreamInfo>(1);
+    let (ftx, frx): (Sender<VideoFrame>, Receiver<VideoFrame>) = bounded(QUEUE);
+    let mut summary = VideoSummary::default();
+    // The views live outside the thread scope so the writer threads can borrow them.
+    let views_cell: std::sync::OnceLock<Vec<VideoView>> = std::sync::OnceLock::new();
+    let result = std::thread::scope(|s| -> Result<()> {
+        // Decode stage: the decoder lives on its own thread (FFmpeg's scaler is not Send).
+        let decode = s.spawn(move || -> Result<Vec<(u64, String)>> {
+            let mut decoder = Decoder::open(&source, &OpenOptions::default())?;
+            let _ = itx.send(StreamInfo {
+                declared: decoder.declared_frames,
+                time_base: decoder.time_base(),
+                rate: decoder.frame_rate,
+            });
+            let mut size = None;
+            while max_frames.is_none_or(|m| decoder.frames_decoded() < m) {
+                let Some(f) = decoder.next_frame()? else { break };
+                let fs = (f.width(), f.height());
+                if *size.get_or_insert(fs) != fs {
+                    decoder.damage.push(crate::media::video::Damage {
+                        at_frame: f.index,
+                        reason: format!("frame size changed to {}x{}; the rest is not processed", fs.0, fs.1),
+                    });
+                    break;
+                }
+                if ftx.send(f).is_err() {
+                    break;
+                }
+            }
+            Ok(decoder.damage.iter().map(|d| (d.at_frame, d.reason.clone())).collect())
+        });
+        let joined_decode = |d: std::thread::ScopedJoinHandle<'_, Result<Vec<(u64, String)>>>| match d.join() {
+            Ok(r) => r,
+            Err(_) => Err(Error::Unsupported("the decoder thread failed".into())),
+        };
+        let (Ok(info), Ok(first)) = (irx.recv(), frx.recv()) else {
+            drop(frx);
+            joined_decode(decode)?;
+            return Err(Error::Decode { path: PathBuf::from(&job.source), reason: "no frame could be decoded".into() });
+        };
+        summary.declared_frames = info.declared;
+        let camera = (job.camera)(first.width(), first.height())?;
+        let resolved = (job.views)(&camera)?;
+        let views: &Vec<VideoView> = views_cell.get_or_init(|| resolved);
+        let mut luts = Vec::with_capacity(views.len());
+        for v in views {
+            luts.push(yuv_luts(job.cache, &camera, &v.plan)?);
+        }
+        let bgs: Vec<[u8; 3]> = views.iter().map(|v| background_yuv(v.plan.background, first.full_range)).collect();
+        let bar = job.progress.then(|| {
+            let b = indicatif::ProgressBar::new(info.declared);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{spinner} {pos}/{len} frames {per_sec} {elapsed_precise} {msg}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            b
+        });
+
+        // Encode stages, one per view.
+        let mut senders = Vec::new();
+        let mut sinks = Vec::new();
+        for (k, v) in views.iter().enumerate() {
+            let (tx, rx) = bounded::<Rendered>(QUEUE);
+            senders.push(tx);
+            let base = json!({
+                "view": v.plan.name,
+                "camera": camera,
+                "plan": v.plan,
+                "lut_sha256": luts[k].luma.sha256(),
+                "chroma_lut_sha256": luts[k].chroma.sha256(),
+                "recipe": {
+                    "op": "flatten-video-frame",
+                    "input": { "path": crate::provenance::absolute(Path::new(&job.source)).to_string_lossy() },
+                    "camera": job.camera_spec,
+                    "view": v.spec,
+                    "format": match &v.sink { Sink::Images { format, .. } => json!(format), _ => Value::Null },
+                    "quality": match &v.sink { Sink::Images { quality, .. } => json!(quality), _ => Value::Null },
+                },
+            });
+            let ledger = job.ledger.clone();
+            sinks.push(s.spawn(move || sink_thread(v, rx, ledger, (base, info.time_base, info.rate))));
+        }
+        // Remap stage (this thread; each remap runs on rayon).
+        let mut first_err = None;
+        for f in std::iter::once(first).chain(frx.iter()) {
+            summary.frames += 1;
+            if let Some(b) = &bar {
+                b.inc(1);
+            }
+            if let Err(e) = process_frame(&job, views, &luts, &bgs, &senders, &f, &mut summary) {
+                first_err = Some(e);
+                break;
+            }
+        }
+        drop(frx);
+        drop(senders);
+        if let Some(b) = bar {
+            b.finish_and_clear();
+        }
+        let mut sink_err = None;
+        for h in sinks {
+            match h.join() {
+                Ok(Ok(n)) => summary.outputs += n,
+                Ok(Err(e)) => sink_err = sink_err.or(Some(e)),
+                Err(_) => sink_err = sink_err.or(Some(Error::Unsupported("a writer thread failed".into()))),
+            }
+        }
+        // A writer's own error explains a remap stage's "writer stopped".
+        let mut first_err = sink_err.or(first_err);
+        match joined_decode(decode) {
+            Ok(damage) => summary.damage = damage,
+            Err(e) => first_err = first_err.or(Some(e)),
+        }
+        first_err.map_or(Ok(()), Err)
+    });
+    result?;
+    let declared = summary.declared_frames;
+    if declared > 0 && summary.frames < declared && job.max_frames.is_none() {
+        summary.damage.push((
+            summary.frames,
+            format!("the container declares {declared} frames, {} were decoded", summary.frames),
+        ));
+    }
+    Ok(summary)
+}
+
+fn process_frame(
+    job: &VideoJob<'_>,
+    views: &[VideoView],
+    luts: &[YuvLuts],
+    bgs: &[[u8; 3]],
+    senders: &[Sender<Rendered>],
+    f: &VideoFrame,
+    summary: &mut VideoSummary,
+) -> Result<()> {
+    if let Some(l) = &job.ledger {
+        l.append(
+            "frame",
+            json!({
+                "index": f.index, "pts": f.pts, "time_base": format!("{}/{}", f.time_base.0, f.time_base.1), "time": f.time,
+                "width": f.width(), "height": f.height(), "pixel_format": if f.full_range { "yuvj420p" } else { "yuv420p" },
+                "sha256": f.sha256(),
+            }),
+        )?;
+    }
+    if !f.index.is_multiple_of(job.every.max(1)) {
+        return Ok(());
+    }
+    let wanted: Vec<usize> = (0..views.len()).filter(|&k| f.index.is_multiple_of(views[k].plan.every as u64)).collect();
+    let args: Vec<(&YuvLuts, [u8; 3])> = wanted.iter().map(|&k| (&luts[k], bgs[k])).collect();
+    let planes = render_yuv(f, &args)?;
+    summary.processed += 1;
+    for (k, p) in wanted.into_iter().zip(planes) {
+        let r = Rendered { index: f.index, pts: f.pts.unwrap_or(f.index as i64), planes: p, full_range: f.full_range };
+        senders[k]
+            .send(r)
+            .map_err(|_| Error::Unsupported(format!("view '{}': its writer stopped", views[k].plan.name)))?;
+    }
+    Ok(())
+}
+
+/// The background colour in the frame's YUV levels (BT.601).
+pub fn background_yuv(rgb: [u8; 3], full_range: bool) -> [u8; 3] {
+    let [r, g, b] = rgb.map(|c| c as f64);
+    let y = 0.299 * r + 0.587 * g + 0.114 * b;
+    let u = 128.0 + (b - y) * 0.564;
+    let v = 128.0 + (r - y) * 0.713;
+    let (y, u, v) = if full_range {
+        (y, u, v)
+    } else {
+        (16.0 + y * 219.0 / 255.0, 128.0 + (u - 128.0) * 224.0 / 255.0, 128.0 + (v - 128.0) * 224.0 / 255.0)
+    };
+    [y, u, v].map(|c| c.round().clamp(0.0, 255.0) as u8)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn patterns_expand() {
+        assert_eq!(expand_pattern("out_%06d.png", 42), "out_000042.png");
+        assert_eq!(expand_pattern("f%d.jpg", 7), "f7.jpg");
+        assert_eq!(expand_pattern("v_{index}.png", 3), "v_000003.png");
+    }
+
+    #[test]
+    fn black_is_black_in_both_ranges() {
+        assert_eq!(background_yuv([0, 0, 0], false), [16, 128, 128]);
+        assert_eq!(background_yuv([0, 0, 0], true), [0, 128, 128]);
+    }
+}
