@@ -67,6 +67,9 @@ pub struct FlattenArgs {
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Network sources: give up when no data arrives for this many seconds.
+    #[arg(long, value_name = "SECS", default_value_t = 10)]
+    pub timeout: u32,
     /// Camera options.
     #[command(flatten)]
     pub cam: CameraArgs,
@@ -381,6 +384,7 @@ fn run_video(a: FlattenArgs) -> Result<()> {
         ledger: writer.as_ref().map(|w| w.client()),
         progress: std::io::stderr().is_terminal() && !a.quiet,
         max_frames: a.max_frames,
+        open: video::OpenOptions { timeout_s: Some(a.timeout) },
     };
     let result = pipeline::video::run(job);
     let outcome = match &result {

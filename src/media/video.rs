@@ -532,7 +532,10 @@ impl VideoWriter {
         let mut enc = ff::codec::context::Context::new_with_codec(enc_codec).encoder().video().map_err(werr)?;
         enc.set_width(width);
         enc.set_height(height);
-        enc.set_format(if full_range { Pixel::YUVJ420P } else { Pixel::YUV420P });
+        enc.set_format(Pixel::YUV420P);
+        if full_range {
+            enc.set_color_range(ff::util::color::Range::JPEG);
+        }
         let in_tb = ff::Rational(time_base.0, time_base.1.max(1));
         enc.set_time_base(in_tb);
         if let Some((n, d)) = frame_rate {
@@ -585,8 +588,10 @@ impl VideoWriter {
 
     /// Encodes one frame (Y, U, V planes) with presentation timestamp `pts` (input time base).
     pub fn write(&mut self, planes: &[Plane; 3], pts: i64) -> Result<()> {
-        let fmt = if self.full_range { Pixel::YUVJ420P } else { Pixel::YUV420P };
-        let mut f = ff::frame::Video::new(fmt, self.width, self.height);
+        let mut f = ff::frame::Video::new(Pixel::YUV420P, self.width, self.height);
+        if self.full_range {
+            f.set_color_range(ff::util::color::Range::JPEG);
+        }
         for (i, p) in planes.iter().enumerate() {
             let stride = f.stride(i);
             let dst = f.data_mut(i);

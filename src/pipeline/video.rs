@@ -128,6 +128,8 @@ pub struct VideoJob<'a> {
     pub progress: bool,
     /// Stop after this many frames (live streams).
     pub max_frames: Option<u64>,
+    /// How the source is opened (network timeouts).
+    pub open: OpenOptions,
 }
 
 /// What a video job did.
@@ -235,6 +237,7 @@ struct StreamInfo {
 pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
     let source = job.source.clone();
     let max_frames = job.max_frames;
+    let open = job.open.clone();
     let (itx, irx) = bounded::<StreamInfo>(1);
     let (ftx, frx): (Sender<VideoFrame>, Receiver<VideoFrame>) = bounded(QUEUE);
     let mut summary = VideoSummary::default();
@@ -243,7 +246,7 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
     let result = std::thread::scope(|s| -> Result<()> {
         // Decode stage: the decoder lives on its own thread (FFmpeg's scaler is not Send).
         let decode = s.spawn(move || -> Result<Vec<(u64, String)>> {
-            let mut decoder = Decoder::open(&source, &OpenOptions::default())?;
+            let mut decoder = Decoder::open(&source, &open)?;
             let _ = itx.send(StreamInfo {
                 declared: decoder.declared_frames,
                 time_base: decoder.time_base(),
