@@ -8,6 +8,7 @@
 
 #![warn(missing_docs)]
 #![deny(unreachable_pub)]
+#![deny(unsafe_code)]
 
 pub mod cmds;
 pub mod config;

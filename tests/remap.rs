@@ -170,3 +170,50 @@ fn background_fills_what_the_lens_does_not_see() {
     assert_eq!(out.pixel(32, 5), &[10, 20, 30]);
     assert_eq!(out.pixel(32, 60), &[200, 200, 200]);
 }
+
+#[test]
+fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_random_tables() {
+    use flat360::remap::{set_simd, Entry};
+    let mut seed = 0x1234_5678_9abc_def0u64;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed
+    };
+    let (sw, sh) = (301u32, 157u32);
+    let src = Plane::from_raw(sw, sh, 1, (0..sw * sh).map(|_| (next() & 0xFF) as u8).collect()).unwrap();
+    let pyr = Pyramid::new(&src, 0);
+    for interp in Interp::ALL {
+        let n = interp.taps() as i64;
+        let (w, h) = (203u32, 61u32);
+        let entries: Vec<Entry> = (0..w * h)
+            .map(|_| {
+                let r = next();
+                // Mostly interior, with edges (including right at the borders) and background.
+                let x = (r % (sw as u64 + 8)) as i64 - 4;
+                let y = ((r >> 16) % (sh as u64 + 8)) as i64 - 4;
+                let interior = x >= 0 && y >= 0 && x + n <= sw as i64 && y + n <= sh as i64;
+                let kind = if (r >> 40) % 17 == 0 { Kind::Background } else if interior { Kind::Interior } else { Kind::Edge };
+                Entry { x: x as i16, y: y as i16, fx: (r >> 24) as u8, fy: (r >> 32) as u8, kind: kind as u8, level: 0 }
+            })
+            .collect();
+        let lut = Lut {
+            width: w,
+            height: h,
+            src_width: sw,
+            src_height: sh,
+            interp,
+            wrap: next() % 2 == 0,
+            levels: 0,
+            entries,
+            blends: vec![],
+            blend_rows: vec![],
+        };
+        set_simd(false);
+        let scalar = remap(&lut, &pyr, &[7]).unwrap();
+        set_simd(true);
+        let simd = remap(&lut, &pyr, &[7]).unwrap();
+        assert!(scalar == simd, "{interp}: SIMD output differs from the scalar reference");
+    }
+}

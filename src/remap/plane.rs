@@ -18,10 +18,11 @@ impl Plane {
     /// A plane filled with `fill` (one value per channel).
     pub fn filled(width: u32, height: u32, fill: &[u8]) -> Self {
         let channels = fill.len() as u8;
-        let mut data = Vec::with_capacity(width as usize * height as usize * fill.len());
-        for _ in 0..width as usize * height as usize {
-            data.extend_from_slice(fill);
-        }
+        let n = width as usize * height as usize;
+        let data = match fill {
+            [v] => vec![*v; n],
+            _ => fill.repeat(n),
+        };
         Self { width, height, channels, data }
     }
 

@@ -86,6 +86,32 @@ pub fn remap(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<Plan
     Ok(out)
 }
 
+/// Whether [`remap`] may use the SIMD kernels (tests turn them off to compare).
+static SIMD_ENABLED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
+
+/// Turns the SIMD kernels on or off for this process (they are on where the CPU has them).
+pub fn set_simd(enabled: bool) {
+    SIMD_ENABLED.store(enabled, std::sync::atomic::Ordering::Relaxed);
+}
+
+fn scalar_span<const C: usize, const N: usize>(
+    pyramid: &Pyramid<'_>,
+    entries: &[Entry],
+    weights: &WeightTable,
+    background: &[u8],
+    wrap: bool,
+    row: &mut [u8],
+) {
+    for (px, e) in row.chunks_exact_mut(C).zip(entries) {
+        match e.kind() {
+            Kind::Interior => px.copy_from_slice(&sample_interior::<C, N>(pyramid.level(e.level), e, weights)),
+            Kind::Edge => px.copy_from_slice(&sample_edge::<C, N>(pyramid.level(e.level), e, weights, wrap)),
+            Kind::Background => px.copy_from_slice(background),
+            Kind::Blend => {}
+        }
+    }
+}
+
 fn run<const C: usize, const N: usize>(
     lut: &Lut,
     pyramid: &Pyramid<'_>,
@@ -94,21 +120,25 @@ fn run<const C: usize, const N: usize>(
     out: &mut Plane,
 ) {
     let w = lut.width as usize;
+    let simd = C == 1 && super::simd::available() && SIMD_ENABLED.load(std::sync::atomic::Ordering::Relaxed);
+    let pairs = simd.then(|| super::simd::PairTable::new(weights));
     out.data.par_chunks_mut(w * C).enumerate().for_each(|(j, row)| {
         let entries = &lut.entries[j * w..(j + 1) * w];
-        for (px, e) in row.chunks_exact_mut(C).zip(entries) {
-            match e.kind() {
-                Kind::Interior => {
-                    let s = sample_interior::<C, N>(pyramid.level(e.level), e, weights);
-                    px.copy_from_slice(&s);
-                }
-                Kind::Edge => {
-                    let s = sample_edge::<C, N>(pyramid.level(e.level), e, weights, lut.wrap);
-                    px.copy_from_slice(&s);
-                }
-                Kind::Background => px.copy_from_slice(background),
-                Kind::Blend => {}
+        if let Some(pairs) = &pairs {
+            let mut fallback = Vec::new();
+            #[cfg(target_arch = "x86_64")]
+            #[allow(unsafe_code)]
+            // SAFETY: `simd` is true only when the CPU has AVX2 (runtime detection), the plane
+            // has one channel, and `row` has exactly one byte per entry.
+            unsafe {
+                super::simd::row::<N>(entries, pyramid.level(0), pairs, row, &mut fallback)
+            };
+            for start in fallback {
+                let end = (start + 8).min(w);
+                scalar_span::<C, N>(pyramid, &entries[start..end], weights, background, lut.wrap, &mut row[start * C..end * C]);
             }
+        } else {
+            scalar_span::<C, N>(pyramid, entries, weights, background, lut.wrap, row);
         }
         for b in lut.row_blends(j) {
             let i = b.index as usize - j * w;

@@ -1,0 +1,167 @@
+//! AVX2 kernels for single-channel planes (the Y, U and V planes of video), eight output
+//! pixels at a time with gathers. They compute exactly the integer arithmetic of the scalar
+//! reference in `sampler.rs` — the same products and sums, one rounding at the end — so their
+//! output is byte-identical to it (tested on random tables). Groups that need bounds handling
+//! (edge taps, pyramid levels, background, blends) fall back to the scalar code.
+
+#![allow(unsafe_code)]
+
+use super::kernel::WeightTable;
+use super::lut::Entry;
+use super::plane::Plane;
+
+/// Integer weights of one kernel as packed 16-bit pairs per phase: `pairs[phase * P + k]` holds
+/// taps 2k (low half) and 2k + 1 (high half).
+pub(crate) struct PairTable {
+    pairs: Vec<i32>,
+    per_phase: usize,
+}
+
+impl PairTable {
+    pub(crate) fn new(w: &WeightTable) -> Self {
+        let per_phase = w.taps.div_ceil(2);
+        let mut pairs = Vec::with_capacity(256 * per_phase);
+        for q in 0..256 {
+            let ph = w.phase(q as u8);
+            for k in 0..per_phase {
+                let lo = ph[2 * k] as i16 as u16 as u32;
+                let hi = ph.get(2 * k + 1).copied().unwrap_or(0) as i16 as u16 as u32;
+                pairs.push((lo | (hi << 16)) as i32);
+            }
+        }
+        Self { pairs, per_phase }
+    }
+}
+
+/// True when the AVX2 kernels can run on this machine.
+pub(crate) fn available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Renders the interior, level-0 pixels of one row, eight at a time; returns a mask per
+/// group of eight of the pixels it did not write (to be done by the scalar code), as a list
+/// of starting indices.
+///
+/// # Safety
+/// The caller must have checked [`available`]. `out.len() == entries.len()`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn row<const N: usize>(entries: &[Entry], src: &Plane, table: &PairTable, out: &mut [u8], fallback: &mut Vec<usize>) {
+    use std::arch::x86_64::*;
+    debug_assert_eq!(src.channels, 1);
+    debug_assert_eq!(out.len(), entries.len());
+    let data = src.data.as_ptr();
+    let len = src.data.len() as i64;
+    let stride = src.width as i32;
+    // Bytes each row read touches beyond the first tap.
+    let read = if N <= 4 { 4 } else { 8 };
+    if len < (N as i64) * stride as i64 + read as i64 || len > i32::MAX as i64 {
+        fallback.extend((0..entries.len()).step_by(8));
+        return;
+    }
+    let last_ok = _mm256_set1_epi32((len - read as i64 - (N as i64 - 1) * stride as i64) as i32);
+    let stride_v = _mm256_set1_epi32(stride);
+    let idx = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);
+    let zero = _mm256_setzero_si256();
+    let byte = _mm256_set1_epi32(0xFF);
+    let mut i = 0;
+    while i + 8 <= entries.len() {
+        // SAFETY: i + 8 <= entries.len(); Entry is 8 plain bytes (repr(C)), so 64 bytes are readable.
+        let p = entries.as_ptr().add(i) as *const __m256i;
+        let a = _mm256_permutevar8x32_epi32(_mm256_loadu_si256(p), idx);
+        let b = _mm256_permutevar8x32_epi32(_mm256_loadu_si256(p.add(1)), idx);
+        let lo = _mm256_permute2x128_si256(a, b, 0x20);
+        let hi = _mm256_permute2x128_si256(a, b, 0x31);
+        let x = _mm256_srai_epi32(_mm256_slli_epi32(lo, 16), 16);
+        let y = _mm256_srai_epi32(lo, 16);
+        let off = _mm256_add_epi32(_mm256_mullo_epi32(y, stride_v), x);
+        // Interior at level 0 (kind and level bytes zero) and every read inside the plane.
+        let plain = _mm256_cmpeq_epi32(_mm256_srli_epi32(hi, 16), zero);
+        let inside = _mm256_andnot_si256(_mm256_cmpgt_epi32(off, last_ok), _mm256_cmpgt_epi32(off, _mm256_set1_epi32(-1)));
+        if _mm256_movemask_epi8(_mm256_and_si256(plain, inside)) != -1 {
+            fallback.push(i);
+            i += 8;
+            continue;
+        }
+        let fx = _mm256_and_si256(hi, byte);
+        let fy = _mm256_and_si256(_mm256_srli_epi32(hi, 8), byte);
+        let base = data as *const i32;
+        let res = if N == 1 {
+            _mm256_and_si256(_mm256_i32gather_epi32::<1>(base, off), byte)
+        } else if N == 2 {
+            // Bilinear with the scalar code's weights 8(256 − f), 8f: identical to
+            // ((p00(256−fx) + p01 fx)(256−fy) + (p10(256−fx) + p11 fx) fy + 2¹⁵) >> 16.
+            let top = _mm256_i32gather_epi32::<1>(base, off);
+            let bot = _mm256_i32gather_epi32::<1>(base, _mm256_add_epi32(off, stride_v));
+            let c256 = _mm256_set1_epi32(256);
+            let wx0 = _mm256_sub_epi32(c256, fx);
+            let wy0 = _mm256_sub_epi32(c256, fy);
+            let h = |g: __m256i| {
+                let p0 = _mm256_and_si256(g, byte);
+                let p1 = _mm256_and_si256(_mm256_srli_epi32(g, 8), byte);
+                _mm256_add_epi32(_mm256_mullo_epi32(p0, wx0), _mm256_mullo_epi32(p1, fx))
+            };
+            let r = _mm256_add_epi32(_mm256_mullo_epi32(h(top), wy0), _mm256_mullo_epi32(h(bot), fy));
+            _mm256_srli_epi32(_mm256_add_epi32(r, _mm256_set1_epi32(1 << 15)), 16)
+        } else {
+            // 4 or 6 taps: pixel pairs times weight pairs with madd, then the vertical sum.
+            let pairs = table.pairs.as_ptr();
+            let pp = _mm256_set1_epi32(table.per_phase as i32);
+            let wxi = _mm256_mullo_epi32(fx, pp);
+            let wyi = _mm256_mullo_epi32(fy, pp);
+            let lo16 = _mm256_set1_epi32(0x0000_00FF);
+            let spread = |g: __m256i| {
+                // bytes b0 b1 b2 b3 -> (b0 | b1 << 16), (b2 | b3 << 16)
+                let p01 = _mm256_or_si256(_mm256_and_si256(g, lo16), _mm256_slli_epi32(_mm256_and_si256(_mm256_srli_epi32(g, 8), lo16), 16));
+                let p23 = _mm256_or_si256(
+                    _mm256_and_si256(_mm256_srli_epi32(g, 16), lo16),
+                    _mm256_slli_epi32(_mm256_srli_epi32(g, 24), 16),
+                );
+                (p01, p23)
+            };
+            let mut wxp = [zero; 3];
+            let mut wyp = [zero; 3];
+            for k in 0..table.per_phase {
+                let kk = _mm256_set1_epi32(k as i32);
+                wxp[k] = _mm256_i32gather_epi32::<4>(pairs, _mm256_add_epi32(wxi, kk));
+                wyp[k] = _mm256_i32gather_epi32::<4>(pairs, _mm256_add_epi32(wyi, kk));
+            }
+            let mut acc = zero;
+            for r in 0..N {
+                let roff = _mm256_add_epi32(off, _mm256_mullo_epi32(_mm256_set1_epi32(r as i32), stride_v));
+                let g0 = _mm256_i32gather_epi32::<1>(base, roff);
+                let (p01, p23) = spread(g0);
+                let mut h = _mm256_add_epi32(_mm256_madd_epi16(p01, wxp[0]), _mm256_madd_epi16(p23, wxp[1]));
+                if N == 6 {
+                    let g1 = _mm256_i32gather_epi32::<1>(base, _mm256_add_epi32(roff, _mm256_set1_epi32(4)));
+                    let (p45, _) = spread(g1);
+                    h = _mm256_add_epi32(h, _mm256_madd_epi16(p45, wxp[2]));
+                }
+                // The row's vertical weight: the low or high half of its pair, sign-extended.
+                let pair = wyp[r / 2];
+                let wy = if r % 2 == 0 { _mm256_srai_epi32(_mm256_slli_epi32(pair, 16), 16) } else { _mm256_srai_epi32(pair, 16) };
+                acc = _mm256_add_epi32(acc, _mm256_mullo_epi32(h, wy));
+            }
+            let rounded = _mm256_srai_epi32(_mm256_add_epi32(acc, _mm256_set1_epi32(1 << 21)), 22);
+            _mm256_min_epi32(_mm256_max_epi32(rounded, zero), byte)
+        };
+        // Eight u32 lanes (each 0..=255) to eight bytes.
+        let w16 = _mm256_packus_epi32(res, res);
+        let w8 = _mm256_packus_epi16(w16, w16);
+        let lo4 = _mm256_extract_epi32::<0>(w8) as u32;
+        let hi4 = _mm256_extract_epi32::<4>(w8) as u32;
+        let bytes = (lo4 as u64) | ((hi4 as u64) << 32);
+        out[i..i + 8].copy_from_slice(&bytes.to_le_bytes());
+        i += 8;
+    }
+    if i < entries.len() {
+        fallback.push(i);
+    }
+}
