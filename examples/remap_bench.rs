@@ -17,7 +17,14 @@ fn frame() -> VideoFrame {
         let data = (0..w * h).map(|i| ((i % w) * 7 + (i / w) * 13 + k * 31) as u8).collect();
         Plane { width: w, height: h, channels: 1, data }
     };
-    VideoFrame { index: 0, pts: Some(0), time_base: (1, 30), time: 0.0, planes: [plane(3840, 1920, 0), plane(1920, 960, 1), plane(1920, 960, 2)], full_range: false }
+    VideoFrame {
+        index: 0,
+        pts: Some(0),
+        time_base: (1, 30),
+        time: 0.0,
+        planes: [plane(3840, 1920, 0), plane(1920, 960, 1), plane(1920, 960, 2)],
+        full_range: false,
+    }
 }
 
 fn main() {
@@ -25,9 +32,16 @@ fn main() {
     let f = frame();
     let input = CameraSpec::default().build(3840, 1920).unwrap();
     let view = |az: f64, interp: &str| {
-        ViewSpec { azimuth: Some(az), hfov: Some(90.0), size: Some([1920, 1080]), interp: Some(interp.into()), antialias: Some("off".into()), ..Default::default() }
-            .build(&input, "v")
-            .unwrap()
+        ViewSpec {
+            azimuth: Some(az),
+            hfov: Some(90.0),
+            size: Some([1920, 1080]),
+            interp: Some(interp.into()),
+            antialias: Some("off".into()),
+            ..Default::default()
+        }
+        .build(&input, "v")
+        .unwrap()
     };
     for threads in [1usize, 2] {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
@@ -59,7 +73,10 @@ fn main() {
             }
             // Four bilinear views of one frame.
             let cache = LutCache::in_memory();
-            let luts: Vec<_> = [0.0, 90.0, 180.0, 270.0].iter().map(|a| yuv_luts(&cache, &input, &view(*a, "bilinear")).unwrap()).collect();
+            let luts: Vec<_> = [0.0, 90.0, 180.0, 270.0]
+                .iter()
+                .map(|a| yuv_luts(&cache, &input, &view(*a, "bilinear")).unwrap())
+                .collect();
             let args: Vec<_> = luts.iter().map(|l| (l, [16u8, 128, 128])).collect();
             let t = Instant::now();
             for _ in 0..frames {

@@ -194,7 +194,13 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_random_tables() {
                 let x = (r % (sw as u64 + 8)) as i64 - 4;
                 let y = ((r >> 16) % (sh as u64 + 8)) as i64 - 4;
                 let interior = x >= 0 && y >= 0 && x + n <= sw as i64 && y + n <= sh as i64;
-                let kind = if (r >> 40) % 17 == 0 { Kind::Background } else if interior { Kind::Interior } else { Kind::Edge };
+                let kind = if (r >> 40) % 17 == 0 {
+                    Kind::Background
+                } else if interior {
+                    Kind::Interior
+                } else {
+                    Kind::Edge
+                };
                 Entry { x: x as i16, y: y as i16, fx: (r >> 24) as u8, fy: (r >> 32) as u8, kind: kind as u8, level: 0 }
             })
             .collect();

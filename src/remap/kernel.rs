@@ -85,18 +85,17 @@ impl Interp {
     /// Pixel centres sit at i + 0.5 (SPEC §2), so a position `u` lies between the centres of
     /// pixels `floor(u − 0.5)` and that plus one.
     pub fn split(self, u: f64) -> (i64, u8) {
+        // Offsetting into positive numbers lets truncation stand for floor: the baseline x86-64
+        // target has no rounding instruction, and `floor`/`round` would be library calls in
+        // the table build's inner loop. Positions are within a few pixels of the source.
+        const OFFSET: f64 = (1u64 << 40) as f64;
+        let floor = |x: f64| (x + OFFSET) as i64 - (1i64 << 40);
         if self == Interp::Nearest {
-            return (u.floor() as i64, 0);
+            return (floor(u), 0);
         }
-        let x = u - 0.5;
-        let base = x.floor();
-        let mut q = ((x - base) * PHASES as f64).round() as i64;
-        let mut i = base as i64;
-        if q == PHASES as i64 {
-            q = 0;
-            i += 1;
-        }
-        (i - (self.taps() as i64 / 2 - 1), q as u8)
+        // The position in 1/256 pixel, rounded half up: tap index and phase in one integer.
+        let q = floor((u - 0.5) * PHASES as f64 + 0.5);
+        ((q >> PHASE_BITS) - (self.taps() as i64 / 2 - 1), (q & (PHASES as i64 - 1)) as u8)
     }
 }
 

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 /// Version of the table layout and of how it is computed; part of every cache key.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// Largest source width or height a table can address (entries hold 16-bit coordinates).
 pub const MAX_SOURCE_SIDE: u32 = 32_000;
@@ -381,14 +381,119 @@ struct BuildContext<'a> {
 }
 
 impl BuildContext<'_> {
-    fn row_samples(&self, j: usize) -> Vec<Samples> {
-        let v = j as f64 + 0.5;
-        (0..self.view.width as usize)
-            .map(|i| match self.view.direction(i as f64 + 0.5, v) {
-                Some(d) => Samples::of(self.input.locate(d)),
-                None => Samples::of(Hit::Miss),
-            })
-            .collect()
+    /// The exact source samples of output pixel (i, j).
+    fn exact(&self, i: usize, j: usize) -> Samples {
+        match self.view.direction(i as f64 + 0.5, j as f64 + 0.5) {
+            Some(d) => Samples::of(self.input.locate(d)),
+            None => Samples::of(Hit::Miss),
+        }
+    }
+
+    /// Grid node coordinates along an axis of `n` pixels: every [`GRID`]th pixel and the last.
+    fn nodes(n: usize) -> Vec<usize> {
+        let mut v: Vec<usize> = (0..n).step_by(GRID).collect();
+        if v.last() != Some(&(n - 1)) {
+            v.push(n - 1);
+        }
+        v
+    }
+
+    /// Source samples of rows `first..last`. Positions are computed exactly on a grid of
+    /// nodes every [`GRID`] pixels and interpolated bilinearly inside each cell whose corners
+    /// and centre are single samples and whose centre the interpolation reproduces within
+    /// [`GRID_TOLERANCE`] pixels; every other cell (lens edges, seams, blends, poles) is
+    /// computed pixel by pixel. The grid is global, so the result does not depend on how rows
+    /// are split between threads.
+    fn rows(&self, first: usize, last: usize) -> Vec<Vec<Samples>> {
+        let (w, h) = (self.view.width as usize, self.view.height as usize);
+        let xs = Self::nodes(w);
+        let ys = Self::nodes(h);
+        // Node rows bracketing [first, last).
+        let gy0 = ys.partition_point(|&y| y <= first).saturating_sub(1);
+        let gy1 = ys.partition_point(|&y| y < last.saturating_sub(1)).min(ys.len() - 1);
+        let node_rows: Vec<Vec<Samples>> =
+            (gy0..=gy1).map(|g| xs.iter().map(|&x| self.exact(x, ys[g])).collect()).collect();
+        let sw = self.input.width as f64;
+        let mut out = Vec::with_capacity(last - first);
+        // Per cell: whether it interpolates, decided once per cell row.
+        let mut smooth_cache: Vec<Option<Vec<bool>>> = vec![None; gy1 - gy0 + 1];
+        for j in first..last {
+            let g = (ys.partition_point(|&y| y <= j).saturating_sub(1)).clamp(gy0, gy1.saturating_sub(1).max(gy0));
+            let (ya, yb) = (ys[g], ys[(g + 1).min(ys.len() - 1)]);
+            if ya == yb {
+                out.push((0..w).map(|i| self.exact(i, j)).collect());
+                continue;
+            }
+            let (ra, rb) = (&node_rows[g - gy0], &node_rows[g + 1 - gy0]);
+            let smooth = smooth_cache[g - gy0].get_or_insert_with(|| {
+                (0..xs.len() - 1).map(|c| self.cell_is_smooth(&xs, c, ya, yb, ra, rb, sw)).collect()
+            });
+            let t = (j - ya) as f64 / (yb - ya) as f64;
+            let mut row = Vec::with_capacity(w);
+            for c in 0..xs.len() - 1 {
+                let (xa, xb) = (xs[c], xs[c + 1]);
+                let end = if c + 2 == xs.len() { xb + 1 } else { xb };
+                if !smooth[c] {
+                    row.extend((xa..end).map(|i| self.exact(i, j)));
+                    continue;
+                }
+                // The cell's left and right edges at this row, then equal steps across.
+                let l = interpolate(ra[c], ra[c + 1], rb[c], rb[c + 1], 0.0, t, self.wrap, sw).pos[0];
+                let r = interpolate(ra[c], ra[c + 1], rb[c], rb[c + 1], 1.0, t, self.wrap, sw).pos[0];
+                let mut du = r.0 - l.0;
+                if self.wrap {
+                    du -= sw * (du / sw).round();
+                }
+                let n = (xb - xa) as f64;
+                let (su, sv) = (du / n, (r.1 - l.1) / n);
+                for k in 0..end - xa {
+                    let mut u = l.0 + su * k as f64;
+                    if self.wrap {
+                        if u < 0.0 {
+                            u += sw;
+                        } else if u >= sw {
+                            u -= sw;
+                        }
+                    }
+                    row.push(Samples { pos: [(u, l.1 + sv * k as f64), (0.0, 0.0)], n: 1, weight: 1.0 });
+                }
+            }
+            out.push(row);
+        }
+        out
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn cell_is_smooth(
+        &self,
+        xs: &[usize],
+        c: usize,
+        ya: usize,
+        yb: usize,
+        ra: &[Samples],
+        rb: &[Samples],
+        sw: f64,
+    ) -> bool {
+        let corners = [ra[c], ra[c + 1], rb[c], rb[c + 1]];
+        if corners.iter().any(|s| s.n != 1) {
+            return false;
+        }
+        let (xa, xb) = (xs[c], xs[c + 1]);
+        // The exact sample at the cell centre (or as near as pixels allow) must agree.
+        let (ic, jc) = ((xa + xb) / 2, (ya + yb) / 2);
+        let centre = self.exact(ic, jc);
+        if centre.n != 1 {
+            return false;
+        }
+        let s = if xb > xa { (ic - xa) as f64 / (xb - xa) as f64 } else { 0.0 };
+        let t = (jc - ya) as f64 / (yb - ya) as f64;
+        let guess = interpolate(corners[0], corners[1], corners[2], corners[3], s, t, self.wrap, sw);
+        let mut du = guess.pos[0].0 - centre.pos[0].0;
+        if self.wrap {
+            du -= sw * (du / sw).round();
+        }
+        let dv = guess.pos[0].1 - centre.pos[0].1;
+        du.abs() <= GRID_TOLERANCE && dv.abs() <= GRID_TOLERANCE
     }
 
     /// Entries and blends of output rows `j0..j1`, and the highest level used.
@@ -399,7 +504,7 @@ impl BuildContext<'_> {
         // Rows j0−1 ..= j1 (clamped) when the footprint is needed.
         let first = if aa { j0.saturating_sub(1) } else { j0 };
         let last = if aa { (j1 + 1).min(h) } else { j1 };
-        let rows: Vec<Vec<Samples>> = (first..last).map(|j| self.row_samples(j)).collect();
+        let rows: Vec<Vec<Samples>> = self.rows(first, last);
         let mut entries = Vec::with_capacity((j1 - j0) * w);
         let mut blends = Vec::new();
         let mut top_level = 0;
@@ -495,6 +600,39 @@ impl BuildContext<'_> {
             level,
         }
     }
+}
+
+/// Spacing of the exactly computed grid nodes, pixels.
+const GRID: usize = 8;
+
+/// Largest interpolation error a cell may show at its centre, pixels (two phase steps; the
+/// error of bilinear interpolation of a smooth mapping peaks at the centre).
+const GRID_TOLERANCE: f64 = 1.0 / 128.0;
+
+/// Bilinear interpolation of four single-sample corners (a b / c d), unwrapping the seam of
+/// a 360° source relative to corner a.
+#[allow(clippy::too_many_arguments)]
+fn interpolate(a: Samples, b: Samples, c: Samples, d: Samples, s: f64, t: f64, wrap: bool, sw: f64) -> Samples {
+    let unwrap = |u: f64| {
+        if wrap {
+            let du = u - a.pos[0].0;
+            u - sw * (du / sw).round()
+        } else {
+            u
+        }
+    };
+    let (ua, ub, uc, ud) = (a.pos[0].0, unwrap(b.pos[0].0), unwrap(c.pos[0].0), unwrap(d.pos[0].0));
+    let top = (ua + (ub - ua) * s, a.pos[0].1 + (b.pos[0].1 - a.pos[0].1) * s);
+    let bot = (uc + (ud - uc) * s, c.pos[0].1 + (d.pos[0].1 - c.pos[0].1) * s);
+    let mut u = top.0 + (bot.0 - top.0) * t;
+    let v = top.1 + (bot.1 - top.1) * t;
+    if wrap {
+        u = u.rem_euclid(sw);
+        if u >= sw {
+            u = 0.0;
+        }
+    }
+    Samples { pos: [(u, v), (0.0, 0.0)], n: 1, weight: 1.0 }
 }
 
 /// The pyramid level for a pixel that covers `scale` source pixels: the nearest power of two,

@@ -135,7 +135,14 @@ fn run<const C: usize, const N: usize>(
             };
             for start in fallback {
                 let end = (start + 8).min(w);
-                scalar_span::<C, N>(pyramid, &entries[start..end], weights, background, lut.wrap, &mut row[start * C..end * C]);
+                scalar_span::<C, N>(
+                    pyramid,
+                    &entries[start..end],
+                    weights,
+                    background,
+                    lut.wrap,
+                    &mut row[start * C..end * C],
+                );
             }
         } else {
             scalar_span::<C, N>(pyramid, entries, weights, background, lut.wrap, row);

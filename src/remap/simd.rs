@@ -53,7 +53,13 @@ pub(crate) fn available() -> bool {
 /// The caller must have checked [`available`]. `out.len() == entries.len()`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-pub(crate) unsafe fn row<const N: usize>(entries: &[Entry], src: &Plane, table: &PairTable, out: &mut [u8], fallback: &mut Vec<usize>) {
+pub(crate) unsafe fn row<const N: usize>(
+    entries: &[Entry],
+    src: &Plane,
+    table: &PairTable,
+    out: &mut [u8],
+    fallback: &mut Vec<usize>,
+) {
     use std::arch::x86_64::*;
     debug_assert_eq!(src.channels, 1);
     debug_assert_eq!(out.len(), entries.len());
@@ -84,7 +90,8 @@ pub(crate) unsafe fn row<const N: usize>(entries: &[Entry], src: &Plane, table: 
         let off = _mm256_add_epi32(_mm256_mullo_epi32(y, stride_v), x);
         // Interior at level 0 (kind and level bytes zero) and every read inside the plane.
         let plain = _mm256_cmpeq_epi32(_mm256_srli_epi32(hi, 16), zero);
-        let inside = _mm256_andnot_si256(_mm256_cmpgt_epi32(off, last_ok), _mm256_cmpgt_epi32(off, _mm256_set1_epi32(-1)));
+        let inside =
+            _mm256_andnot_si256(_mm256_cmpgt_epi32(off, last_ok), _mm256_cmpgt_epi32(off, _mm256_set1_epi32(-1)));
         if _mm256_movemask_epi8(_mm256_and_si256(plain, inside)) != -1 {
             fallback.push(i);
             i += 8;
@@ -119,7 +126,10 @@ pub(crate) unsafe fn row<const N: usize>(entries: &[Entry], src: &Plane, table: 
             let lo16 = _mm256_set1_epi32(0x0000_00FF);
             let spread = |g: __m256i| {
                 // bytes b0 b1 b2 b3 -> (b0 | b1 << 16), (b2 | b3 << 16)
-                let p01 = _mm256_or_si256(_mm256_and_si256(g, lo16), _mm256_slli_epi32(_mm256_and_si256(_mm256_srli_epi32(g, 8), lo16), 16));
+                let p01 = _mm256_or_si256(
+                    _mm256_and_si256(g, lo16),
+                    _mm256_slli_epi32(_mm256_and_si256(_mm256_srli_epi32(g, 8), lo16), 16),
+                );
                 let p23 = _mm256_or_si256(
                     _mm256_and_si256(_mm256_srli_epi32(g, 16), lo16),
                     _mm256_slli_epi32(_mm256_srli_epi32(g, 24), 16),
@@ -146,7 +156,11 @@ pub(crate) unsafe fn row<const N: usize>(entries: &[Entry], src: &Plane, table: 
                 }
                 // The row's vertical weight: the low or high half of its pair, sign-extended.
                 let pair = wyp[r / 2];
-                let wy = if r % 2 == 0 { _mm256_srai_epi32(_mm256_slli_epi32(pair, 16), 16) } else { _mm256_srai_epi32(pair, 16) };
+                let wy = if r % 2 == 0 {
+                    _mm256_srai_epi32(_mm256_slli_epi32(pair, 16), 16)
+                } else {
+                    _mm256_srai_epi32(pair, 16)
+                };
                 acc = _mm256_add_epi32(acc, _mm256_mullo_epi32(h, wy));
             }
             let rounded = _mm256_srai_epi32(_mm256_add_epi32(acc, _mm256_set1_epi32(1 << 21)), 22);
