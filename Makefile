@@ -6,7 +6,7 @@ CARGO ?= cargo
 BIN := target/release/flat360
 DEMO := demo-out
 
-.PHONY: all deps build demo test lint fmt clean
+.PHONY: all deps build demo test lint fmt clean bench
 
 all: build
 
@@ -32,3 +32,6 @@ fmt:
 clean:
 	$(CARGO) clean
 	rm -rf $(DEMO) tests/golden-mismatch
+
+bench: build
+	@bash bench/run.sh
