@@ -42,6 +42,20 @@ pub struct DaemonSpec {
     pub signing_key: Option<PathBuf>,
     /// Worker threads; 0 = all cores.
     pub threads: Option<usize>,
+    /// A watched file is taken once its size and time have not changed for this long (s).
+    pub settle_seconds: Option<f64>,
+    /// How often watched folders are scanned besides file-system events (s).
+    pub poll_seconds: Option<f64>,
+    /// Prometheus metrics on this loopback address (for example "127.0.0.1:9360"); off when absent.
+    pub metrics: Option<String>,
+    /// First and longest wait before reconnecting a dropped stream (s).
+    pub reconnect_min_seconds: Option<f64>,
+    /// Longest wait before reconnecting a dropped stream (s).
+    pub reconnect_max_seconds: Option<f64>,
+    /// Length of each video segment written from a live stream (s).
+    pub segment_seconds: Option<f64>,
+    /// Records between signed checkpoints.
+    pub checkpoint_every: Option<u64>,
 }
 
 /// Where a camera's footage comes from.
@@ -54,6 +68,12 @@ pub struct SourceSpec {
     pub pattern: Option<String>,
     /// A stream URL (rtsp://, http://, https://).
     pub url: Option<String>,
+    /// Stream user name (kept out of logs and the ledger).
+    pub username: Option<String>,
+    /// Stream password (kept out of logs and the ledger).
+    pub password: Option<String>,
+    /// No data for this long ends a connection (s, default 10).
+    pub timeout_seconds: Option<u32>,
 }
 
 /// `lens` is a model name for a single fisheye and a list of lenses for a dual fisheye.
@@ -682,6 +702,32 @@ impl Config {
     /// Checks names, uniqueness and every camera and view field that can be checked without
     /// an image.
     pub fn validate(&self) -> Result<()> {
+        let d = &self.daemon;
+        for (field, v) in [
+            ("daemon.settle_seconds", d.settle_seconds),
+            ("daemon.poll_seconds", d.poll_seconds),
+            ("daemon.reconnect_min_seconds", d.reconnect_min_seconds),
+            ("daemon.reconnect_max_seconds", d.reconnect_max_seconds),
+            ("daemon.segment_seconds", d.segment_seconds),
+        ] {
+            if let Some(x) = v {
+                if !(x.is_finite() && x > 0.0 && x < 1e7) {
+                    return Err(Error::param(field, x, "must be a positive number of seconds"));
+                }
+            }
+        }
+        if let Some(m) = &d.metrics {
+            let addr: std::net::SocketAddr = m.parse().map_err(|_| {
+                Error::param("daemon.metrics", format!("\"{m}\""), "expected IP:PORT, e.g. \"127.0.0.1:9360\"")
+            })?;
+            if !addr.ip().is_loopback() {
+                return Err(Error::param(
+                    "daemon.metrics",
+                    format!("\"{m}\""),
+                    "metrics are served on a loopback address only",
+                ));
+            }
+        }
         let mut names = std::collections::BTreeSet::new();
         for (i, cam) in self.camera.iter().enumerate() {
             let name = cam
@@ -721,6 +767,77 @@ impl Config {
             }
         }
         Ok(())
+    }
+
+    /// Every problem of a configuration text, each with its line where it can be found:
+    /// for `flat360 check-config`.
+    pub fn problems(text: &str, path: &Path) -> Vec<String> {
+        let cfg: Config = match toml::from_str(text) {
+            Ok(c) => c,
+            Err(e) => {
+                let place = e.span().map(|s| format!("line {}: ", line_of(text, s.start))).unwrap_or_default();
+                return vec![format!("{}: {place}{}", path.display(), e.message().replace('\n', " ").trim())];
+            }
+        };
+        let mut out = Vec::new();
+        let line_for = |camera: usize, field: &str| -> Option<usize> {
+            let starts: Vec<usize> = text.match_indices("[[camera]]").map(|(i, _)| i).collect();
+            let from = *starts.get(camera)?;
+            let to = starts.get(camera + 1).copied().unwrap_or(text.len());
+            let key = field.rsplit(['.', ' ']).next().unwrap_or(field);
+            text[from..to]
+                .lines()
+                .scan(from, |pos, l| {
+                    let at = *pos;
+                    *pos += l.len() + 1;
+                    Some((at, l))
+                })
+                .find(|(_, l)| {
+                    l.trim_start().starts_with(&format!("{key} ")) || l.trim_start().starts_with(&format!("{key}="))
+                })
+                .map(|(at, _)| line_of(text, at))
+                .or_else(|| Some(line_of(text, from)))
+        };
+        let daemon_only = Config { camera: Vec::new(), ..cfg.clone() };
+        if let Err(e) = daemon_only.validate() {
+            out.push(format!("{}: {e}", path.display()));
+        }
+        for (i, cam) in cfg.camera.iter().enumerate() {
+            let no_views =
+                Config { daemon: DaemonSpec::default(), camera: vec![CameraSpec { view: Vec::new(), ..cam.clone() }] };
+            let mut report = |e: Error| {
+                let field = match &e {
+                    Error::Parameter { field, .. } => field.clone(),
+                    _ => String::new(),
+                };
+                let line = line_for(i, &field).map(|l| format!("line {l}: ")).unwrap_or_default();
+                out.push(format!("{}: {line}{e}", path.display()));
+            };
+            if let Err(e) = no_views.validate() {
+                report(e);
+                continue;
+            }
+            let probe = cam.build(4096, 4096).or_else(|_| CameraSpec { center: None, ..cam.clone() }.build(4096, 4096));
+            for (k, v) in cam.view.iter().enumerate() {
+                let vname = v.name.clone().unwrap_or_else(|| format!("view[{k}]"));
+                if let Ok(p) = &probe {
+                    if let Err(e) = v.build(p, &vname) {
+                        report(
+                            e.in_context(&format!("camera '{}': view '{vname}': ", cam.name.as_deref().unwrap_or("?"))),
+                        );
+                    }
+                }
+            }
+        }
+        let mut names = std::collections::BTreeSet::new();
+        for c in &cfg.camera {
+            if let Some(n) = &c.name {
+                if !names.insert(n) {
+                    out.push(format!("{}: camera name \"{n}\" is used twice", path.display()));
+                }
+            }
+        }
+        out
     }
 
     /// The camera called `name`.

@@ -12,6 +12,7 @@
 
 pub mod cmds;
 pub mod config;
+pub mod daemon;
 pub mod error;
 pub mod geometry;
 pub mod measure;

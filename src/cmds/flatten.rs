@@ -295,8 +295,12 @@ fn video_sink(a: &FlattenArgs, plan: &ViewPlan, stem: &str) -> Result<Sink> {
         let vdir = dir.join(&plan.name);
         std::fs::create_dir_all(&vdir).map_err(|e| Error::io(&vdir, e))?;
         return Ok(match plan.output {
-            OutputFormat::Mp4 => Sink::Video { path: vdir.join(format!("{stem}.mp4")), codec: VideoCodec::H264 },
-            OutputFormat::Mkv => Sink::Video { path: vdir.join(format!("{stem}.mkv")), codec: VideoCodec::Ffv1 },
+            OutputFormat::Mp4 => {
+                Sink::Video { path: vdir.join(format!("{stem}.mp4")), codec: VideoCodec::H264, segment_frames: None }
+            }
+            OutputFormat::Mkv => {
+                Sink::Video { path: vdir.join(format!("{stem}.mkv")), codec: VideoCodec::Ffv1, segment_frames: None }
+            }
             f => Sink::Images { pattern: vdir.join(format!("{stem}_%06d.{}", f.extension())), format: f, quality },
         });
     }
@@ -305,8 +309,8 @@ fn video_sink(a: &FlattenArgs, plan: &ViewPlan, stem: &str) -> Result<Sink> {
     let ext = o.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     let name = o.to_string_lossy();
     match OutputFormat::parse(&ext) {
-        Some(OutputFormat::Mp4) => Ok(Sink::Video { path: o.clone(), codec: VideoCodec::H264 }),
-        Some(OutputFormat::Mkv) => Ok(Sink::Video { path: o.clone(), codec: VideoCodec::Ffv1 }),
+        Some(OutputFormat::Mp4) => Ok(Sink::Video { path: o.clone(), codec: VideoCodec::H264, segment_frames: None }),
+        Some(OutputFormat::Mkv) => Ok(Sink::Video { path: o.clone(), codec: VideoCodec::Ffv1, segment_frames: None }),
         Some(f) if name.contains('%') || name.contains("{index}") => {
             Ok(Sink::Images { pattern: o.clone(), format: f, quality })
         }
@@ -385,6 +389,9 @@ fn run_video(a: FlattenArgs) -> Result<()> {
         progress: std::io::stderr().is_terminal() && !a.quiet,
         max_frames: a.max_frames,
         open: video::OpenOptions { timeout_s: Some(a.timeout) },
+        stop: None,
+        live: false,
+        stats: None,
     };
     let result = pipeline::video::run(job);
     let outcome = match &result {

@@ -6,6 +6,7 @@ pub mod extract;
 pub mod flatten;
 pub mod ledger;
 pub mod measure;
+pub mod run;
 pub mod synth;
 
 use crate::error::Result;
@@ -18,6 +19,9 @@ pub struct Cli {
     /// Worker threads for remapping and rendering (0 = all cores).
     #[arg(long, global = true, default_value_t = 0)]
     pub threads: usize,
+    /// Log format: human (default) or json.
+    #[arg(long, global = true, value_name = "FORMAT", default_value = "human")]
+    pub log_format: String,
     /// The verb.
     #[command(subcommand)]
     pub command: Command,
@@ -38,6 +42,12 @@ pub enum Command {
     Keygen(ledger::KeygenArgs),
     /// Inclusion proofs of single records.
     Ledger(ledger::LedgerArgs),
+    /// The daemon: watch recorder folders and streams, flatten everything, record it.
+    Run(run::RunArgs),
+    /// Check a configuration file and report every problem with its line and field.
+    CheckConfig(run::CheckConfigArgs),
+    /// Per-camera counters of the running daemon.
+    Status(run::StatusArgs),
     /// Render a synthetic room (floor, walls, poles, tripod) into any camera model.
     Synth(synth::SynthArgs),
 }
@@ -54,6 +64,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Extract(a) => extract::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Verify(a) => ledger::run_verify(a),
+        Command::Run(a) => run::run(a),
+        Command::CheckConfig(a) => run::check_config(a),
+        Command::Status(a) => run::status(a),
         Command::Keygen(a) => ledger::keygen(a),
         Command::Ledger(a) => ledger::run_ledger(a),
     }

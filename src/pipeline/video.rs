@@ -13,7 +13,9 @@ use crate::remap::{remap, Lut, LutCache, Plane, Pyramid};
 use crossbeam_channel::{bounded, Receiver, Sender};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
+use std::time::Instant;
 
 /// Frames waiting between two stages.
 const QUEUE: usize = 4;
@@ -73,12 +75,15 @@ pub enum Sink {
         /// JPEG quality.
         quality: u8,
     },
-    /// One video file.
+    /// One video file, or with `segment_frames` a new file every that many frames
+    /// (`{segment}` in the path is replaced by the segment's number).
     Video {
-        /// The file.
+        /// The file (or pattern).
         path: PathBuf,
         /// Its codec.
         codec: VideoCodec,
+        /// Frames per file for live streams.
+        segment_frames: Option<u64>,
     },
     /// Nothing (benchmarking).
     Discard,
@@ -130,6 +135,30 @@ pub struct VideoJob<'a> {
     pub max_frames: Option<u64>,
     /// How the source is opened (network timeouts).
     pub open: OpenOptions,
+    /// Set from outside to stop after the frame in flight (shutdown, reload).
+    pub stop: Option<Arc<AtomicBool>>,
+    /// A live source: when the remap or a writer falls behind, frames are dropped and
+    /// counted (and recorded) rather than queued without bound or slowing the camera.
+    pub live: bool,
+    /// Counters for metrics and status.
+    pub stats: Option<Arc<Stats>>,
+}
+
+/// Live counters of a camera's pipeline, for metrics and `flat360 status`.
+#[derive(Debug, Default)]
+pub struct Stats {
+    /// Frames decoded.
+    pub frames_in: AtomicU64,
+    /// Frames remapped into their views.
+    pub frames_out: AtomicU64,
+    /// Frames dropped because a stage was slower than a live source.
+    pub dropped: AtomicU64,
+    /// Outputs written.
+    pub outputs: AtomicU64,
+    /// Errors (failed files, stream drops).
+    pub errors: AtomicU64,
+    /// Milliseconds between a frame's decoding and its remapping, last frame.
+    pub lag_ms: AtomicU64,
 }
 
 /// What a video job did.
@@ -145,6 +174,8 @@ pub struct VideoSummary {
     pub damage: Vec<(u64, String)>,
     /// Frames the container declared (0 = unknown).
     pub declared_frames: u64,
+    /// Frames dropped because a stage fell behind a live source.
+    pub dropped: u64,
 }
 
 struct Rendered {
@@ -159,9 +190,12 @@ fn sink_thread(
     rx: Receiver<Rendered>,
     ledger: Option<LedgerClient>,
     info: (Value, (i32, i32), Option<(i32, i32)>),
+    stats: Option<Arc<Stats>>,
 ) -> Result<u64> {
     let (base_body, time_base, rate) = info;
     let mut outputs = 0;
+    let mut frames_in_segment = 0u64;
+    let mut segment = 0u64;
     let mut writer: Option<(VideoWriter, PathBuf, PathBuf)> = None;
     let body = |index: u64| {
         let mut b = base_body.clone();
@@ -187,9 +221,21 @@ fn sink_thread(
                 }
                 outputs += 1;
             }
-            Sink::Video { path, codec } => {
+            Sink::Video { path, codec, segment_frames } => {
+                if let Some(n) = segment_frames {
+                    if frames_in_segment >= *n {
+                        if let Some((w, abs, tmp)) = writer.take() {
+                            w.finish()?;
+                            publish_video(&ledger, &base_body, &abs, &tmp)?;
+                            outputs += 1;
+                        }
+                        frames_in_segment = 0;
+                        segment += 1;
+                    }
+                }
                 if writer.is_none() {
-                    let abs = crate::provenance::absolute(path);
+                    let named = path.to_string_lossy().replace("{segment}", &format!("{segment:06}"));
+                    let abs = crate::provenance::absolute(Path::new(&named));
                     let tmp = temp_name(&abs).with_extension(abs.extension().unwrap_or_default());
                     let w = VideoWriter::create(
                         &tmp,
@@ -204,27 +250,36 @@ fn sink_thread(
                 }
                 if let Some((w, _, _)) = writer.as_mut() {
                     w.write(&r.planes, r.pts)?;
+                    frames_in_segment += 1;
                 }
             }
+        }
+        if let Some(s) = &stats {
+            s.outputs.store(outputs, Ordering::Relaxed);
         }
     }
     if let Some((w, abs, tmp)) = writer {
         w.finish()?;
-        let mut b = base_body.clone();
-        if let Some(o) = b.as_object_mut() {
-            o.remove("recipe");
-        }
-        match &ledger {
-            Some(l) => {
-                l.publish_file(&abs, &tmp, b)?;
-            }
-            None => {
-                std::fs::rename(&tmp, &abs).map_err(|e| Error::Encode { path: abs.clone(), reason: e.to_string() })?
-            }
-        }
+        publish_video(&ledger, &base_body, &abs, &tmp)?;
         outputs += 1;
     }
     Ok(outputs)
+}
+
+fn publish_video(ledger: &Option<LedgerClient>, base_body: &Value, abs: &Path, tmp: &Path) -> Result<()> {
+    let mut b = base_body.clone();
+    if let Some(o) = b.as_object_mut() {
+        o.remove("recipe");
+    }
+    match ledger {
+        Some(l) => {
+            l.publish_file(abs, tmp, b)?;
+        }
+        None => {
+            std::fs::rename(tmp, abs).map_err(|e| Error::Encode { path: abs.to_path_buf(), reason: e.to_string() })?
+        }
+    }
+    Ok(())
 }
 
 struct StreamInfo {
@@ -238,8 +293,13 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
     let source = job.source.clone();
     let max_frames = job.max_frames;
     let open = job.open.clone();
+    let stop = job.stop.clone().unwrap_or_default();
+    let live = job.live;
+    let dropped = Arc::new(AtomicU64::new(0));
+    let dropped_in_decoder = dropped.clone();
+    let stats_in_decoder = job.stats.clone();
     let (itx, irx) = bounded::<StreamInfo>(1);
-    let (ftx, frx): (Sender<VideoFrame>, Receiver<VideoFrame>) = bounded(QUEUE);
+    let (ftx, frx) = bounded::<(VideoFrame, Instant)>(QUEUE);
     let mut summary = VideoSummary::default();
     // The views live outside the thread scope so the writer threads can borrow them.
     let views_cell: std::sync::OnceLock<Vec<VideoView>> = std::sync::OnceLock::new();
@@ -253,8 +313,11 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
                 rate: decoder.frame_rate,
             });
             let mut size = None;
-            while max_frames.is_none_or(|m| decoder.frames_decoded() < m) {
+            while max_frames.is_none_or(|m| decoder.frames_decoded() < m) && !stop.load(Ordering::Relaxed) {
                 let Some(f) = decoder.next_frame()? else { break };
+                if let Some(s) = &stats_in_decoder {
+                    s.frames_in.fetch_add(1, Ordering::Relaxed);
+                }
                 let fs = (f.width(), f.height());
                 if *size.get_or_insert(fs) != fs {
                     decoder.damage.push(crate::media::video::Damage {
@@ -263,7 +326,18 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
                     });
                     break;
                 }
-                if ftx.send(f).is_err() {
+                if live && f.index > 0 {
+                    match ftx.try_send((f, Instant::now())) {
+                        Ok(()) => {}
+                        Err(crossbeam_channel::TrySendError::Full(_)) => {
+                            dropped_in_decoder.fetch_add(1, Ordering::Relaxed);
+                            if let Some(s) = &stats_in_decoder {
+                                s.dropped.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
+                        Err(crossbeam_channel::TrySendError::Disconnected(_)) => break,
+                    }
+                } else if ftx.send((f, Instant::now())).is_err() {
                     break;
                 }
             }
@@ -273,7 +347,7 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
             Ok(r) => r,
             Err(_) => Err(Error::Unsupported("the decoder thread failed".into())),
         };
-        let (Ok(info), Ok(first)) = (irx.recv(), frx.recv()) else {
+        let (Ok(info), Ok((first, first_at))) = (irx.recv(), frx.recv()) else {
             drop(frx);
             joined_decode(decode)?;
             return Err(Error::Decode { path: PathBuf::from(&job.source), reason: "no frame could be decoded".into() });
@@ -320,12 +394,16 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
                 },
             });
             let ledger = job.ledger.clone();
-            sinks.push(s.spawn(move || sink_thread(v, rx, ledger, (base, info.time_base, info.rate))));
+            let stats = job.stats.clone();
+            sinks.push(s.spawn(move || sink_thread(v, rx, ledger, (base, info.time_base, info.rate), stats)));
         }
         // Remap stage (this thread; each remap runs on rayon).
         let mut first_err = None;
-        for f in std::iter::once(first).chain(frx.iter()) {
+        for (f, decoded_at) in std::iter::once((first, first_at)).chain(frx.iter()) {
             summary.frames += 1;
+            if let Some(s) = &job.stats {
+                s.lag_ms.store(decoded_at.elapsed().as_millis() as u64, Ordering::Relaxed);
+            }
             if let Some(b) = &bar {
                 b.inc(1);
             }
@@ -356,6 +434,7 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
         first_err.map_or(Ok(()), Err)
     });
     result?;
+    summary.dropped = dropped.load(Ordering::Relaxed);
     let declared = summary.declared_frames;
     if declared > 0 && summary.frames < declared && job.max_frames.is_none() {
         summary.damage.push((
@@ -392,6 +471,9 @@ fn process_frame(
     let args: Vec<(&YuvLuts, [u8; 3])> = wanted.iter().map(|&k| (&luts[k], bgs[k])).collect();
     let planes = render_yuv(f, &args)?;
     summary.processed += 1;
+    if let Some(s) = &job.stats {
+        s.frames_out.fetch_add(1, Ordering::Relaxed);
+    }
     for (k, p) in wanted.into_iter().zip(planes) {
         let r = Rendered { index: f.index, pts: f.pts.unwrap_or(f.index as i64), planes: p, full_range: f.full_range };
         senders[k]
