@@ -6,7 +6,7 @@ CARGO ?= cargo
 BIN := target/release/flat360
 DEMO := demo-out
 
-.PHONY: all deps build demo test lint fmt clean bench
+.PHONY: all deps build demo test lint fmt clean bench install soak
 
 all: build
 
@@ -35,3 +35,20 @@ clean:
 
 bench: build
 	@bash bench/run.sh
+
+# Puts the binary, the systemd unit and an example configuration in place, and creates the
+# service user and its folders (run as root). Enable with: systemctl enable --now flat360
+PREFIX ?= /usr/local
+install: build
+	install -D -m 0755 $(BIN) $(DESTDIR)$(PREFIX)/bin/flat360
+	install -D -m 0644 systemd/flat360.service $(DESTDIR)/etc/systemd/system/flat360.service
+	@if [ ! -e $(DESTDIR)/etc/flat360/cameras.toml ]; then \
+	  install -D -m 0644 config/ceiling-fisheye.toml $(DESTDIR)/etc/flat360/cameras.toml; fi
+	@if [ -z "$(DESTDIR)" ]; then \
+	  id flat360 >/dev/null 2>&1 || useradd --system --home /var/lib/flat360 --shell /usr/sbin/nologin flat360; \
+	  install -d -o flat360 -g flat360 -m 0750 /var/lib/flat360 /var/cache/flat360; \
+	  systemctl daemon-reload 2>/dev/null || true; fi
+	@echo "installed; edit /etc/flat360/cameras.toml, then: systemctl enable --now flat360"
+
+soak: build
+	@bash bench/soak.sh

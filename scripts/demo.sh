@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
-# The demo: render a synthetic ceiling-fisheye room and an equirectangular room with the
-# project's own renderer, flatten them into the views of config/demo.toml, and say where the
-# results are.
+# The demo: render a synthetic ceiling-fisheye room and an equirectangular room with
+# `flat360 synth`, turn each into a short rotating recording with ffmpeg, drop them into the
+# recorder folders of config/demo.toml, run the daemon once over them, verify the ledger and
+# say where everything is.
 set -euo pipefail
 BIN=${1:-target/release/flat360}
 OUT=${2:-demo-out}
-mkdir -p "$OUT/samples" "$OUT/views"
+rm -rf "$OUT"
+mkdir -p "$OUT/samples" "$OUT/recorder/ceiling" "$OUT/recorder/theta"
 
 echo "== rendering samples with 'flat360 synth'"
 "$BIN" synth -o "$OUT/samples/ceiling_fisheye.png" --projection fisheye --lens equidistant --fov 180 \
@@ -13,15 +15,22 @@ echo "== rendering samples with 'flat360 synth'"
 "$BIN" synth -o "$OUT/samples/equirect.png" --size 2048x1024 --camera-height 150 --tripod-spacing 60 \
   --scene-json "$OUT/samples/equirect.json"
 
-echo "== flattening every view of each configured camera"
-"$BIN" flatten "$OUT/samples/ceiling_fisheye.png" --config config/demo.toml --camera demo-ceiling \
-  --out "$OUT/views/demo-ceiling"
-"$BIN" flatten "$OUT/samples/equirect.png" --config config/demo.toml --camera demo-equirect \
-  --out "$OUT/views/demo-equirect"
+echo "== making two 2-second recordings with ffmpeg"
+ffmpeg -v error -y -loop 1 -framerate 30 -i "$OUT/samples/ceiling_fisheye.png" \
+  -vf "rotate=PI*t/8,format=yuv420p" -frames:v 60 -c:v libx264 -preset veryfast "$OUT/recorder/ceiling/lobby_0001.mp4"
+ffmpeg -v error -y -loop 1 -framerate 30 -i "$OUT/samples/equirect.png" \
+  -vf "scroll=horizontal=0.004,format=yuv420p" -frames:v 60 -c:v libx264 -preset veryfast "$OUT/recorder/theta/site_0001.mp4"
+
+echo "== flat360 run --config config/demo.toml --once"
+"$BIN" run --config config/demo.toml --once 2>&1 | sed 's/^/   /'
 
 echo
-echo "samples: $(ls "$OUT"/samples/*.png | tr '\n' ' ')"
-for d in "$OUT"/views/*; do
-  echo "views of $(basename "$d"): $(ls "$d" | tr '\n' ' ')"
+echo "== flat360 verify $OUT/ledger.jsonl --reproduce"
+"$BIN" verify "$OUT/ledger.jsonl" --reproduce
+echo
+echo "samples:  $OUT/samples/ (the rendered frames) and $OUT/recorder/ (the recordings)"
+for d in "$OUT"/views/*/*; do
+  echo "views:    $d/ ($(ls "$d" | wc -l) files)"
 done
-echo "(open the PNGs under $OUT/ to look at them)"
+echo "ledger:   $OUT/ledger.jsonl ($(wc -l < "$OUT/ledger.jsonl") records)"
+echo "(open the PNGs under $OUT/views/ to look at them)"
