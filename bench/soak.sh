@@ -38,7 +38,7 @@ cfg="$W/cameras.toml"
 for s in 1 2; do
   ( while true; do ffmpeg -v error -re -stream_loop 3 -i "$W/clip$s.mp4" -c copy -f mpegts -listen 1 "http://127.0.0.1:$((18650 + s))/cam.ts" </dev/null || true; sleep 1; done ) &
 done
-"$BIN" run --config "$cfg" >"$W/daemon.log" 2>&1 &
+MALLOC_ARENA_MAX=${MALLOC_ARENA_MAX:-2} "$BIN" run --config "$cfg" >"$W/daemon.log" 2>&1 &
 PID=$!
 start=$(date +%s)
 n=0

@@ -6,7 +6,6 @@ use crate::config::OutputFormat;
 use crate::error::{Error, Result};
 use crate::media::video::{self, VideoCodec};
 use crate::pipeline::video::{run, Sink, VideoJob, VideoView};
-use crate::provenance::record::sha256_hex;
 use serde_json::json;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -70,8 +69,7 @@ pub(super) fn complete_files(
 }
 
 fn file_sha256(path: &Path) -> Result<(String, u64)> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    Ok((sha256_hex(&bytes), bytes.len() as u64))
+    crate::provenance::record::sha256_file(path).map_err(|e| Error::io(path, e))
 }
 
 /// Processes one complete file of a watched camera; records what happened. Returns whether

@@ -131,41 +131,30 @@ fn watch_loop(
         }
     }
     let mut seen = HashMap::new();
-    let mut idle_rounds = 0;
+    // Files looked at in this run, by (path, size, time): each complete version is taken once.
+    let mut attempted: std::collections::HashSet<(PathBuf, u64, Option<std::time::SystemTime>)> = Default::default();
+    let stamp = |p: &Path| std::fs::metadata(p).map(|m| (p.to_path_buf(), m.len(), m.modified().ok())).ok();
     while !cam.stop.load(Ordering::Relaxed) {
         let ready = folder::complete_files(&dir, &pattern, &mut seen, settle);
-        let mut pending = seen.len();
         for path in ready {
             if cam.stop.load(Ordering::Relaxed) {
                 return;
             }
-            match folder::process_file(&shared, &cam, &path) {
-                Ok(_) => {}
-                Err(e) => {
-                    cam.stats.errors.fetch_add(1, Ordering::Relaxed);
-                    tracing::error!(camera = %cam.name, file = %path.display(), error = %e, "cannot process");
-                }
+            let Some(id) = stamp(&path) else { continue };
+            if !attempted.insert(id) {
+                continue;
             }
-            pending = pending.saturating_sub(1);
+            if let Err(e) = folder::process_file(&shared, &cam, &path) {
+                cam.stats.errors.fetch_add(1, Ordering::Relaxed);
+                tracing::error!(camera = %cam.name, file = %path.display(), error = %e, "cannot process");
+            }
         }
-        if once {
-            // Done when nothing waits to settle any more (every file seen was taken).
-            let unsettled = seen.keys().filter(|p| !is_done(&shared, p)).count();
-            idle_rounds = if unsettled == 0 { idle_rounds + 1 } else { 0 };
-            if idle_rounds >= 1 && unsettled == 0 {
-                return;
-            }
-            let _ = pending;
+        // With --once: done when every file present was taken in its present form.
+        if once && seen.keys().all(|p| stamp(p).is_none_or(|id| attempted.contains(&id))) {
+            return;
         }
         let _ = rx.recv_timeout(poll);
     }
-}
-
-fn is_done(shared: &Shared, path: &Path) -> bool {
-    let key = crate::provenance::absolute(path).to_string_lossy().to_string();
-    let Ok(bytes) = std::fs::read(path) else { return true };
-    let sha = crate::provenance::record::sha256_hex(&bytes);
-    shared.done.lock().map(|d| d.contains_key(&sha) || d.contains_key(&format!("{key}\0{sha}"))).unwrap_or(true)
 }
 
 fn stream_loop(shared: Arc<Shared>, cam: Arc<CameraRun>, daemon: crate::config::DaemonSpec) {
@@ -382,7 +371,11 @@ pub fn run(opts: RunOptions) -> Result<()> {
     if recovery.unclean {
         tracing::warn!(ledger = %ledger_path.display(), truncated = recovery.truncated_bytes, "the previous run did not stop cleanly; recovered");
     }
-    ledger.append("config", json!({ "path": crate::provenance::absolute(&opts.config).to_string_lossy(), "sha256": crate::provenance::record::sha256_hex(&std::fs::read(&opts.config).unwrap_or_default()) }))?;
+    let config_sha = crate::provenance::record::sha256_file(&opts.config).map(|(s, _)| s).unwrap_or_default();
+    ledger.append(
+        "config",
+        json!({ "path": crate::provenance::absolute(&opts.config).to_string_lossy(), "sha256": config_sha }),
+    )?;
     let writer = LedgerWriter::spawn(ledger);
     let cache = match &cfg.daemon.cache_dir {
         Some(d) => LutCache::on_disk(d),

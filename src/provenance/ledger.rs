@@ -242,9 +242,8 @@ impl Ledger {
 
     /// Records an input file: its absolute path, size and SHA-256 (read without modifying it).
     pub fn record_input(&mut self, path: &Path, extra: Value) -> Result<(u64, String)> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let sum = sha256_hex(&bytes);
-        let mut body = json!({ "path": absolute(path).to_string_lossy(), "size": bytes.len(), "sha256": sum });
+        let (sum, size) = record::sha256_file(path).map_err(|e| Error::io(path, e))?;
+        let mut body = json!({ "path": absolute(path).to_string_lossy(), "size": size, "sha256": sum });
         merge(&mut body, extra);
         Ok((self.append("input", body)?, sum))
     }

@@ -119,6 +119,24 @@ pub fn parse(line: &str) -> Result<Record, String> {
     Ok(Record { seq, time, kind, prev, body, hash: hash.to_string(), sig, canonical })
 }
 
+/// SHA-256 and size of a file, read in 1 MiB pieces (recordings can be many gigabytes).
+pub fn sha256_file(path: &std::path::Path) -> std::io::Result<(String, u64)> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(path)?;
+    let mut h = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    let mut size = 0u64;
+    loop {
+        let n = f.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+        size += n as u64;
+    }
+    Ok((hex::encode(h.finalize()), size))
+}
+
 /// SHA-256 of bytes, hex.
 pub fn sha256_hex(bytes: &[u8]) -> String {
     hex::encode(Sha256::digest(bytes))

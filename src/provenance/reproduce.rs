@@ -64,8 +64,8 @@ fn recorded_frame(recipe: &Value) -> Result<crate::media::video::VideoFrame> {
     let input = field(recipe, "input")?;
     let path = Path::new(input["path"].as_str().unwrap_or(""));
     if let Some(sum) = input["sha256"].as_str() {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        if super::record::sha256_hex(&bytes) != sum {
+        let (got, _) = super::record::sha256_file(path).map_err(|e| Error::io(path, e))?;
+        if got != sum {
             return Err(Error::Decode {
                 path: path.to_path_buf(),
                 reason: "input no longer matches its recorded SHA-256".into(),

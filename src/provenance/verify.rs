@@ -166,8 +166,9 @@ pub fn verify(path: &Path, opts: &Options) -> Result<Report> {
             if r.kind == "output" && lost.contains(p) {
                 continue;
             }
-            let data = std::fs::read(p).map_err(|e| bad(path, r.seq, format!("{} {p}: {e}", r.kind)))?;
-            if sha256_hex(&data) != sum || r.body["size"].as_u64() != Some(data.len() as u64) {
+            let (got, size) =
+                record::sha256_file(Path::new(p)).map_err(|e| bad(path, r.seq, format!("{} {p}: {e}", r.kind)))?;
+            if got != sum || r.body["size"].as_u64() != Some(size) {
                 let what = if r.kind == "input" { "replaced or altered" } else { "altered" };
                 return Err(bad(path, r.seq, format!("{} {p}: SHA-256 does not match ({what})", r.kind)));
             }
