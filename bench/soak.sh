@@ -50,6 +50,7 @@ while [ $(( $(date +%s) - start )) -lt "$SECS" ]; do
   grep VmRSS /proc/$PID/status | awk '{print $2}' >> "$W/rss.txt"
   sleep 4
 done
+STATUS=$("$BIN" status --config "$cfg" 2>/dev/null || true)
 kill -TERM $PID
 wait $PID || true
 peak=$(grep VmHWM /proc/self/status >/dev/null 2>&1; sort -n "$W/rss.txt" | tail -1)
@@ -64,5 +65,7 @@ echo "soak: 8 cameras (6 folders, 2 streams) for ${SECS} s"
 echo "  files dropped: $n, processed: $processed; stream gaps (drops and reconnections): $gaps"
 echo "  frames decoded: $frames ($(echo "$frames $SECS" | awk '{printf "%.1f", $1 / $2}') per second); outputs: $outputs; frames dropped behind live streams: $dropped"
 echo "  resident memory: peak $((peak / 1024)) MiB; early $((first / 1024)) MiB, at the end $((last / 1024)) MiB"
+echo "  status just before stopping (lag = decoding to remapping of the last frame):"
+echo "$STATUS" | sed 's/^/    /'
 "$BIN" verify "$ledger" --skip-files | head -1
 echo "  (work folder: $W)"

@@ -195,7 +195,14 @@ fn a_live_stream_that_drops_and_comes_back_is_reconnected_and_recorded() {
     };
     let mut server = serve();
     std::thread::sleep(Duration::from_millis(500));
+    let mport = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let cfg = config(r, &format!("[[camera]]\nname = \"live\"\nsource = {{ url = \"{url}\", timeout_seconds = 3 }}\n[[camera.view]]\nname = \"front\"\nsize = [160, 90]\nevery = 15\n"));
+    let text = std::fs::read_to_string(&cfg).unwrap().replacen(
+        "[daemon]\n",
+        &format!("[daemon]\nmetrics = \"127.0.0.1:{mport}\"\n"),
+        1,
+    );
+    std::fs::write(&cfg, text).unwrap();
     let ledger = r.join("ledger.jsonl");
     let mut daemon = start(&cfg);
     // The server serves one client and exits: the camera "drops". Bring it back.
@@ -206,6 +213,19 @@ fn a_live_stream_that_drops_and_comes_back_is_reconnected_and_recorded() {
         kinds(&ledger, "connect") >= 2 && kinds(&ledger, "output") >= 5
     });
     let _ = server.wait();
+    // Metrics on the loopback endpoint, and the same in `flat360 status`.
+    std::thread::sleep(Duration::from_millis(1200));
+    let mut sock = std::net::TcpStream::connect(("127.0.0.1", mport)).unwrap();
+    sock.write_all(b"GET /metrics HTTP/1.0\r\n\r\n").unwrap();
+    let mut body = String::new();
+    std::io::Read::read_to_string(&mut sock, &mut body).unwrap();
+    assert!(
+        body.contains("flat360_frames_out_total{camera=\"live\"}") && body.contains("flat360_errors_total"),
+        "{body}"
+    );
+    assert!(body.contains("flat360_lut_cache_total{origin=\"built\"}"), "{body}");
+    let status = run_ok(&["status", "--config", cfg.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&status.stdout).contains("live"));
     let st = term(&mut daemon);
     assert!(st.success());
     run_ok(&["verify", ledger.to_str().unwrap()]);

@@ -98,5 +98,7 @@ pub fn status(a: StatusArgs) -> Result<()> {
             );
         }
     }
+    let c = &doc["lut_cache"];
+    println!("remap tables: {} from memory, {} from disk, {} built", c["memory"], c["disk"], c["built"]);
     Ok(())
 }

@@ -292,8 +292,12 @@ fn start_camera(shared: &Arc<Shared>, cfg: &Config, spec: &CameraSpec, once: boo
     Some(Running { fingerprint: fingerprint(spec), cam, thread })
 }
 
-fn metrics_text(running: &HashMap<String, Running>) -> String {
+fn metrics_text(running: &HashMap<String, Running>, cache: crate::remap::CacheCounts) -> String {
     let mut out = String::new();
+    out.push_str("# HELP flat360_lut_cache_total remap table requests by where the table came from\n# TYPE flat360_lut_cache_total counter\n");
+    for (origin, v) in [("memory", cache.memory), ("disk", cache.disk), ("built", cache.built)] {
+        out.push_str(&format!("flat360_lut_cache_total{{origin=\"{origin}\"}} {v}\n"));
+    }
     for (metric, help) in [
         ("flat360_frames_in_total", "frames decoded"),
         ("flat360_frames_out_total", "frames flattened into their views"),
@@ -329,7 +333,7 @@ pub fn status_path(cfg: &Config) -> PathBuf {
     cfg.daemon.output_dir.clone().unwrap_or_else(|| PathBuf::from("flat360-out")).join(".flat360-status.json")
 }
 
-fn write_status(path: &Path, running: &HashMap<String, Running>) {
+fn write_status(path: &Path, running: &HashMap<String, Running>, cache: crate::remap::CacheCounts) {
     let cams: serde_json::Map<String, serde_json::Value> = running
         .iter()
         .map(|(n, r)| {
@@ -344,7 +348,8 @@ fn write_status(path: &Path, running: &HashMap<String, Running>) {
             )
         })
         .collect();
-    let doc = json!({ "pid": std::process::id(), "time": crate::provenance::time::now(), "cameras": cams });
+    let doc = json!({ "pid": std::process::id(), "time": crate::provenance::time::now(), "cameras": cams,
+                      "lut_cache": { "memory": cache.memory, "disk": cache.disk, "built": cache.built } });
     let _ = crate::media::still::write_atomic(path, doc.to_string().as_bytes());
 }
 
@@ -449,9 +454,9 @@ async fn supervise(opts: RunOptions, mut cfg: Config, shared: Arc<Shared>) -> Re
             }
         };
         if let Ok(mut t) = metrics_running.lock() {
-            *t = metrics_text(&running);
+            *t = metrics_text(&running, shared.cache.counts());
         }
-        write_status(&status_file, &running);
+        write_status(&status_file, &running, shared.cache.counts());
         let total: u64 = running.values().map(|r| r.cam.stats.frames_out.load(Ordering::Relaxed)).sum();
         frames_total.store(total, Ordering::Relaxed);
         if let Some(w) = watchdog {
@@ -515,7 +520,7 @@ async fn supervise(opts: RunOptions, mut cfg: Config, shared: Arc<Shared>) -> Re
     for (_, r) in running.drain() {
         let _ = tokio::task::spawn_blocking(move || r.thread.join()).await;
     }
-    write_status(&status_file, &HashMap::new());
+    write_status(&status_file, &HashMap::new(), shared.cache.counts());
     let _ = cfg;
     Ok(())
 }

@@ -61,6 +61,18 @@ pub enum Origin {
 pub struct LutCache {
     dir: Option<PathBuf>,
     memory: Mutex<HashMap<LutKey, Arc<Lut>>>,
+    counts: [std::sync::atomic::AtomicU64; 3],
+}
+
+/// How often the cache answered from memory, from disk, or had to build.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CacheCounts {
+    /// Answers from memory.
+    pub memory: u64,
+    /// Answers from a valid cache file.
+    pub disk: u64,
+    /// Tables built.
+    pub built: u64,
 }
 
 impl LutCache {
@@ -71,7 +83,22 @@ impl LutCache {
 
     /// A cache that also keeps tables as files in `dir` (created when needed).
     pub fn on_disk(dir: impl Into<PathBuf>) -> Self {
-        Self { dir: Some(dir.into()), memory: Mutex::default() }
+        Self { dir: Some(dir.into()), ..Self::default() }
+    }
+
+    /// The counts so far.
+    pub fn counts(&self) -> CacheCounts {
+        let g = |i: usize| self.counts[i].load(std::sync::atomic::Ordering::Relaxed);
+        CacheCounts { memory: g(0), disk: g(1), built: g(2) }
+    }
+
+    fn count(&self, o: Origin) {
+        let i = match o {
+            Origin::Memory => 0,
+            Origin::Disk => 1,
+            Origin::Built => 2,
+        };
+        self.counts[i].fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     }
 
     /// The cache file of `key`, when the cache has a directory.
@@ -89,6 +116,7 @@ impl LutCache {
     ) -> Result<(Arc<Lut>, Origin)> {
         let key = LutKey::new(input, view, interp, antialias);
         if let Some(l) = self.memory.lock().map_err(|_| poisoned())?.get(&key) {
+            self.count(Origin::Memory);
             return Ok((l.clone(), Origin::Memory));
         }
         let mut origin = Origin::Built;
@@ -119,6 +147,7 @@ impl LutCache {
         };
         let lut = Arc::new(lut);
         self.memory.lock().map_err(|_| poisoned())?.insert(key, lut.clone());
+        self.count(origin);
         Ok((lut, origin))
     }
 }

@@ -12,7 +12,7 @@ mod plane;
 mod sampler;
 mod simd;
 
-pub use cache::{LutCache, LutKey, Origin};
+pub use cache::{CacheCounts, LutCache, LutKey, Origin};
 pub use kernel::{Interp, WeightTable, PHASES, PHASE_BITS, WEIGHT_BITS, WEIGHT_ONE};
 pub use lut::{Antialias, BlendEntry, Entry, Kind, Lut, FORMAT_VERSION, MAX_LEVELS, MAX_SOURCE_SIDE};
 pub use plane::Plane;
