@@ -19,7 +19,8 @@ pub fn bin() -> Command {
 pub fn run(args: &[&str]) -> Output {
     bin()
         .args(args)
-        .env("FLAT360_CACHE_DIR", std::env::temp_dir().join("flat360-test-cache"))
+        // A cache per test process: tables from another build must never answer for this one.
+        .env("FLAT360_CACHE_DIR", std::env::temp_dir().join(format!("flat360-test-cache-{}", std::process::id())))
         .output()
         .expect("run flat360")
 }
