@@ -114,6 +114,8 @@ def main():
         rec = json.loads(TAIL.sub("}", raw.decode("utf-8")))
         if rec["kind"] == "recovery":
             lost.update(rec["body"].get("lost_outputs", []))
+        if rec["kind"] == "retired":
+            lost.update(rec["body"].get("paths", []))
     checked = 0
     if not args.skip_files:
         for seq, kind, path, digest in files:

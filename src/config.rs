@@ -56,6 +56,9 @@ pub struct DaemonSpec {
     pub segment_seconds: Option<f64>,
     /// Records between signed checkpoints.
     pub checkpoint_every: Option<u64>,
+    /// Outputs older than this many days are deleted (and the deletion recorded); kept forever
+    /// when absent.
+    pub retention_days: Option<f64>,
 }
 
 /// Where a camera's footage comes from.
@@ -709,6 +712,7 @@ impl Config {
             ("daemon.reconnect_min_seconds", d.reconnect_min_seconds),
             ("daemon.reconnect_max_seconds", d.reconnect_max_seconds),
             ("daemon.segment_seconds", d.segment_seconds),
+            ("daemon.retention_days", d.retention_days),
         ] {
             if let Some(x) = v {
                 if !(x.is_finite() && x > 0.0 && x < 1e7) {

@@ -252,3 +252,34 @@ fn check_config_reports_every_problem_with_its_line() {
         run_ok(&["check-config", &format!("{}/config/{example}", env!("CARGO_MANIFEST_DIR"))]);
     }
 }
+
+#[test]
+fn outputs_past_retention_are_deleted_and_recorded() {
+    let root = tempdir();
+    let r = root.path();
+    let lobby = r.join("lobby");
+    std::fs::create_dir_all(&lobby).unwrap();
+    let a = clip(r, "a.mp4", 20, "150");
+    std::fs::copy(&a, lobby.join("a.mp4")).unwrap();
+    let cfg = config(r, &camera("lobby", &lobby));
+    std::thread::sleep(Duration::from_millis(700));
+    run_ok(&["run", "--config", cfg.to_str().unwrap(), "--once"]);
+    let ledger = r.join("ledger.jsonl");
+    assert_eq!(kinds(&ledger, "processed"), 1);
+    // Age every output by ten days, then run with a retention of one day.
+    let st = Command::new("sh")
+        .arg("-c")
+        .arg(format!("find '{}' -type f -exec touch -d '10 days ago' {{}} +", r.join("out/lobby").display()))
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let text = std::fs::read_to_string(&cfg).unwrap().replacen("[daemon]\n", "[daemon]\nretention_days = 1.0\n", 1);
+    std::fs::write(&cfg, text).unwrap();
+    run_ok(&["run", "--config", cfg.to_str().unwrap(), "--once"]);
+    assert_eq!(kinds(&ledger, "retired"), 1);
+    let left: usize =
+        ["front", "ring"].iter().map(|v| std::fs::read_dir(r.join("out/lobby").join(v)).unwrap().count()).sum();
+    assert_eq!(left, 0, "outputs past retention remain");
+    // The deletions are recorded, so the ledger still verifies.
+    run_ok(&["verify", ledger.to_str().unwrap()]);
+}

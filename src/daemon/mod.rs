@@ -292,6 +292,42 @@ fn start_camera(shared: &Arc<Shared>, cfg: &Config, spec: &CameraSpec, once: boo
     Some(Running { fingerprint: fingerprint(spec), cam, thread })
 }
 
+/// Deletes outputs older than `days` under `root` (never the status file or temporary files of
+/// writes in progress) and records each deletion, so `verify` knows the file was retired.
+fn apply_retention(shared: &Shared, root: &Path, days: f64) {
+    let cutoff = std::time::SystemTime::now() - Duration::from_secs_f64(days * 86_400.0);
+    let mut stack = vec![root.to_path_buf()];
+    let mut retired = Vec::new();
+    while let Some(dir) = stack.pop() {
+        let Ok(rd) = std::fs::read_dir(&dir) else { continue };
+        for e in rd.flatten() {
+            let p = e.path();
+            let Ok(m) = e.metadata() else { continue };
+            if m.is_dir() {
+                stack.push(p);
+            } else if !e.file_name().to_string_lossy().starts_with('.') && m.modified().is_ok_and(|t| t < cutoff) {
+                retired.push(p);
+            }
+        }
+    }
+    retired.sort();
+    for chunk in retired.chunks(500) {
+        let paths: Vec<String> =
+            chunk.iter().map(|p| crate::provenance::absolute(p).to_string_lossy().to_string()).collect();
+        // Recorded first: a crash between record and deletion leaves a file verify no longer needs.
+        if shared
+            .ledger
+            .append("retired", json!({ "paths": paths, "reason": format!("retention of {days} days") }))
+            .is_ok()
+        {
+            for p in chunk {
+                let _ = std::fs::remove_file(p);
+            }
+            tracing::info!(files = chunk.len(), "outputs past retention deleted");
+        }
+    }
+}
+
 fn metrics_text(running: &HashMap<String, Running>, cache: crate::remap::CacheCounts) -> String {
     let mut out = String::new();
     out.push_str("# HELP flat360_lut_cache_total remap table requests by where the table came from\n# TYPE flat360_lut_cache_total counter\n");
@@ -412,6 +448,10 @@ async fn supervise(opts: RunOptions, mut cfg: Config, shared: Arc<Shared>) -> Re
         for (_, r) in running.drain() {
             let _ = tokio::task::spawn_blocking(move || r.thread.join()).await;
         }
+        if let Some(days) = cfg.daemon.retention_days {
+            let (sh, root) = (shared.clone(), shared.output_dir.clone());
+            let _ = tokio::task::spawn_blocking(move || apply_retention(&sh, &root, days)).await;
+        }
         return Ok(());
     }
     let mut term = signal(SignalKind::terminate()).map_err(|e| Error::Unsupported(e.to_string()))?;
@@ -441,6 +481,7 @@ async fn supervise(opts: RunOptions, mut cfg: Config, shared: Arc<Shared>) -> Re
     let mut last_watchdog = std::time::Instant::now();
     let mut config_mtime = std::fs::metadata(&opts.config).and_then(|m| m.modified()).ok();
     let frames_total = AtomicU64::new(0);
+    let mut last_retention: Option<std::time::Instant> = None;
     loop {
         let reload = tokio::select! {
             _ = term.recv() => break,
@@ -453,6 +494,13 @@ async fn supervise(opts: RunOptions, mut cfg: Config, shared: Arc<Shared>) -> Re
                 changed
             }
         };
+        if let Some(days) = cfg.daemon.retention_days {
+            if last_retention.is_none_or(|t| t.elapsed() > Duration::from_secs(600)) {
+                last_retention = Some(std::time::Instant::now());
+                let (sh, root) = (shared.clone(), shared.output_dir.clone());
+                let _ = tokio::task::spawn_blocking(move || apply_retention(&sh, &root, days)).await;
+            }
+        }
         if let Ok(mut t) = metrics_running.lock() {
             *t = metrics_text(&running, shared.cache.counts());
         }

@@ -196,6 +196,7 @@ fn sink_thread(
     let mut outputs = 0;
     let mut frames_in_segment = 0u64;
     let mut segment = 0u64;
+    let mut counted = 0u64;
     let mut writer: Option<(VideoWriter, PathBuf, PathBuf)> = None;
     let body = |index: u64| {
         let mut b = base_body.clone();
@@ -255,13 +256,17 @@ fn sink_thread(
             }
         }
         if let Some(s) = &stats {
-            s.outputs.store(outputs, Ordering::Relaxed);
+            s.outputs.fetch_add(outputs - counted, Ordering::Relaxed);
         }
+        counted = outputs;
     }
     if let Some((w, abs, tmp)) = writer {
         w.finish()?;
         publish_video(&ledger, &base_body, &abs, &tmp)?;
         outputs += 1;
+        if let Some(s) = &stats {
+            s.outputs.fetch_add(outputs - counted, Ordering::Relaxed);
+        }
     }
     Ok(outputs)
 }

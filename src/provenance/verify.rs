@@ -124,8 +124,9 @@ pub fn verify(path: &Path, opts: &Options) -> Result<Report> {
             rep.signatures += 1;
             rep.key_fingerprint = Some(fp);
         }
-        if r.kind == "recovery" {
-            for p in r.body["lost_outputs"].as_array().into_iter().flatten().filter_map(|v| v.as_str()) {
+        if r.kind == "recovery" || r.kind == "retired" {
+            let list = if r.kind == "recovery" { &r.body["lost_outputs"] } else { &r.body["paths"] };
+            for p in list.as_array().into_iter().flatten().filter_map(|v| v.as_str()) {
                 lost.insert(p.to_string());
             }
         }

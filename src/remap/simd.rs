@@ -123,19 +123,16 @@ pub(crate) unsafe fn row<const N: usize>(
             let pp = _mm256_set1_epi32(table.per_phase as i32);
             let wxi = _mm256_mullo_epi32(fx, pp);
             let wyi = _mm256_mullo_epi32(fy, pp);
-            let lo16 = _mm256_set1_epi32(0x0000_00FF);
-            let spread = |g: __m256i| {
-                // bytes b0 b1 b2 b3 -> (b0 | b1 << 16), (b2 | b3 << 16)
-                let p01 = _mm256_or_si256(
-                    _mm256_and_si256(g, lo16),
-                    _mm256_slli_epi32(_mm256_and_si256(_mm256_srli_epi32(g, 8), lo16), 16),
-                );
-                let p23 = _mm256_or_si256(
-                    _mm256_and_si256(_mm256_srli_epi32(g, 16), lo16),
-                    _mm256_slli_epi32(_mm256_srli_epi32(g, 24), 16),
-                );
-                (p01, p23)
-            };
+            // bytes b0 b1 b2 b3 of each lane -> 16-bit pairs (b0, b1) and (b2, b3), by shuffles.
+            let lo_pair = _mm256_setr_epi8(
+                0, -1, 1, -1, 4, -1, 5, -1, 8, -1, 9, -1, 12, -1, 13, -1, 0, -1, 1, -1, 4, -1, 5, -1, 8, -1, 9, -1, 12,
+                -1, 13, -1,
+            );
+            let hi_pair = _mm256_setr_epi8(
+                2, -1, 3, -1, 6, -1, 7, -1, 10, -1, 11, -1, 14, -1, 15, -1, 2, -1, 3, -1, 6, -1, 7, -1, 10, -1, 11, -1,
+                14, -1, 15, -1,
+            );
+            let spread = |g: __m256i| (_mm256_shuffle_epi8(g, lo_pair), _mm256_shuffle_epi8(g, hi_pair));
             let mut wxp = [zero; 3];
             let mut wyp = [zero; 3];
             for k in 0..table.per_phase {
