@@ -63,6 +63,10 @@ for th in 1 2; do
   printf '%-34s %10s %10s %8s\n' "4 views vs 4 x 1 view, $th" "${R[remap_4views_bilinear_t$th]}" "$(echo "${R[remap_bilinear_t$th]}" | awk '{printf "%.3f", 4 * $1}')" "$(ratio "${R[remap_4views_bilinear_t$th]}" "$(echo "${R[remap_bilinear_t$th]}" | awk '{print 4 * $1}')")"
 done
 
+for th in 1 2; do
+  printf '%-34s %10s %10s %8s\n' "fresh frames: 4 views vs 4 x 1, $th" "${R[remap_fresh_4views_bilinear_t$th]}" "$(echo "${R[remap_fresh_1view_bilinear_t$th]}" | awk '{printf "%.3f", 4 * $1}')" "$(ratio "${R[remap_fresh_4views_bilinear_t$th]}" "$(echo "${R[remap_fresh_1view_bilinear_t$th]}" | awk '{print 4 * $1}')")"
+done
+
 # End to end on a 3840×1920 H.264 file: wall time of flatten --discard vs ffmpeg -f null.
 [ -f "$W/e2e.mp4" ] || ffmpeg -v error -y -loop 1 -framerate 30 -i "$W/frame.png" -vf "scroll=horizontal=0.003,format=yuv420p" \
   -frames:v 150 -c:v libx264 -preset veryfast -crf 20 "$W/e2e.mp4"

@@ -12,9 +12,13 @@ use flat360::remap::{Antialias, Interp, Lut, LutCache, Plane};
 use std::time::Instant;
 
 fn frame() -> VideoFrame {
+    frame_k(0)
+}
+
+fn frame_k(k0: u32) -> VideoFrame {
     // A deterministic textured frame (the content does not change the work).
     let plane = |w: u32, h: u32, k: u32| {
-        let data = (0..w * h).map(|i| ((i % w) * 7 + (i / w) * 13 + k * 31) as u8).collect();
+        let data = (0..w * h).map(|i| ((i % w) * 7 + (i / w) * 13 + (k + 3 * k0) * 31) as u8).collect();
         Plane { width: w, height: h, channels: 1, data }
     };
     VideoFrame {
@@ -83,6 +87,20 @@ fn main() {
                 std::hint::black_box(render_yuv(&f, &args).unwrap());
             }
             println!("remap_4views_bilinear_t{threads} {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / frames as f64);
+            // The same with a new frame each time (three frames in turn, as a decoder delivers
+            // them), so that neither case keeps its source in the cache.
+            let fresh = [frame_k(1), frame_k(2), frame_k(3)];
+            let one = luts[0].clone();
+            let t = Instant::now();
+            for k in 0..frames {
+                std::hint::black_box(render_yuv(&fresh[k % 3], &[(&one, [16u8, 128, 128])]).unwrap());
+            }
+            println!("remap_fresh_1view_bilinear_t{threads} {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / frames as f64);
+            let t = Instant::now();
+            for k in 0..frames {
+                std::hint::black_box(render_yuv(&fresh[k % 3], &args).unwrap());
+            }
+            println!("remap_fresh_4views_bilinear_t{threads} {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / frames as f64);
         });
     }
 }
