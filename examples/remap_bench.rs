@@ -100,7 +100,10 @@ fn main() {
             for k in 0..frames {
                 std::hint::black_box(render_yuv(&fresh[k % 3], &args).unwrap());
             }
-            println!("remap_fresh_4views_bilinear_t{threads} {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / frames as f64);
+            println!(
+                "remap_fresh_4views_bilinear_t{threads} {:.3} ms",
+                t.elapsed().as_secs_f64() * 1e3 / frames as f64
+            );
         });
     }
 }

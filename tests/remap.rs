@@ -184,15 +184,19 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_random_tables() {
     let (sw, sh) = (301u32, 157u32);
     let src = Plane::from_raw(sw, sh, 1, (0..sw * sh).map(|_| (next() & 0xFF) as u8).collect()).unwrap();
     let pyr = Pyramid::new(&src, 0);
-    for interp in Interp::ALL {
+    for (interp, interior_only) in Interp::ALL.iter().flat_map(|i| [(*i, false), (*i, true)]) {
         let n = interp.taps() as i64;
         let (w, h) = (203u32, 61u32);
         let entries: Vec<Entry> = (0..w * h)
             .map(|_| {
                 let r = next();
                 // Mostly interior, with edges (including right at the borders) and background.
-                let x = (r % (sw as u64 + 8)) as i64 - 4;
-                let y = ((r >> 16) % (sh as u64 + 8)) as i64 - 4;
+                // Mixed: some taps beyond the borders; interior-only: every group takes the SIMD path.
+                let (x, y) = if interior_only {
+                    ((r % (sw as u64 - n as u64)) as i64, ((r >> 16) % (sh as u64 - n as u64)) as i64)
+                } else {
+                    ((r % (sw as u64 + 8)) as i64 - 4, ((r >> 16) % (sh as u64 + 8)) as i64 - 4)
+                };
                 let interior = x >= 0 && y >= 0 && x + n <= sw as i64 && y + n <= sh as i64;
                 let kind = if (r >> 40) % 17 == 0 {
                     Kind::Background
@@ -218,8 +222,11 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_random_tables() {
         };
         set_simd(false);
         let scalar = remap(&lut, &pyr, &[7]).unwrap();
+        flat360::remap::set_simd_level(1);
+        let avx2 = remap(&lut, &pyr, &[7]).unwrap();
         set_simd(true);
-        let simd = remap(&lut, &pyr, &[7]).unwrap();
-        assert!(scalar == simd, "{interp}: SIMD output differs from the scalar reference");
+        let widest = remap(&lut, &pyr, &[7]).unwrap();
+        assert!(scalar == avx2, "{interp}: AVX2 output differs from the scalar reference");
+        assert!(scalar == widest, "{interp}: AVX-512 output differs from the scalar reference");
     }
 }

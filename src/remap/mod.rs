@@ -16,4 +16,4 @@ pub use cache::{CacheCounts, LutCache, LutKey, Origin};
 pub use kernel::{Interp, WeightTable, PHASES, PHASE_BITS, WEIGHT_BITS, WEIGHT_ONE};
 pub use lut::{Antialias, BlendEntry, Entry, Kind, Lut, FORMAT_VERSION, MAX_LEVELS, MAX_SOURCE_SIDE};
 pub use plane::Plane;
-pub use sampler::{remap, set_simd, Pyramid};
+pub use sampler::{remap, set_simd, set_simd_level, Pyramid};

@@ -86,12 +86,18 @@ pub fn remap(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<Plan
     Ok(out)
 }
 
-/// Whether [`remap`] may use the SIMD kernels (tests turn them off to compare).
-static SIMD_ENABLED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
+/// The widest SIMD kernels [`remap`] may use: 0 scalar, 1 AVX2, 2 AVX-512 (tests lower it to
+/// compare the paths).
+static SIMD_LEVEL: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(2);
 
 /// Turns the SIMD kernels on or off for this process (they are on where the CPU has them).
 pub fn set_simd(enabled: bool) {
-    SIMD_ENABLED.store(enabled, std::sync::atomic::Ordering::Relaxed);
+    set_simd_level(if enabled { 2 } else { 0 });
+}
+
+/// Limits the SIMD kernels: 0 scalar only, 1 up to AVX2, 2 up to AVX-512.
+pub fn set_simd_level(level: u8) {
+    SIMD_LEVEL.store(level, std::sync::atomic::Ordering::Relaxed);
 }
 
 fn scalar_span<const C: usize, const N: usize>(
@@ -120,7 +126,9 @@ fn run<const C: usize, const N: usize>(
     out: &mut Plane,
 ) {
     let w = lut.width as usize;
-    let simd = C == 1 && super::simd::available() && SIMD_ENABLED.load(std::sync::atomic::Ordering::Relaxed);
+    let level = SIMD_LEVEL.load(std::sync::atomic::Ordering::Relaxed);
+    let simd = C == 1 && level >= 1 && super::simd::available();
+    let wide = simd && level >= 2 && super::simd::available_512();
     let pairs = simd.then(|| super::simd::PairTable::new(weights));
     out.data.par_chunks_mut(w * C).enumerate().for_each(|(j, row)| {
         let entries = &lut.entries[j * w..(j + 1) * w];
@@ -128,10 +136,14 @@ fn run<const C: usize, const N: usize>(
             let mut fallback = Vec::new();
             #[cfg(target_arch = "x86_64")]
             #[allow(unsafe_code)]
-            // SAFETY: `simd` is true only when the CPU has AVX2 (runtime detection), the plane
-            // has one channel, and `row` has exactly one byte per entry.
+            // SAFETY: `simd` (`wide`) is true only when the CPU has AVX2 (AVX-512 F and BW), by
+            // runtime detection; the plane has one channel and `row` one byte per entry.
             unsafe {
-                super::simd::row::<N>(entries, pyramid.level(0), pairs, row, &mut fallback)
+                if wide {
+                    super::simd::row512::<N>(entries, pyramid.level(0), pairs, row, &mut fallback)
+                } else {
+                    super::simd::row::<N>(entries, pyramid.level(0), pairs, row, &mut fallback)
+                }
             };
             for start in fallback {
                 let end = (start + 8).min(w);

@@ -176,3 +176,135 @@ pub(crate) unsafe fn row<const N: usize>(
         fallback.push(i);
     }
 }
+
+/// True when the AVX-512 kernels can run (AVX-512 F and BW).
+pub(crate) fn available_512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// The AVX-512 version of [`row`]: sixteen output pixels per step, the same arithmetic.
+///
+/// # Safety
+/// The caller must have checked [`available_512`]. `out.len() == entries.len()`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw")]
+pub(crate) unsafe fn row512<const N: usize>(
+    entries: &[Entry],
+    src: &Plane,
+    table: &PairTable,
+    out: &mut [u8],
+    fallback: &mut Vec<usize>,
+) {
+    use std::arch::x86_64::*;
+    debug_assert_eq!(src.channels, 1);
+    let data = src.data.as_ptr();
+    let len = src.data.len() as i64;
+    let stride = src.width as i32;
+    let read = if N <= 4 { 4 } else { 8 };
+    if len < (N as i64) * stride as i64 + read as i64 || len > i32::MAX as i64 {
+        fallback.extend((0..entries.len()).step_by(8));
+        return;
+    }
+    let last_ok = _mm512_set1_epi32((len - read as i64 - (N as i64 - 1) * stride as i64) as i32);
+    let stride_v = _mm512_set1_epi32(stride);
+    // Entries are (lo, hi) u32 pairs: even lanes lo, odd lanes hi.
+    let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    let zero = _mm512_setzero_si512();
+    let byte = _mm512_set1_epi32(0xFF);
+    let lo_pair_128 = [0i8, -1, 1, -1, 4, -1, 5, -1, 8, -1, 9, -1, 12, -1, 13, -1];
+    let hi_pair_128 = [2i8, -1, 3, -1, 6, -1, 7, -1, 10, -1, 11, -1, 14, -1, 15, -1];
+    let lo_pair = _mm512_broadcast_i32x4(_mm_loadu_si128(lo_pair_128.as_ptr() as *const __m128i));
+    let hi_pair = _mm512_broadcast_i32x4(_mm_loadu_si128(hi_pair_128.as_ptr() as *const __m128i));
+    let base = data as *const i32;
+    let mut i = 0;
+    while i + 16 <= entries.len() {
+        // SAFETY: i + 16 <= entries.len(); 16 entries are 128 readable bytes.
+        let p = entries.as_ptr().add(i) as *const __m512i;
+        let a = _mm512_loadu_si512(p);
+        let b = _mm512_loadu_si512(p.add(1));
+        let lo = _mm512_permutex2var_epi32(a, even, b);
+        let hi = _mm512_permutex2var_epi32(a, odd, b);
+        let x = _mm512_srai_epi32(_mm512_slli_epi32(lo, 16), 16);
+        let y = _mm512_srai_epi32(lo, 16);
+        let off = _mm512_add_epi32(_mm512_mullo_epi32(y, stride_v), x);
+        let plain = _mm512_cmpeq_epi32_mask(_mm512_srli_epi32(hi, 16), zero);
+        let inside = _mm512_cmple_epi32_mask(off, last_ok) & _mm512_cmpge_epi32_mask(off, zero);
+        if plain & inside != 0xFFFF {
+            fallback.push(i);
+            fallback.push(i + 8);
+            i += 16;
+            continue;
+        }
+        let fx = _mm512_and_si512(hi, byte);
+        let fy = _mm512_and_si512(_mm512_srli_epi32(hi, 8), byte);
+        let res = if N == 1 {
+            _mm512_and_si512(_mm512_i32gather_epi32::<1>(off, base), byte)
+        } else if N == 2 {
+            let top = _mm512_i32gather_epi32::<1>(off, base);
+            let bot = _mm512_i32gather_epi32::<1>(_mm512_add_epi32(off, stride_v), base);
+            let c256 = _mm512_set1_epi32(256);
+            // (256 − f) | f << 16 as 16-bit pairs, times pixel pairs (p0 | p1 << 16): madd.
+            let wx = _mm512_or_si512(_mm512_sub_epi32(c256, fx), _mm512_slli_epi32(fx, 16));
+            let h = |g: __m512i| _mm512_madd_epi16(_mm512_shuffle_epi8(g, lo_pair), wx);
+            let r = _mm512_add_epi32(
+                _mm512_mullo_epi32(h(top), _mm512_sub_epi32(c256, fy)),
+                _mm512_mullo_epi32(h(bot), fy),
+            );
+            _mm512_srli_epi32(_mm512_add_epi32(r, _mm512_set1_epi32(1 << 15)), 16)
+        } else {
+            let pairs = table.pairs.as_ptr();
+            let pp = _mm512_set1_epi32(table.per_phase as i32);
+            let wxi = _mm512_mullo_epi32(fx, pp);
+            let wyi = _mm512_mullo_epi32(fy, pp);
+            let mut wxp = [zero; 3];
+            let mut wyp = [zero; 3];
+            for k in 0..table.per_phase {
+                let kk = _mm512_set1_epi32(k as i32);
+                wxp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wxi, kk), pairs);
+                wyp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wyi, kk), pairs);
+            }
+            let mut acc = zero;
+            for r in 0..N {
+                let roff = _mm512_add_epi32(off, _mm512_mullo_epi32(_mm512_set1_epi32(r as i32), stride_v));
+                let g0 = _mm512_i32gather_epi32::<1>(roff, base);
+                let mut h = _mm512_add_epi32(
+                    _mm512_madd_epi16(_mm512_shuffle_epi8(g0, lo_pair), wxp[0]),
+                    _mm512_madd_epi16(_mm512_shuffle_epi8(g0, hi_pair), wxp[1]),
+                );
+                if N == 6 {
+                    let g1 = _mm512_i32gather_epi32::<1>(_mm512_add_epi32(roff, _mm512_set1_epi32(4)), base);
+                    h = _mm512_add_epi32(h, _mm512_madd_epi16(_mm512_shuffle_epi8(g1, lo_pair), wxp[2]));
+                }
+                let pair = wyp[r / 2];
+                let wy = if r % 2 == 0 {
+                    _mm512_srai_epi32(_mm512_slli_epi32(pair, 16), 16)
+                } else {
+                    _mm512_srai_epi32(pair, 16)
+                };
+                acc = _mm512_add_epi32(acc, _mm512_mullo_epi32(h, wy));
+            }
+            let rounded = _mm512_srai_epi32(_mm512_add_epi32(acc, _mm512_set1_epi32(1 << 21)), 22);
+            _mm512_min_epi32(_mm512_max_epi32(rounded, zero), byte)
+        };
+        // Sixteen lanes (each 0..=255) to sixteen bytes.
+        let bytes = _mm512_cvtepi32_epi8(res);
+        _mm_storeu_si128(out.as_mut_ptr().add(i) as *mut __m128i, bytes);
+        i += 16;
+    }
+    if i < entries.len() {
+        // The remainder: eight at a time with AVX2, then the scalar code.
+        let mark = fallback.len();
+        row::<N>(&entries[i..], src, table, &mut out[i..], fallback);
+        for f in &mut fallback[mark..] {
+            *f += i;
+        }
+    }
+}
