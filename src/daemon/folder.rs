@@ -2,10 +2,9 @@
 //! were done before (from the ledger), and the processing of one file into its views.
 
 use super::{CameraRun, Shared};
-use crate::config::OutputFormat;
 use crate::error::{Error, Result};
-use crate::media::video::{self, VideoCodec};
-use crate::pipeline::video::{run, Sink, VideoJob, VideoView};
+use crate::media::video;
+use crate::pipeline::video::{run, VideoJob};
 use serde_json::json;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -101,31 +100,8 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
     let stem = format!("{}_{}", path.file_stem().and_then(|s| s.to_str()).unwrap_or("video"), &sha[..8]);
     let out_root = shared.output_dir.join(&cam.name);
     let spec = cam.spec.clone();
-    let views_spec = cam.spec.view.clone();
-    let make_views = |camera: &crate::geometry::Camera| -> Result<Vec<VideoView>> {
-        let mut v = Vec::new();
-        for vs in &views_spec {
-            let name = vs.name.clone().unwrap_or_default();
-            let plan = vs.build(camera, &name)?;
-            let dir = out_root.join(&plan.name);
-            std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-            let sink = match plan.output {
-                OutputFormat::Mp4 => {
-                    Sink::Video { path: fresh(&dir, &stem, "mp4"), codec: VideoCodec::H264, segment_frames: None }
-                }
-                OutputFormat::Mkv => {
-                    Sink::Video { path: fresh(&dir, &stem, "mkv"), codec: VideoCodec::Ffv1, segment_frames: None }
-                }
-                f => Sink::Images {
-                    pattern: dir.join(format!("{stem}_%06d.{}", f.extension())),
-                    format: f,
-                    quality: plan.quality,
-                },
-            };
-            v.push(VideoView { sink, spec: serde_json::to_value(vs).unwrap_or_default(), plan });
-        }
-        Ok(v)
-    };
+    let naming = super::Naming::File { stem: &stem };
+    let make_views = |camera: &crate::geometry::Camera| super::camera_views(cam, &out_root, camera, &naming);
     let camera_fn = |w: u32, h: u32| spec.build(w, h);
     let job = VideoJob {
         source: key.clone(),
@@ -171,7 +147,7 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
 
 /// `dir/stem.ext`, or `stem_2.ext`, `stem_3.ext`… when an earlier, interrupted run of the
 /// same file already recorded an output under that name: recorded outputs are never replaced.
-fn fresh(dir: &Path, stem: &str, ext: &str) -> PathBuf {
+pub(super) fn fresh(dir: &Path, stem: &str, ext: &str) -> PathBuf {
     let first = dir.join(format!("{stem}.{ext}"));
     if !first.exists() {
         return first;

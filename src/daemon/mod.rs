@@ -62,6 +62,52 @@ pub struct CameraRun {
     stats: Arc<Stats>,
 }
 
+/// How a camera's outputs are named under `output_dir/<camera>/<view>/`.
+enum Naming<'a> {
+    /// A recording: `<stem>_<frame>.<ext>` stills, `<stem>.<ext>` video (never replacing one).
+    File { stem: &'a str },
+    /// A live session: `<stamp>_<frame>.<ext>` stills, `<stamp>_<segment>.<ext>` video segments.
+    Live { stamp: &'a str, segment_frames: u64 },
+}
+
+/// Resolves a camera's views against its camera and chooses where each goes.
+fn camera_views(
+    cam: &CameraRun,
+    out_root: &Path,
+    camera: &crate::geometry::Camera,
+    naming: &Naming<'_>,
+) -> Result<Vec<VideoView>> {
+    let mut views = Vec::new();
+    for vs in &cam.spec.view {
+        let plan = vs.build(camera, vs.name.as_deref().unwrap_or_default())?;
+        let dir = out_root.join(&plan.name);
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        let video = |ext: &str, codec: VideoCodec| match naming {
+            Naming::File { stem } => Sink::Video { path: folder::fresh(&dir, stem, ext), codec, segment_frames: None },
+            Naming::Live { stamp, segment_frames } => Sink::Video {
+                path: dir.join(format!("{stamp}_{{segment}}.{ext}")),
+                codec,
+                segment_frames: Some(*segment_frames),
+            },
+        };
+        let prefix = match naming {
+            Naming::File { stem } => stem,
+            Naming::Live { stamp, .. } => stamp,
+        };
+        let sink = match plan.output {
+            OutputFormat::Mp4 => video("mp4", VideoCodec::H264),
+            OutputFormat::Mkv => video("mkv", VideoCodec::Ffv1),
+            f => Sink::Images {
+                pattern: dir.join(format!("{prefix}_%06d.{}", f.extension())),
+                format: f,
+                quality: plan.quality,
+            },
+        };
+        views.push(VideoView { sink, spec: serde_json::to_value(vs).unwrap_or_default(), plan });
+    }
+    Ok(views)
+}
+
 /// The camera without its name, source and views: what a recipe needs.
 fn bare(c: &CameraSpec) -> CameraSpec {
     CameraSpec { name: None, source: None, view: Vec::new(), ..c.clone() }
@@ -171,37 +217,9 @@ fn stream_loop(shared: Arc<Shared>, cam: Arc<CameraRun>, daemon: crate::config::
         let started = std::time::Instant::now();
         let stamp = crate::provenance::time::now().replace([':', '-'], "").replace('.', "");
         let out_root = shared.output_dir.join(&cam.name);
-        let views_spec = cam.spec.view.clone();
-        let make_views = |camera: &crate::geometry::Camera| -> Result<Vec<VideoView>> {
-            let mut v = Vec::new();
-            for vs in &views_spec {
-                let name = vs.name.clone().unwrap_or_default();
-                let plan = vs.build(camera, &name)?;
-                let dir = out_root.join(&plan.name);
-                std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-                // Live video is written in segments; stills get the session's time stamp.
-                let seg = Some((segment_s * 30.0).max(1.0) as u64);
-                let sink = match plan.output {
-                    OutputFormat::Mp4 => Sink::Video {
-                        path: dir.join(format!("{stamp}_{{segment}}.mp4")),
-                        codec: VideoCodec::H264,
-                        segment_frames: seg,
-                    },
-                    OutputFormat::Mkv => Sink::Video {
-                        path: dir.join(format!("{stamp}_{{segment}}.mkv")),
-                        codec: VideoCodec::Ffv1,
-                        segment_frames: seg,
-                    },
-                    f => Sink::Images {
-                        pattern: dir.join(format!("{stamp}_%06d.{}", f.extension())),
-                        format: f,
-                        quality: plan.quality,
-                    },
-                };
-                v.push(VideoView { sink, spec: serde_json::to_value(vs).unwrap_or_default(), plan });
-            }
-            Ok(v)
-        };
+        // Live video is written in segments; stills get the session's time stamp.
+        let naming = Naming::Live { stamp: &stamp, segment_frames: (segment_s * 30.0).max(1.0) as u64 };
+        let make_views = |camera: &crate::geometry::Camera| camera_views(&cam, &out_root, camera, &naming);
         let spec = cam.spec.clone();
         let camera_fn = |w: u32, h: u32| spec.build(w, h);
         let _ = shared.ledger.append("connect", json!({ "camera": cam.name, "url": shown, "session": session }));
