@@ -60,8 +60,8 @@ pub fn run(a: ExtractArgs) -> Result<()> {
             })
             .collect::<Result<_>>()?
     };
-    if !a.video.exists() {
-        return Err(Error::io(&a.video, std::io::Error::from(std::io::ErrorKind::NotFound)));
+    if let Err(e) = std::fs::metadata(&a.video) {
+        return Err(Error::io(&a.video, e));
     }
     std::fs::create_dir_all(&a.out).map_err(|e| Error::io(&a.out, e))?;
     let source = a.video.to_string_lossy().to_string();

@@ -338,8 +338,10 @@ fn run_video(a: FlattenArgs) -> Result<()> {
         return Err(Error::param("--every", 0, "must be at least 1"));
     }
     let source = a.input.to_string_lossy().to_string();
-    if !video::is_url(&source) && !a.input.exists() {
-        return Err(Error::io(&a.input, std::io::Error::from(std::io::ErrorKind::NotFound)));
+    if !video::is_url(&source) {
+        if let Err(e) = std::fs::metadata(&a.input) {
+            return Err(Error::io(&a.input, e));
+        }
     }
     let (camera_spec, view_specs, cache_dir) = resolve_specs(&a)?;
     let cache = open_cache(&a, cache_dir);
