@@ -4,7 +4,7 @@
 use super::{CameraRun, Shared};
 use crate::error::{Error, Result};
 use crate::media::video;
-use crate::pipeline::video::{run, VideoJob};
+use crate::pipeline::video::run;
 use serde_json::json;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -103,21 +103,8 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
     let naming = super::Naming::File { stem: &stem };
     let make_views = |camera: &crate::geometry::Camera| super::camera_views(cam, &out_root, camera, &naming);
     let camera_fn = |w: u32, h: u32| spec.build(w, h);
-    let job = VideoJob {
-        source: key.clone(),
-        camera: &camera_fn,
-        camera_spec: serde_json::to_value(super::bare(&cam.spec)).unwrap_or_default(),
-        views: &make_views,
-        every: 1,
-        cache: &shared.cache,
-        ledger: Some(shared.ledger.clone()),
-        progress: false,
-        max_frames: None,
-        open: video::OpenOptions::default(),
-        stop: Some(cam.stop.clone()),
-        live: false,
-        stats: Some(cam.stats.clone()),
-    };
+    let job =
+        super::camera_job(shared, cam, key.clone(), &camera_fn, &make_views, video::OpenOptions::default(), false);
     let result = run(job);
     let stopped = cam.stop.load(std::sync::atomic::Ordering::Relaxed);
     match result {

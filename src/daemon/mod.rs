@@ -108,6 +108,33 @@ fn camera_views(
     Ok(views)
 }
 
+/// The video job of one recording or one live session of a camera.
+fn camera_job<'a>(
+    shared: &'a Shared,
+    cam: &CameraRun,
+    source: String,
+    camera: &'a (dyn Fn(u32, u32) -> Result<crate::geometry::Camera> + Sync),
+    views: &'a (dyn Fn(&crate::geometry::Camera) -> Result<Vec<VideoView>> + Sync),
+    open: video::OpenOptions,
+    live: bool,
+) -> VideoJob<'a> {
+    VideoJob {
+        source,
+        camera,
+        camera_spec: serde_json::to_value(bare(&cam.spec)).unwrap_or_default(),
+        views,
+        every: 1,
+        cache: &shared.cache,
+        ledger: Some(shared.ledger.clone()),
+        progress: false,
+        max_frames: None,
+        open,
+        stop: Some(cam.stop.clone()),
+        live,
+        stats: Some(cam.stats.clone()),
+    }
+}
+
 /// The camera without its name, source and views: what a recipe needs.
 fn bare(c: &CameraSpec) -> CameraSpec {
     CameraSpec { name: None, source: None, view: Vec::new(), ..c.clone() }
@@ -223,21 +250,15 @@ fn stream_loop(shared: Arc<Shared>, cam: Arc<CameraRun>, daemon: crate::config::
         let spec = cam.spec.clone();
         let camera_fn = |w: u32, h: u32| spec.build(w, h);
         let _ = shared.ledger.append("connect", json!({ "camera": cam.name, "url": shown, "session": session }));
-        let job = VideoJob {
-            source: url.clone(),
-            camera: &camera_fn,
-            camera_spec: serde_json::to_value(bare(&cam.spec)).unwrap_or_default(),
-            views: &make_views,
-            every: 1,
-            cache: &shared.cache,
-            ledger: Some(shared.ledger.clone()),
-            progress: false,
-            max_frames: None,
-            open: video::OpenOptions { timeout_s: Some(timeout) },
-            stop: Some(cam.stop.clone()),
-            live: true,
-            stats: Some(cam.stats.clone()),
-        };
+        let job = camera_job(
+            &shared,
+            &cam,
+            url.clone(),
+            &camera_fn,
+            &make_views,
+            video::OpenOptions { timeout_s: Some(timeout) },
+            true,
+        );
         let result = run_video(job);
         let (frames, dropped, reason) = match &result {
             Ok(s) => {
