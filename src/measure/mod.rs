@@ -113,7 +113,7 @@ struct Solution {
     up: Vec3,
 }
 
-fn click_param(_name: &str, c: Click) -> String {
+fn click_param(c: Click) -> String {
     format!("{},{}", c.u, c.v)
 }
 
@@ -123,11 +123,11 @@ fn direction(camera: &Camera, name: &str, c: Click) -> Result<Vec3> {
     if !(c.u.is_finite() && c.v.is_finite()) || c.u < 0.0 || c.v < 0.0 || c.u > w || c.v > h {
         return Err(Error::param(
             name,
-            click_param(name, c),
+            click_param(c),
             format!("outside the {}x{} image", camera.width, camera.height),
         ));
     }
-    camera.direction(c.u, c.v).ok_or_else(|| Error::param(name, click_param(name, c), "outside the lens"))
+    camera.direction(c.u, c.v).ok_or_else(|| Error::param(name, click_param(c), "outside the lens"))
 }
 
 /// The rotation that takes `up` to +y (Rodrigues' formula), as a matrix.
@@ -253,10 +253,10 @@ fn solve(camera: &Camera, req: &Request) -> Result<Solution> {
     let (_, head_e) = level_angles(&level, direction(camera, "--head", req.head)?);
     let depression = -feet_e;
     if depression <= 1e-6 {
-        return Err(Error::param("--feet", click_param("--feet", req.feet), "the feet must be seen below the horizon"));
+        return Err(Error::param("--feet", click_param(req.feet), "the feet must be seen below the horizon"));
     }
     if head_e <= feet_e {
-        return Err(Error::param("--head", click_param("--head", req.head), "the head must be seen above the feet"));
+        return Err(Error::param("--head", click_param(req.head), "the head must be seen above the feet"));
     }
     let camera_height = match req.reference {
         Reference::CameraHeight { height, .. } => positive("--camera-height", height)?,
@@ -266,7 +266,7 @@ fn solve(camera: &Camera, req: &Request) -> Result<Solution> {
             if -e <= 1e-6 {
                 return Err(Error::param(
                     "--tripod-foot",
-                    click_param("--tripod-foot", foot),
+                    click_param(foot),
                     "the leg tip must be seen below the horizon",
                 ));
             }
@@ -281,16 +281,12 @@ fn solve(camera: &Camera, req: &Request) -> Result<Solution> {
             if -be <= 1e-6 {
                 return Err(Error::param(
                     "--reference-base",
-                    click_param("--reference-base", base),
+                    click_param(base),
                     "the base must be seen below the horizon",
                 ));
             }
             if te <= be {
-                return Err(Error::param(
-                    "--reference-top",
-                    click_param("--reference-top", top),
-                    "the top must be seen above the base",
-                ));
+                return Err(Error::param("--reference-top", click_param(top), "the top must be seen above the base"));
             }
             h / (1.0 + te.tan() / (-be).tan())
         }
