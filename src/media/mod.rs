@@ -4,5 +4,6 @@
 //! This module never writes over an input: outputs go to a temporary name in the destination
 //! folder and are renamed into place once complete.
 
+pub mod ffmpeg_log;
 pub mod still;
 pub mod video;

@@ -4,7 +4,8 @@
 //! and encoding views as H.264 in MP4 or FFV1 in Matroska with the input's frame timing.
 //!
 //! Inputs are opened read-only. FFmpeg's own log is silenced unless `FLAT360_LOG` asks for
-//! debug output, so a damaged file gives flat360's one-line errors, not decoder chatter.
+//! debug output, so a damaged file gives flat360's one-line errors, not decoder chatter; the
+//! errors it would have printed are counted as damage instead ([`super::ffmpeg_log`]).
 
 use crate::error::{Error, Result};
 use crate::remap::Plane;
@@ -22,7 +23,7 @@ pub fn init() {
     INIT.call_once(|| {
         let _ = ff::init();
         let debug = std::env::var("FLAT360_LOG").map(|v| v.contains("debug") || v.contains("trace")).unwrap_or(false);
-        ff::util::log::set_level(if debug { ff::util::log::Level::Info } else { ff::util::log::Level::Quiet });
+        super::ffmpeg_log::install(debug);
     });
 }
 
@@ -121,6 +122,8 @@ pub struct Decoder {
     finished: bool,
     /// Damage found so far.
     pub damage: Vec<Damage>,
+    /// Errors the demuxer and decoder log; declared after them so it outlives their threads.
+    errors: super::ffmpeg_log::Watch,
     /// Frames the container says the stream has (0 when unknown).
     pub declared_frames: u64,
     /// Average frame rate, when known.
@@ -147,7 +150,10 @@ impl Decoder {
                 return Err(derr(src, "empty file"));
             }
         }
-        let ictx = ff::format::input_with_dictionary(&src, dict).map_err(|e| derr(src, format!("cannot open: {e}")))?;
+        let mut ictx =
+            ff::format::input_with_dictionary(&src, dict).map_err(|e| derr(src, format!("cannot open: {e}")))?;
+        let errors = super::ffmpeg_log::Watch::new();
+        errors.tag_input(&mut ictx);
         let st = ictx.streams().best(ff::media::Type::Video).ok_or_else(|| derr(src, "no video stream"))?;
         let stream = st.index();
         let time_base = st.time_base();
@@ -162,6 +168,7 @@ impl Decoder {
             count: 0,
             safe: false,
         });
+        errors.tag_codec(&mut ctx);
         let decoder = ctx.decoder().video().map_err(|e| derr(src, format!("no decoder: {e}")))?;
         Ok(Decoder {
             src: src.to_string(),
@@ -175,6 +182,7 @@ impl Decoder {
             eof_sent: false,
             finished: false,
             damage: Vec::new(),
+            errors,
             declared_frames,
             frame_rate,
         })
@@ -196,13 +204,12 @@ impl Decoder {
         loop {
             match self.decoder.receive_frame(&mut frame) {
                 Ok(()) => {
-                    if frame.is_corrupt() || frame.has_decode_errors() {
-                        self.damage
-                            .push(Damage { at_frame: self.next_index, reason: "frame decoded with errors".into() });
-                    }
+                    let flagged = frame.is_corrupt() || frame.has_decode_errors();
+                    self.note_logged_errors(flagged);
                     return self.convert(&frame).map(Some);
                 }
                 Err(ff::Error::Eof) => {
+                    self.note_logged_errors(false);
                     self.finished = true;
                     return Ok(None);
                 }
@@ -218,6 +225,24 @@ impl Decoder {
                 }
             }
             self.feed()?;
+        }
+    }
+
+    /// Records the errors FFmpeg logged since the last frame (and a frame flagged corrupt) as
+    /// damage from frame `next_index` on. A frame-threaded decoder logs while it works up to its
+    /// depth of frames ahead of the one it returns, so the reason names that window.
+    fn note_logged_errors(&mut self, flagged: bool) {
+        match self.errors.take() {
+            Some((n, first)) => {
+                let more = if n > 1 { format!(" (+{} more)", n - 1) } else { String::new() };
+                let last = self.next_index + super::ffmpeg_log::decoder_depth(&self.decoder);
+                let reason = format!("{first}{more}, in frames {}–{last}", self.next_index);
+                self.damage.push(Damage { at_frame: self.next_index, reason });
+            }
+            None if flagged => {
+                self.damage.push(Damage { at_frame: self.next_index, reason: "frame decoded with errors".into() })
+            }
+            None => {}
         }
     }
 
