@@ -65,7 +65,7 @@ fn main() {
                 let plan = view(0.0, interp);
                 let luts = yuv_luts(&LutCache::in_memory(), &input, &plan).unwrap();
                 if threads == 1 {
-                    let bytes = (luts.luma.entries.len() * 8) as f64 / (1920.0 * 1080.0);
+                    let bytes = luts.luma.bytes_per_pixel();
                     println!("table_bytes_per_pixel_{interp} {bytes:.2} B");
                 }
                 let _ = render_yuv(&f, &[(&luts, [16, 128, 128])]).unwrap();

@@ -208,18 +208,7 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_random_tables() {
                 Entry { x: x as i16, y: y as i16, fx: (r >> 24) as u8, fy: (r >> 32) as u8, kind: kind as u8, level: 0 }
             })
             .collect();
-        let lut = Lut {
-            width: w,
-            height: h,
-            src_width: sw,
-            src_height: sh,
-            interp,
-            wrap: next() % 2 == 0,
-            levels: 0,
-            entries,
-            blends: vec![],
-            blend_rows: vec![],
-        };
+        let lut = Lut::from_entries(w, h, sw, sh, interp, next() % 2 == 0, 0, &entries).unwrap();
         set_simd(false);
         let scalar = remap(&lut, &pyr, &[7]).unwrap();
         flat360::remap::set_simd_level(1);
@@ -228,5 +217,56 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_random_tables() {
         let widest = remap(&lut, &pyr, &[7]).unwrap();
         assert!(scalar == avx2, "{interp}: AVX2 output differs from the scalar reference");
         assert!(scalar == widest, "{interp}: AVX-512 output differs from the scalar reference");
+    }
+}
+
+#[test]
+fn interpolated_cells_stay_within_their_tolerance_of_the_exact_positions() {
+    use flat360::geometry::Hit;
+    let eq = equirect(3840, 1920);
+    let fisheye = CameraSpec { projection: Some("fisheye".into()), fov: Some(190.0), ..Default::default() }
+        .build(2048, 2048)
+        .unwrap();
+    let view = |input: &Camera, elevation: f64, hfov: f64, w: u32, h: u32| {
+        ViewSpec { elevation: Some(elevation), hfov: Some(hfov), size: Some([w, h]), ..ViewSpec::default() }
+            .build(input, "v")
+            .unwrap()
+            .camera
+    };
+    // The reference view, the equirect seam behind the camera (a small, wide view, so strongly
+    // curved that the build takes a finer grid), a steep view through the nadir, a fisheye
+    // input with the lens edge in view.
+    let cases = [
+        ("reference", &eq, flat(&eq, 0.0, 90.0, 1920, 1080)),
+        ("seam", &eq, flat(&eq, 180.0, 100.0, 800, 600)),
+        ("nadir", &eq, view(&eq, -80.0, 120.0, 640, 480)),
+        ("fisheye edge", &fisheye, view(&fisheye, -5.0, 120.0, 640, 360)),
+    ];
+    for (name, input, view) in cases {
+        for interp in [Interp::Bilinear, Interp::Bicubic] {
+            let lut = Lut::build(input, &view, interp, Antialias::Off).unwrap();
+            let taps = interp.taps() as f64;
+            let mut worst = 0.0f64;
+            let w = view.width as usize;
+            for j in 0..view.height as usize {
+                for i in 0..w {
+                    let e = lut.entries[j * w + i];
+                    let hit = view.direction(i as f64 + 0.5, j as f64 + 0.5).map(|d| input.locate(d));
+                    let Some(Hit::One(u, v)) = hit else { continue };
+                    if e.kind() == Kind::Background {
+                        worst = f64::INFINITY;
+                        continue;
+                    }
+                    let pu = e.x as f64 + taps / 2.0 - 1.0 + e.fx as f64 / 256.0 + 0.5;
+                    let pv = e.y as f64 + taps / 2.0 - 1.0 + e.fy as f64 / 256.0 + 0.5;
+                    let mut du = (pu - u).abs();
+                    du = du.min((du - input.width as f64).abs());
+                    worst = worst.max(du).max((pv - v).abs());
+                }
+            }
+            eprintln!("{name} {interp}: worst position error {worst:.5} px");
+            // The tolerance checked in every cell, plus the 1/256-pixel phase quantisation.
+            assert!(worst <= 2.0 * flat360::remap::GRID_TOLERANCE + 1.0 / 512.0, "{name} {interp}: {worst} px");
+        }
     }
 }

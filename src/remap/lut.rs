@@ -2,9 +2,12 @@
 //! kernel phase, built once per (input camera, view, interpolation, antialiasing) and reused
 //! for every frame.
 //!
-//! Layout: one 8-byte [`Entry`] per output pixel (first tap, 8-bit phases, kind, pyramid
-//! level), plus a side table of [`BlendEntry`]s for the dual-fisheye overlap, where a pixel
-//! mixes two samples. Entries whose taps all fall inside the source are [`Kind::Interior`]
+//! Layout: a grid of exact source positions every 8 (or, for strongly curved views, 4 or 2)
+//! output pixels ([`GRIDS`]); cells of the grid
+//! where interpolating those positions is exact to [`GRID_TOLERANCE`] store nothing else, and
+//! the others one 8-byte [`Entry`] per output pixel (first tap, 8-bit phases, kind, pyramid
+//! level); plus a side table of [`BlendEntry`]s for the dual-fisheye overlap, where a pixel
+//! mixes two samples. [`Lut::row_entries`] turns a row back into entries for the kernels. Entries whose taps all fall inside the source are [`Kind::Interior`]
 //! and take the fast path; the few near the borders are [`Kind::Edge`] and wrap or clamp each
 //! tap.
 
@@ -16,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 /// Version of the table layout and of how it is computed; part of every cache key.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 
 /// Largest source width or height a table can address (entries hold 16-bit coordinates).
 pub const MAX_SOURCE_SIDE: u32 = 32_000;
@@ -123,7 +126,27 @@ impl std::fmt::Display for Antialias {
     }
 }
 
-/// A remap table from one source size to one output size.
+/// Spacings of the grid of exactly computed source positions, output pixels, in the order
+/// tried: a view curved enough that the coarse grid leaves many cells explicit takes a finer one.
+pub const GRIDS: [usize; 3] = [8, 4, 2];
+
+/// The build stops refining the grid once fewer than this fraction of cells fail for curvature.
+const CURVED_ENOUGH: f64 = 0.05;
+
+/// Largest error a smooth cell's interpolated position may show at the cell's centre, source
+/// pixels (two phase steps; the error of bilinear interpolation of a smooth mapping peaks at
+/// the centre). Checked for every cell at build time.
+pub const GRID_TOLERANCE: f64 = 1.0 / 128.0;
+
+/// Fixed-point unit of grid positions: 1/65536 source pixel.
+const POS_BITS: u32 = 16;
+
+/// A cell value with this bit set is smooth (its low byte is the pyramid level); otherwise it
+/// is the offset of the cell's explicit entries.
+const SMOOTH: u32 = 1 << 31;
+
+/// A remap table from one source size to one output size: one [`Entry`] per output pixel,
+/// row-major, and the blend side table.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Lut {
     /// Output width.
@@ -149,9 +172,72 @@ pub struct Lut {
     pub blend_rows: Vec<u32>,
 }
 
-/// Rows of output built together (a band also computes one row above and below for the
-/// antialiasing footprint).
-const BAND: usize = 32;
+/// How a table is built: the output is divided into square cells of `grid` pixels (one of
+/// [`GRIDS`]). A *smooth* cell's source positions are interpolated, in integer arithmetic, from
+/// the exact positions at its four corners ([`Grid::row_entries`]), which the build has checked
+/// against the exact positions at the cell's centre and the middles of its sides. Every other
+/// cell (lens edges, blends, poles, pyramid level changes, strong curvature) is computed pixel
+/// by pixel. The grid is global, so the table does not depend on how work is split.
+pub(crate) struct Grid {
+    width: u32,
+    interp: Interp,
+    src_width: u32,
+    src_height: u32,
+    wrap: bool,
+    /// Source positions (u, v) at the grid nodes in 1/65536 level-0 pixel, node rows after
+    /// node rows (zero where a node has no single sample; no smooth cell uses those).
+    nodes: Vec<[i32; 2]>,
+    /// Per cell, row-major: `SMOOTH | level`, or the offset of its entries in `explicit`.
+    cells: Vec<u32>,
+    /// The entries of explicit cells, cell after cell, each cell's rows in order.
+    explicit: Vec<Entry>,
+    /// Spacing of the grid nodes, pixels.
+    grid: usize,
+    /// The grid along x and y.
+    gx: Axis,
+    gy: Axis,
+}
+
+/// The grid along one axis of `n` pixels: nodes at every `step`th pixel and at the last;
+/// cell `c` spans `nodes[c]..nodes[c + 1]`, the last cell including its end node. An axis of
+/// one pixel has one node and one cell, which cannot be smooth.
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct Axis {
+    shift: u32,
+    nodes: Vec<usize>,
+    spans: Vec<(usize, usize)>,
+}
+
+impl Axis {
+    fn new(n: usize, step: usize) -> Axis {
+        let mut nodes: Vec<usize> = (0..n).step_by(step).collect();
+        if nodes.last() != Some(&(n - 1)) {
+            nodes.push(n - 1);
+        }
+        let spans = if nodes.len() == 1 {
+            vec![(0, 1)]
+        } else {
+            (0..nodes.len() - 1)
+                .map(|c| (nodes[c], if c + 2 == nodes.len() { nodes[c + 1] + 1 } else { nodes[c + 1] }))
+                .collect()
+        };
+        Axis { shift: step.trailing_zeros(), nodes, spans }
+    }
+
+    fn cells(&self) -> usize {
+        self.spans.len()
+    }
+
+    /// The cell that holds pixel `p`.
+    fn cell_of(&self, p: usize) -> usize {
+        (p >> self.shift).min(self.spans.len() - 1)
+    }
+
+    /// True when cells have two distinct corner nodes along this axis.
+    fn interpolates(&self) -> bool {
+        self.nodes.len() >= 2
+    }
+}
 
 /// The up to two source samples of one output pixel, in source pixels.
 #[derive(Clone, Copy)]
@@ -185,6 +271,121 @@ fn max_level(w: u32, h: u32) -> u8 {
     l
 }
 
+/// `num / den` rounded half up (`den > 0`), a shift when `den` is a power of two.
+#[inline(always)]
+fn div_round(num: i64, den: i64) -> i64 {
+    if den & (den - 1) == 0 {
+        (num + (den >> 1)) >> den.trailing_zeros()
+    } else {
+        (num * 2 + den).div_euclid(2 * den)
+    }
+}
+
+/// How entries are made from fixed-point positions: the pieces of [`Lut`] the row generator
+/// needs, copied out once per frame.
+#[derive(Clone, Copy)]
+struct Maker {
+    taps: i64,
+    nearest: bool,
+    wrap: bool,
+    /// Source width in fixed point (the wrap period).
+    period: i64,
+    src: (i64, i64),
+}
+
+impl Maker {
+    fn of(grid: &Grid) -> Maker {
+        Maker::of_sizes(grid.src_width, grid.src_height, grid.interp, grid.wrap)
+    }
+
+    fn of_sizes(src_width: u32, src_height: u32, interp: Interp, wrap: bool) -> Maker {
+        Maker {
+            taps: interp.taps() as i64,
+            nearest: interp == Interp::Nearest,
+            wrap,
+            period: (src_width as i64) << POS_BITS,
+            src: (src_width as i64, src_height as i64),
+        }
+    }
+
+    /// `d` moved by whole periods to within half a period of zero (360° sources).
+    #[inline(always)]
+    fn unwrap(&self, d: i64) -> i64 {
+        let half = self.period / 2;
+        let p = if self.wrap { self.period } else { 0 };
+        d - p * (d > half) as i64 + p * (d < -half) as i64
+    }
+
+    /// The generator of a smooth cell's row: level-0 start position and step per pixel in
+    /// fixed point, read from pyramid level `level`.
+    #[inline(always)]
+    fn span(&self, (u, v): (i64, i64), (su, sv): (i64, i64), level: u8) -> Span {
+        // In the level's pixels; the first tap of position p is floor((p − bias) / 65536) − off
+        // and its phase the next 8 bits (see [`Interp::split`]: centres at +0.5, rounded half up).
+        let (bias, off, mask) = if self.nearest {
+            (0, 0, 0)
+        } else {
+            ((1 << (POS_BITS - 1)) - (1 << (POS_BITS - 9)), self.taps / 2 - 1, 0xFF)
+        };
+        let scale = 1i64 << level;
+        let (pu, pv) = ((u >> level) - bias, (v >> level) - bias);
+        let step = |d: i64| div_round(d, scale).clamp(-MAX_STEP, MAX_STEP) as i32;
+        let base = |p: i64| ((p >> POS_BITS) - off).clamp(-(1 << 20), 1 << 20) as i32;
+        let (lw, lh) = (self.src.0 >> level, self.src.1 >> level);
+        Span {
+            base: (base(pu), base(pv)),
+            frac: ((pu & 0xFFFF) as i32, (pv & 0xFFFF) as i32),
+            step: (step(su), step(sv)),
+            mask,
+            last: ((lw - self.taps).max(0) as i32, (lh - self.taps).max(0) as i32),
+            interior: lw >= self.taps && lh >= self.taps,
+            level,
+        }
+    }
+}
+
+/// Largest step between neighbouring pixels a smooth cell may have, fixed point (16 source
+/// pixels); steeper cells are explicit, so a span's arithmetic stays within `i32`.
+const MAX_STEP: i64 = 16 << POS_BITS;
+
+/// One row of a smooth cell, ready to be expanded into entries: the first pixel's tap and
+/// phase position split into whole pixels (`base`, already less the kernel's offset) and a
+/// 16-bit fraction, the step per pixel, the phase mask (0 for nearest), and the last interior
+/// tap position of the level.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Span {
+    pub(crate) base: (i32, i32),
+    pub(crate) frac: (i32, i32),
+    pub(crate) step: (i32, i32),
+    pub(crate) mask: i32,
+    pub(crate) last: (i32, i32),
+    /// False when the level is smaller than the kernel, so no tap position is interior.
+    pub(crate) interior: bool,
+    pub(crate) level: u8,
+}
+
+/// Writes the entries of a smooth span: integer arithmetic, no branches, so the compiler
+/// vectorises it (and [`super::simd::smooth_span_avx2`] compiles it for AVX2).
+#[inline(always)]
+pub(crate) fn smooth_span(dst: &mut [Entry], s: &Span) {
+    let (mut tu, mut tv) = s.frac;
+    for e in dst.iter_mut() {
+        let x = s.base.0 + (tu >> POS_BITS);
+        let y = s.base.1 + (tv >> POS_BITS);
+        let inside = (x as u32 <= s.last.0 as u32) & (y as u32 <= s.last.1 as u32) & s.interior;
+        *e = Entry {
+            x: x as i16,
+            y: y as i16,
+            fx: ((tu >> 8) & s.mask) as u8,
+            fy: ((tv >> 8) & s.mask) as u8,
+            kind: (!inside) as u8,
+            level: s.level,
+        };
+        tu += s.step.0;
+        tv += s.step.1;
+    }
+}
+
 impl Lut {
     /// The blends of output row `y`.
     pub fn row_blends(&self, y: usize) -> &[BlendEntry] {
@@ -192,6 +393,33 @@ impl Lut {
             (Some(&a), Some(&b)) => &self.blends[a as usize..b as usize],
             _ => &[],
         }
+    }
+
+    /// A table with the given entry for every output pixel (row-major) and no blends. For
+    /// tests of the kernels on arbitrary tables.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_entries(
+        width: u32,
+        height: u32,
+        src_width: u32,
+        src_height: u32,
+        interp: Interp,
+        wrap: bool,
+        levels: u8,
+        entries: &[Entry],
+    ) -> Option<Lut> {
+        (entries.len() == width as usize * height as usize).then(|| Lut {
+            width,
+            height,
+            src_width,
+            src_height,
+            interp,
+            wrap,
+            levels,
+            entries: entries.to_vec(),
+            blends: Vec::new(),
+            blend_rows: Vec::new(),
+        })
     }
 
     /// Builds the table that renders `view` from images of `input`.
@@ -210,17 +438,73 @@ impl Lut {
         let levels_allowed = if antialias == Antialias::Auto { max_level(sw, sh) } else { 0 };
         let ctx = BuildContext { input, view, interp, wrap, levels_allowed };
 
-        let bands: Vec<(Vec<Entry>, Vec<BlendEntry>, u8)> =
-            (0..h.div_ceil(BAND)).into_par_iter().map(|b| ctx.band(b * BAND, ((b + 1) * BAND).min(h))).collect();
-
-        let mut entries = Vec::with_capacity(w * h);
-        let mut blends = Vec::new();
-        let mut levels = 0;
-        for (e, b, l) in bands {
-            entries.extend_from_slice(&e);
-            blends.extend_from_slice(&b);
-            levels = levels.max(l);
+        // 1. For each grid spacing in turn: the exact samples at the nodes and which cells are
+        //    smooth; stop at the first spacing where few cells fail for curvature, keep the
+        //    spacing that gives the smallest table.
+        let mut best: Option<Plan> = None;
+        for &grid in &GRIDS {
+            let plan = ctx.plan(grid);
+            let curved = plan.cells.iter().filter(|c| matches!(c, Smoothness::Curved)).count();
+            let done = (curved as f64) < CURVED_ENOUGH * plan.cells.len() as f64;
+            tracing::debug!(grid, cells = plan.cells.len(), curved, bytes = plan.bytes(), "remap table grid");
+            if best.as_ref().is_none_or(|b| plan.bytes() < b.bytes()) {
+                best = Some(plan);
+            }
+            if done {
+                break;
+            }
         }
+        let Some(plan) = best else {
+            return Err(Error::Unsupported("no grid spacing".into()));
+        };
+        let nodes: Vec<[i32; 2]> = plan
+            .nodes
+            .iter()
+            .flatten()
+            .map(|s| if s.n == 1 { [fixed(s.pos[0].0), fixed(s.pos[0].1)] } else { [0, 0] })
+            .collect();
+
+        // 2. Per cell row: the entries of the explicit cells.
+        let ncx = plan.gx.cells();
+        let bands: Vec<CellRow> = (0..plan.gy.cells())
+            .into_par_iter()
+            .map(|g| ctx.cell_row(&plan.gx, plan.gy.spans[g], &plan.cells[g * ncx..(g + 1) * ncx]))
+            .collect();
+        let mut grid = Grid {
+            width: view.width,
+            interp,
+            src_width: sw,
+            src_height: sh,
+            wrap,
+            nodes,
+            cells: Vec::with_capacity(plan.cells.len()),
+            explicit: Vec::new(),
+            grid: plan.grid,
+            gx: plan.gx,
+            gy: plan.gy,
+        };
+        let mut levels = 0;
+        let mut blends = Vec::new();
+        for row in bands {
+            for cell in row.cells {
+                grid.cells.push(match cell {
+                    Cell::Smooth(level) => SMOOTH | level as u32,
+                    Cell::Explicit(entries) => {
+                        let at = grid.explicit.len() as u32;
+                        grid.explicit.extend_from_slice(&entries);
+                        at
+                    }
+                });
+            }
+            blends.extend_from_slice(&row.blends);
+            levels = levels.max(row.top_level);
+        }
+        blends.sort_by_key(|b| b.index);
+        tracing::debug!(grid = grid.grid, explicit = grid.explicit.len(), pixels = w * h, "remap table built");
+
+        // 3. Every row's entries, from the grid.
+        let mut entries = vec![Entry::default(); w * h];
+        entries.par_chunks_mut(w).enumerate().for_each(|(j, row)| grid.row_entries(j, row));
         let blend_rows = blend_rows(&blends, view.width, view.height);
         Ok(Lut {
             width: view.width,
@@ -283,18 +567,22 @@ impl Lut {
         if taps as usize != interp.taps() || n != width as usize * height as usize || levels > MAX_LEVELS {
             return None;
         }
+        if src_width == 0 || src_height == 0 || src_width > MAX_SOURCE_SIDE || src_height > MAX_SOURCE_SIDE {
+            return None;
+        }
         if bytes.len() != HEADER_BYTES + n.checked_mul(8)? + nb.checked_mul(14)? {
             return None;
         }
+        let m = Maker::of_sizes(src_width, src_height, interp, wrap);
         let mut entries = Vec::with_capacity(n);
         for _ in 0..n {
-            entries.push(r.entry(levels)?);
+            entries.push(r.entry(levels, &m)?);
         }
         let mut blends = Vec::with_capacity(nb);
         let mut last = None;
         for _ in 0..nb {
             let index = r.u32()?;
-            let second = r.entry(levels)?;
+            let second = r.entry(levels, &m)?;
             let weight = r.u16()?;
             if index as usize >= n || weight > 256 || last.is_some_and(|l| index <= l) {
                 return None;
@@ -313,6 +601,85 @@ impl Lut {
     pub fn sha256(&self) -> String {
         hex::encode(Sha256::digest(self.to_bytes()))
     }
+}
+
+impl Grid {
+    /// Writes the entries of output row `j` into `out` (one per output pixel): copied for
+    /// explicit cells, generated from the corner nodes for smooth ones. This is the per-frame
+    /// decoding of the table; it costs far less than reading a full table from memory.
+    fn row_entries(&self, j: usize, out: &mut [Entry]) {
+        if super::simd::available() {
+            super::simd::row_entries_avx2(self, j, out)
+        } else {
+            self.row_entries_with::<false>(j, out)
+        }
+    }
+
+    /// [`Lut::row_entries`], with the AVX2 span writer when `SIMD` (the caller compiles this
+    /// for AVX2 then).
+    #[inline(always)]
+    pub(crate) fn row_entries_with<const SIMD: bool>(&self, j: usize, out: &mut [Entry]) {
+        let w = self.width as usize;
+        debug_assert_eq!(out.len(), w);
+        let m = Maker::of(self);
+        let g = self.gy.cell_of(j);
+        let ncx = self.gx.cells();
+        let nx = self.gx.nodes.len();
+        let ya = self.gy.spans[g].0;
+        // Row-interpolated positions at the node columns, for smooth cells.
+        let (t, height) = if self.gy.interpolates() {
+            ((j - self.gy.nodes[g]) as i64, (self.gy.nodes[g + 1] - self.gy.nodes[g]) as i64)
+        } else {
+            (0, 1)
+        };
+        let (a_row, b_row) =
+            (&self.nodes[g * nx..(g + 1) * nx], &self.nodes[(g + 1).min(self.gy.nodes.len() - 1) * nx..]);
+        // The row's position at every node column (meaningless at nodes no smooth cell uses).
+        let cols: Vec<(i64, i64)> = a_row
+            .iter()
+            .zip(b_row)
+            .map(|(a, b)| {
+                let (au, av) = (a[0] as i64, a[1] as i64);
+                (au + div_round(m.unwrap(b[0] as i64 - au) * t, height), av + div_round((b[1] as i64 - av) * t, height))
+            })
+            .collect();
+        for c in 0..ncx {
+            let (xa, xb) = self.gx.spans[c];
+            let cell = self.cells[g * ncx + c];
+            let dst = &mut out[xa..xb];
+            if cell & SMOOTH == 0 {
+                let cw = xb - xa;
+                let o = cell as usize + (j - ya) * cw;
+                dst.copy_from_slice(&self.explicit[o..o + cw]);
+                continue;
+            }
+            let level = (cell & 0xFF) as u8;
+            let ((lu, lv), (ru, rv)) = (cols[c], cols[c + 1]);
+            let n = (self.gx.nodes[c + 1] - self.gx.nodes[c]) as i64;
+            // The common case (level 0, a full cell) with its constants folded in.
+            let span = if level == 0 && n == GRIDS[0] as i64 {
+                let (su, sv) = (div_round(m.unwrap(ru - lu), GRIDS[0] as i64), div_round(rv - lv, GRIDS[0] as i64));
+                m.span((lu, lv), (su, sv), 0)
+            } else {
+                m.span((lu, lv), (div_round(m.unwrap(ru - lu), n), div_round(rv - lv, n)), level)
+            };
+            if SIMD && dst.len() == 8 {
+                // SAFETY: `SIMD` is true only in the AVX2 build of this function.
+                #[cfg(target_arch = "x86_64")]
+                #[allow(unsafe_code)]
+                unsafe {
+                    super::simd::span8(dst, &span)
+                };
+            } else {
+                smooth_span(dst, &span);
+            }
+        }
+    }
+}
+
+/// A position in source pixels as fixed point.
+fn fixed(u: f64) -> i32 {
+    (u * (1u32 << POS_BITS) as f64).round().clamp(i32::MIN as f64, i32::MAX as f64) as i32
 }
 
 fn blend_rows(blends: &[BlendEntry], w: u32, h: u32) -> Vec<u32> {
@@ -360,16 +727,75 @@ impl Reader<'_> {
     fn u64(&mut self) -> Option<u64> {
         Some(u64::from_le_bytes(self.take()?))
     }
-    fn entry(&mut self, levels: u8) -> Option<Entry> {
+    /// An entry, refused when its level is beyond the table's or it claims to be interior
+    /// while a tap falls outside its level.
+    fn entry(&mut self, levels: u8, m: &Maker) -> Option<Entry> {
         let x = i16::from_le_bytes(self.take()?);
         let y = i16::from_le_bytes(self.take()?);
         let [fx, fy, kind, level] = self.take::<4>()?;
-        Kind::from_u8(kind)?;
+        let k = Kind::from_u8(kind)?;
         if level > levels {
+            return None;
+        }
+        let (lw, lh) = (m.src.0 >> level, m.src.1 >> level);
+        let (xi, yi) = (x as i64, y as i64);
+        if k == Kind::Interior && !(xi >= 0 && yi >= 0 && xi + m.taps <= lw && yi + m.taps <= lh) {
             return None;
         }
         Some(Entry { x, y, fx, fy, kind, level })
     }
+}
+
+/// What a cell of a candidate grid can be.
+#[derive(Clone, Copy)]
+enum Smoothness {
+    /// Interpolated from its corners, read at this pyramid level.
+    Smooth(u8),
+    /// Explicit because the mapping bends too much across it: a finer grid may help.
+    Curved,
+    /// Explicit for another reason (a corner outside the lens, a blend, a level change).
+    Irregular,
+}
+
+/// A candidate grid.
+struct Plan {
+    grid: usize,
+    gx: Axis,
+    gy: Axis,
+    nodes: Vec<Vec<Samples>>,
+    cells: Vec<Smoothness>,
+}
+
+impl Plan {
+    /// The table size this grid gives, bytes (without blends, the same for every grid).
+    fn bytes(&self) -> usize {
+        let nx = self.gx.cells();
+        let explicit: usize = self
+            .cells
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| !matches!(c, Smoothness::Smooth(_)))
+            .map(|(k, _)| {
+                let (xa, xb) = self.gx.spans[k % nx];
+                let (ya, yb) = self.gy.spans[k / nx];
+                (xb - xa) * (yb - ya)
+            })
+            .sum();
+        self.gx.nodes.len() * self.gy.nodes.len() * 8 + self.cells.len() * 4 + explicit * 8
+    }
+}
+
+/// What the build decided for one cell.
+enum Cell {
+    Smooth(u8),
+    Explicit(Vec<Entry>),
+}
+
+/// One row of cells as built.
+struct CellRow {
+    cells: Vec<Cell>,
+    blends: Vec<BlendEntry>,
+    top_level: u8,
 }
 
 struct BuildContext<'a> {
@@ -389,128 +815,156 @@ impl BuildContext<'_> {
         }
     }
 
-    /// Grid node coordinates along an axis of `n` pixels: every [`GRID`]th pixel and the last.
-    fn nodes(n: usize) -> Vec<usize> {
-        let mut v: Vec<usize> = (0..n).step_by(GRID).collect();
-        if v.last() != Some(&(n - 1)) {
-            v.push(n - 1);
-        }
-        v
+    /// The grid of spacing `grid`: its nodes' exact samples and what each cell can be.
+    fn plan(&self, grid: usize) -> Plan {
+        let (gx, gy) = (Axis::new(self.view.width as usize, grid), Axis::new(self.view.height as usize, grid));
+        let nodes: Vec<Vec<Samples>> =
+            gy.nodes.par_iter().map(|&y| gx.nodes.iter().map(|&x| self.exact(x, y)).collect()).collect();
+        let cells: Vec<Smoothness> = (0..gy.cells())
+            .into_par_iter()
+            .flat_map_iter(|g| (0..gx.cells()).map(|c| self.smoothness(&gx, &gy, &nodes, c, g)).collect::<Vec<_>>())
+            .collect();
+        Plan { grid, gx, gy, nodes, cells }
     }
 
-    /// Source samples of rows `first..last`. Positions are computed exactly on a grid of
-    /// nodes every [`GRID`] pixels and interpolated bilinearly inside each cell whose corners
-    /// and centre are single samples and whose centre the interpolation reproduces within
-    /// [`GRID_TOLERANCE`] pixels; every other cell (lens edges, seams, blends, poles) is
-    /// computed pixel by pixel. The grid is global, so the result does not depend on how rows
-    /// are split between threads.
-    fn rows(&self, first: usize, last: usize) -> Vec<Vec<Samples>> {
-        let (w, h) = (self.view.width as usize, self.view.height as usize);
-        let xs = Self::nodes(w);
-        let ys = Self::nodes(h);
-        // Node rows bracketing [first, last).
-        let gy0 = ys.partition_point(|&y| y <= first).saturating_sub(1);
-        let gy1 = ys.partition_point(|&y| y < last.saturating_sub(1)).min(ys.len() - 1);
-        let node_rows: Vec<Vec<Samples>> =
-            (gy0..=gy1).map(|g| xs.iter().map(|&x| self.exact(x, ys[g])).collect()).collect();
-        let sw = self.input.width as f64;
-        let mut out = Vec::with_capacity(last - first);
-        // Per cell: whether it interpolates, decided once per cell row.
-        let mut smooth_cache: Vec<Option<Vec<bool>>> = vec![None; gy1 - gy0 + 1];
-        for j in first..last {
-            let g = (ys.partition_point(|&y| y <= j).saturating_sub(1)).clamp(gy0, gy1.saturating_sub(1).max(gy0));
-            let (ya, yb) = (ys[g], ys[(g + 1).min(ys.len() - 1)]);
-            if ya == yb {
-                out.push((0..w).map(|i| self.exact(i, j)).collect());
+    /// Builds the entries of the explicit cells of one cell row spanning rows `ya..yb`.
+    fn cell_row(&self, gx: &Axis, (ya, yb): (usize, usize), plan: &[Smoothness]) -> CellRow {
+        let mut out = CellRow { cells: Vec::with_capacity(gx.cells()), blends: Vec::new(), top_level: 0 };
+        // Explicit cells next to each other share the exact samples of this cell row (and
+        // one row above and below for the antialiasing footprint), computed on demand.
+        let mut window: Option<Window> = None;
+        for (c, cell) in plan.iter().enumerate() {
+            if let Smoothness::Smooth(level) = *cell {
+                out.top_level = out.top_level.max(level);
+                out.cells.push(Cell::Smooth(level));
                 continue;
             }
-            let (ra, rb) = (&node_rows[g - gy0], &node_rows[g + 1 - gy0]);
-            let smooth = smooth_cache[g - gy0].get_or_insert_with(|| {
-                (0..xs.len() - 1).map(|c| self.cell_is_smooth(&xs, c, ya, yb, ra, rb, sw)).collect()
-            });
-            let t = (j - ya) as f64 / (yb - ya) as f64;
-            let mut row = Vec::with_capacity(w);
-            for c in 0..xs.len() - 1 {
-                let (xa, xb) = (xs[c], xs[c + 1]);
-                let end = if c + 2 == xs.len() { xb + 1 } else { xb };
-                if !smooth[c] {
-                    row.extend((xa..end).map(|i| self.exact(i, j)));
-                    continue;
-                }
-                // The cell's left and right edges at this row, then equal steps across.
-                let l = interpolate(ra[c], ra[c + 1], rb[c], rb[c + 1], 0.0, t, self.wrap, sw).pos[0];
-                let r = interpolate(ra[c], ra[c + 1], rb[c], rb[c + 1], 1.0, t, self.wrap, sw).pos[0];
-                let mut du = r.0 - l.0;
-                if self.wrap {
-                    du -= sw * (du / sw).round();
-                }
-                let n = (xb - xa) as f64;
-                let (su, sv) = (du / n, (r.1 - l.1) / n);
-                for k in 0..end - xa {
-                    let mut u = l.0 + su * k as f64;
-                    if self.wrap {
-                        if u < 0.0 {
-                            u += sw;
-                        } else if u >= sw {
-                            u -= sw;
-                        }
-                    }
-                    row.push(Samples { pos: [(u, l.1 + sv * k as f64), (0.0, 0.0)], n: 1, weight: 1.0 });
-                }
-            }
-            out.push(row);
+            let win = window.get_or_insert_with(|| self.window((ya, yb)));
+            let (entries, blends, top) = self.explicit_cell(win, gx.spans[c], (ya, yb));
+            out.top_level = out.top_level.max(top);
+            out.blends.extend(blends);
+            out.cells.push(Cell::Explicit(entries));
         }
         out
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn cell_is_smooth(
-        &self,
-        xs: &[usize],
-        c: usize,
-        ya: usize,
-        yb: usize,
-        ra: &[Samples],
-        rb: &[Samples],
-        sw: f64,
-    ) -> bool {
-        let corners = [ra[c], ra[c + 1], rb[c], rb[c + 1]];
+    /// Whether cell (`c`, `g`) may be interpolated from its corners: all four are single
+    /// samples, they ask for the same pyramid level, and the interpolated positions at the
+    /// cell's centre and the middles of its sides are within [`GRID_TOLERANCE`] of the exact ones.
+    fn smoothness(&self, gx: &Axis, gy: &Axis, nodes: &[Vec<Samples>], c: usize, g: usize) -> Smoothness {
+        if !gx.interpolates() || !gy.interpolates() {
+            return Smoothness::Irregular;
+        }
+        let corners = [nodes[g][c], nodes[g][c + 1], nodes[g + 1][c], nodes[g + 1][c + 1]];
         if corners.iter().any(|s| s.n != 1) {
-            return false;
+            return Smoothness::Irregular;
         }
-        let (xa, xb) = (xs[c], xs[c + 1]);
-        // The exact sample at the cell centre (or as near as pixels allow) must agree.
+        let (xa, xb) = (gx.nodes[c], gx.nodes[c + 1]);
+        let (ya, yb) = (gy.nodes[g], gy.nodes[g + 1]);
+        let level = if self.levels_allowed == 0 {
+            0
+        } else {
+            // The footprint of an output pixel from the cell's sides, at each corner.
+            let sw = self.input.width as f64;
+            let dist = |a: &Samples, b: &Samples, n: usize| {
+                let mut du = b.pos[0].0 - a.pos[0].0;
+                if self.wrap {
+                    du -= sw * (du / sw).round();
+                }
+                let dv = b.pos[0].1 - a.pos[0].1;
+                (du * du + dv * dv).sqrt() / n as f64
+            };
+            let [a, b, cc, d] = corners;
+            let (top, bottom) = (dist(&a, &b, xb - xa), dist(&cc, &d, xb - xa));
+            let (left, right) = (dist(&a, &cc, yb - ya), dist(&b, &d, yb - ya));
+            let at = [top.max(left), top.max(right), bottom.max(left), bottom.max(right)]
+                .map(|s| level_for(s, self.levels_allowed));
+            if at.iter().any(|&l| l != at[0]) {
+                return Smoothness::Irregular;
+            }
+            at[0]
+        };
+        // Probes — the centre and the middle of each side, where the error of interpolating
+        // a smooth mapping peaks — generated exactly as the kernels will, against the exact
+        // positions.
+        let m = Maker::of_sizes(self.input.width, self.input.height, self.interp, self.wrap);
+        let q = |s: &Samples| (fixed(s.pos[0].0) as i64, fixed(s.pos[0].1) as i64);
+        let [a, b, cc, d] = corners.map(|s| q(&s));
+        let hgt = (yb - ya) as i64;
+        let n = (xb - xa) as i64;
+        // Steps the spans' 32-bit arithmetic can hold.
+        let steep = |p: (i64, i64), r: (i64, i64), len: i64| {
+            m.unwrap(r.0 - p.0).abs() > MAX_STEP * len || (r.1 - p.1).abs() > MAX_STEP * len
+        };
+        if steep(a, b, n) || steep(cc, d, n) || steep(a, cc, hgt) || steep(b, d, hgt) {
+            return Smoothness::Irregular;
+        }
+        let tol = GRID_TOLERANCE * (1u32 << POS_BITS) as f64;
         let (ic, jc) = ((xa + xb) / 2, (ya + yb) / 2);
-        let centre = self.exact(ic, jc);
-        if centre.n != 1 {
-            return false;
+        let mut ok = true;
+        for (i, j) in [(ic, jc), (ic, ya), (ic, yb), (xa, jc), (xb, jc)] {
+            let probe = self.exact(i, j);
+            if probe.n != 1 {
+                return Smoothness::Irregular;
+            }
+            let t = (j - ya) as i64;
+            let lerp = |p: (i64, i64), r: (i64, i64)| {
+                (p.0 + div_round(m.unwrap(r.0 - p.0) * t, hgt), p.1 + div_round((r.1 - p.1) * t, hgt))
+            };
+            let (l, r) = (lerp(a, cc), lerp(b, d));
+            let k = (i - xa) as i64;
+            let u = l.0 + div_round(m.unwrap(r.0 - l.0), n) * k;
+            let v = l.1 + div_round(r.1 - l.1, n) * k;
+            let exact = q(&probe);
+            ok &= (m.unwrap(u - exact.0) as f64).abs() <= tol && ((v - exact.1) as f64).abs() <= tol;
         }
-        let s = if xb > xa { (ic - xa) as f64 / (xb - xa) as f64 } else { 0.0 };
-        let t = (jc - ya) as f64 / (yb - ya) as f64;
-        let guess = interpolate(corners[0], corners[1], corners[2], corners[3], s, t, self.wrap, sw);
-        let mut du = guess.pos[0].0 - centre.pos[0].0;
-        if self.wrap {
-            du -= sw * (du / sw).round();
+        if ok {
+            Smoothness::Smooth(level)
+        } else {
+            Smoothness::Curved
         }
-        let dv = guess.pos[0].1 - centre.pos[0].1;
-        du.abs() <= GRID_TOLERANCE && dv.abs() <= GRID_TOLERANCE
     }
 
-    /// Entries and blends of output rows `j0..j1`, and the highest level used.
-    fn band(&self, j0: usize, j1: usize) -> (Vec<Entry>, Vec<BlendEntry>, u8) {
-        let w = self.view.width as usize;
+    /// The exact samples of the rows of one cell row and, with antialiasing, one row above and
+    /// below.
+    fn window(&self, (ya, yb): (usize, usize)) -> Window {
         let h = self.view.height as usize;
+        let w = self.view.width as usize;
         let aa = self.levels_allowed > 0;
-        // Rows j0−1 ..= j1 (clamped) when the footprint is needed.
-        let first = if aa { j0.saturating_sub(1) } else { j0 };
-        let last = if aa { (j1 + 1).min(h) } else { j1 };
-        let rows: Vec<Vec<Samples>> = self.rows(first, last);
-        let mut entries = Vec::with_capacity((j1 - j0) * w);
+        let first = if aa { ya.saturating_sub(1) } else { ya };
+        let last = if aa { (yb + 1).min(h) } else { yb };
+        Window { first, rows: vec![None; last - first], width: w }
+    }
+
+    /// Entries and blends of the pixels of one cell, and the highest level used.
+    fn explicit_cell(
+        &self,
+        win: &mut Window,
+        (xa, xb): (usize, usize),
+        (ya, yb): (usize, usize),
+    ) -> (Vec<Entry>, Vec<BlendEntry>, u8) {
+        let w = self.view.width as usize;
+        let aa = self.levels_allowed > 0;
+        // Columns whose samples this cell reads: its own and, with antialiasing, one each side.
+        let (c0, c1) = if aa { (xa.saturating_sub(1), (xb + 1).min(w)) } else { (xa, xb) };
+        for r in 0..win.rows.len() {
+            let j = win.first + r;
+            let row = win.rows[r].get_or_insert_with(|| vec![None; w]);
+            for (i, slot) in row.iter_mut().enumerate().take(c1).skip(c0) {
+                if slot.is_none() {
+                    *slot = Some(self.exact(i, j));
+                }
+            }
+        }
+        let mut entries = Vec::with_capacity((xb - xa) * (yb - ya));
         let mut blends = Vec::new();
         let mut top_level = 0;
-        for j in j0..j1 {
-            let row = &rows[j - first];
-            for (i, s) in row.iter().enumerate() {
+        for j in ya..yb {
+            for i in xa..xb {
+                let Some(s) = win.get(i, j) else {
+                    entries.push(Entry::BACKGROUND);
+                    continue;
+                };
                 if s.n == 0 {
                     entries.push(Entry::BACKGROUND);
                     continue;
@@ -518,17 +972,13 @@ impl BuildContext<'_> {
                 let mut sample_entry = |k: usize| {
                     let (u, v) = s.pos[k];
                     let level = if aa {
-                        let neigh = |di: isize, dj: isize| -> Option<&Samples> {
+                        let neigh = |di: isize, dj: isize| -> Option<Samples> {
                             let ii = i as isize + di;
                             let jj = j as isize + dj;
-                            if ii < 0 || jj < 0 || ii >= w as isize || jj >= h as isize {
+                            if ii < 0 || jj < 0 || ii >= w as isize {
                                 return None;
                             }
-                            let jj = jj as usize;
-                            if jj < first || jj >= last {
-                                return None;
-                            }
-                            Some(&rows[jj - first][ii as usize])
+                            win.get(ii as usize, jj as usize)
                         };
                         let sx = self.step(s.pos[k], neigh(1, 0), neigh(-1, 0));
                         let sy = self.step(s.pos[k], neigh(0, 1), neigh(0, -1));
@@ -562,9 +1012,9 @@ impl BuildContext<'_> {
 
     /// Source distance covered by one output pixel step, from the neighbour on one side
     /// (or, missing that, the other).
-    fn step(&self, at: (f64, f64), ahead: Option<&Samples>, behind: Option<&Samples>) -> f64 {
+    fn step(&self, at: (f64, f64), ahead: Option<Samples>, behind: Option<Samples>) -> f64 {
         let sw = self.input.width as f64;
-        let nearest = |n: &Samples| -> Option<f64> {
+        let nearest = |n: Samples| -> Option<f64> {
             (0..n.n as usize)
                 .map(|k| {
                     let mut du = n.pos[k].0 - at.0;
@@ -602,37 +1052,20 @@ impl BuildContext<'_> {
     }
 }
 
-/// Spacing of the exactly computed grid nodes, pixels.
-const GRID: usize = 8;
+/// Exact samples of a few output rows, filled cell by cell as explicit cells need them.
+struct Window {
+    first: usize,
+    rows: Vec<Option<Vec<Option<Samples>>>>,
+    width: usize,
+}
 
-/// Largest interpolation error a cell may show at its centre, pixels (two phase steps; the
-/// error of bilinear interpolation of a smooth mapping peaks at the centre).
-const GRID_TOLERANCE: f64 = 1.0 / 128.0;
-
-/// Bilinear interpolation of four single-sample corners (a b / c d), unwrapping the seam of
-/// a 360° source relative to corner a.
-#[allow(clippy::too_many_arguments)]
-fn interpolate(a: Samples, b: Samples, c: Samples, d: Samples, s: f64, t: f64, wrap: bool, sw: f64) -> Samples {
-    let unwrap = |u: f64| {
-        if wrap {
-            let du = u - a.pos[0].0;
-            u - sw * (du / sw).round()
-        } else {
-            u
+impl Window {
+    fn get(&self, i: usize, j: usize) -> Option<Samples> {
+        if i >= self.width || j < self.first {
+            return None;
         }
-    };
-    let (ua, ub, uc, ud) = (a.pos[0].0, unwrap(b.pos[0].0), unwrap(c.pos[0].0), unwrap(d.pos[0].0));
-    let top = (ua + (ub - ua) * s, a.pos[0].1 + (b.pos[0].1 - a.pos[0].1) * s);
-    let bot = (uc + (ud - uc) * s, c.pos[0].1 + (d.pos[0].1 - c.pos[0].1) * s);
-    let mut u = top.0 + (bot.0 - top.0) * t;
-    let v = top.1 + (bot.1 - top.1) * t;
-    if wrap {
-        u = u.rem_euclid(sw);
-        if u >= sw {
-            u = 0.0;
-        }
+        self.rows.get(j - self.first)?.as_ref()?.get(i).copied().flatten()
     }
-    Samples { pos: [(u, v), (0.0, 0.0)], n: 1, weight: 1.0 }
 }
 
 /// The pyramid level for a pixel that covers `scale` source pixels: the nearest power of two,

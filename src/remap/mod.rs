@@ -14,6 +14,8 @@ mod simd;
 
 pub use cache::{CacheCounts, LutCache, LutKey, Origin};
 pub use kernel::{Interp, WeightTable, PHASES, PHASE_BITS, WEIGHT_BITS, WEIGHT_ONE};
-pub use lut::{Antialias, BlendEntry, Entry, Kind, Lut, FORMAT_VERSION, MAX_LEVELS, MAX_SOURCE_SIDE};
+pub use lut::{
+    Antialias, BlendEntry, Entry, Kind, Lut, FORMAT_VERSION, GRIDS, GRID_TOLERANCE, MAX_LEVELS, MAX_SOURCE_SIDE,
+};
 pub use plane::Plane;
 pub use sampler::{remap, set_simd, set_simd_level, Pyramid};

@@ -33,6 +33,56 @@ impl PairTable {
     }
 }
 
+/// The table build's row expansion ([`super::lut::Grid`]) compiled for AVX2. The caller has checked [`available`].
+pub(crate) fn row_entries_avx2(lut: &super::lut::Grid, j: usize, out: &mut [Entry]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn go(lut: &super::lut::Grid, j: usize, out: &mut [Entry]) {
+            lut.row_entries_with::<true>(j, out)
+        }
+        // SAFETY: the caller checked that the CPU has AVX2.
+        unsafe { go(lut, j, out) }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    lut.row_entries_with::<false>(j, out)
+}
+
+/// [`super::lut::smooth_span`] for a span of eight pixels in AVX2: the same integer
+/// arithmetic, so the same entries.
+///
+/// # Safety
+/// Only to be inlined into a function compiled for AVX2; `dst.len() == 8`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(crate) unsafe fn span8(dst: &mut [Entry], s: &super::lut::Span) {
+    debug_assert_eq!(dst.len(), 8);
+    use std::arch::x86_64::*;
+    let k = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let tu = _mm256_add_epi32(_mm256_set1_epi32(s.frac.0), _mm256_mullo_epi32(_mm256_set1_epi32(s.step.0), k));
+    let tv = _mm256_add_epi32(_mm256_set1_epi32(s.frac.1), _mm256_mullo_epi32(_mm256_set1_epi32(s.step.1), k));
+    let x = _mm256_add_epi32(_mm256_set1_epi32(s.base.0), _mm256_srai_epi32(tu, 16));
+    let y = _mm256_add_epi32(_mm256_set1_epi32(s.base.1), _mm256_srai_epi32(tv, 16));
+    // Unsigned x <= last: min(x, last) == x.
+    let inx = _mm256_cmpeq_epi32(_mm256_min_epu32(x, _mm256_set1_epi32(s.last.0)), x);
+    let iny = _mm256_cmpeq_epi32(_mm256_min_epu32(y, _mm256_set1_epi32(s.last.1)), y);
+    let inside = _mm256_and_si256(_mm256_and_si256(inx, iny), _mm256_set1_epi32(if s.interior { -1 } else { 0 }));
+    let kind = _mm256_andnot_si256(inside, _mm256_set1_epi32(1 << 16));
+    let mask = _mm256_set1_epi32(s.mask);
+    let fx = _mm256_and_si256(_mm256_srai_epi32(tu, 8), mask);
+    let fy = _mm256_and_si256(_mm256_srai_epi32(tv, 8), mask);
+    let lo = _mm256_or_si256(_mm256_and_si256(x, _mm256_set1_epi32(0xFFFF)), _mm256_slli_epi32(y, 16));
+    let hi = _mm256_or_si256(
+        _mm256_or_si256(fx, _mm256_slli_epi32(fy, 8)),
+        _mm256_or_si256(kind, _mm256_set1_epi32((s.level as i32) << 24)),
+    );
+    let a = _mm256_unpacklo_epi32(lo, hi);
+    let b = _mm256_unpackhi_epi32(lo, hi);
+    let p = dst.as_mut_ptr() as *mut __m256i;
+    _mm256_storeu_si256(p, _mm256_permute2x128_si256(a, b, 0x20));
+    _mm256_storeu_si256(p.add(1), _mm256_permute2x128_si256(a, b, 0x31));
+}
+
 /// True when the AVX2 kernels can run on this machine.
 pub(crate) fn available() -> bool {
     #[cfg(target_arch = "x86_64")]
