@@ -422,3 +422,40 @@ fn damaged_and_unusable_inputs_are_reported() {
     let e = String::from_utf8_lossy(&r.stderr);
     assert!(!r.status.success() && e.contains("cannot open") && e.lines().count() == 1, "{e}");
 }
+
+/// Decoded planes are read in FFmpeg's buffers where its rows are packed and copied out where
+/// they are padded; both give exactly the pixels of FFmpeg's own decode.
+#[test]
+fn decoded_planes_equal_ffmpegs_decode_whether_shared_or_copied() {
+    let dir = tempdir();
+    for (w, h, shared) in [(512u32, 256u32, true), (200, 100, false)] {
+        let clip = dir.path().join(format!("clip_{w}.mp4"));
+        let size = format!("testsrc2=size={w}x{h}:rate=25");
+        ffmpeg(&[
+            "-f",
+            "lavfi",
+            "-i",
+            &size,
+            "-frames:v",
+            "5",
+            "-pix_fmt",
+            "yuv420p",
+            "-c:v",
+            "libx264",
+            clip.to_str().unwrap(),
+        ]);
+        let raw = Command::new("ffmpeg")
+            .args(["-v", "error", "-i", clip.to_str().unwrap(), "-f", "rawvideo", "-pix_fmt", "yuv420p", "-"])
+            .output()
+            .unwrap()
+            .stdout;
+        let frames = decode_all(&clip);
+        let frame_bytes = (w * h + 2 * w.div_ceil(2) * h.div_ceil(2)) as usize;
+        assert_eq!(raw.len(), frames.len() * frame_bytes, "{w}x{h}: raw size");
+        for (f, expect) in frames.iter().zip(raw.chunks_exact(frame_bytes)) {
+            assert_eq!(f.planes[0].data.is_shared(), shared, "{w}x{h}: frame {}", f.index);
+            let got: Vec<u8> = f.planes.iter().flat_map(|p| p.data.iter().copied()).collect();
+            assert!(got == expect, "{w}x{h}: frame {} differs from ffmpeg's decode", f.index);
+        }
+    }
+}

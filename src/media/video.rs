@@ -8,7 +8,7 @@
 //! errors it would have printed are counted as damage instead ([`super::ffmpeg_log`]).
 
 use crate::error::{Error, Result};
-use crate::remap::Plane;
+use crate::remap::{Plane, Samples, SharedSamples};
 use ff::format::Pixel;
 use ff::software::scaling;
 use ffmpeg_next as ff;
@@ -71,6 +71,19 @@ impl VideoFrame {
         } else {
             [16, 128, 128]
         }
+    }
+}
+
+/// One plane of a decoded frame, read in place: FFmpeg does not write to a buffer it has
+/// returned, and the frame holds its reference until the last view has been rendered.
+struct DecodedPlane {
+    frame: std::sync::Arc<ff::frame::Video>,
+    index: usize,
+}
+
+impl SharedSamples for DecodedPlane {
+    fn samples(&self) -> &[u8] {
+        self.frame.data(self.index)
     }
 }
 
@@ -206,7 +219,7 @@ impl Decoder {
                 Ok(()) => {
                     let flagged = frame.is_corrupt() || frame.has_decode_errors();
                     self.note_logged_errors(flagged);
-                    return self.convert(&frame).map(Some);
+                    return self.convert(frame).map(Some);
                 }
                 Err(ff::Error::Eof) => {
                     self.note_logged_errors(false);
@@ -280,13 +293,14 @@ impl Decoder {
         }
     }
 
-    fn convert(&mut self, frame: &ff::frame::Video) -> Result<VideoFrame> {
+    fn convert(&mut self, frame: ff::frame::Video) -> Result<VideoFrame> {
         let (w, h) = (frame.width(), frame.height());
         let fmt = frame.format();
         let full_range = matches!(fmt, Pixel::YUVJ420P | Pixel::YUVJ422P | Pixel::YUVJ444P)
             || frame.color_range() == ff::util::color::Range::JPEG;
-        let yuv: std::borrow::Cow<'_, ff::frame::Video> = if matches!(fmt, Pixel::YUV420P | Pixel::YUVJ420P) {
-            std::borrow::Cow::Borrowed(frame)
+        let pts = frame.timestamp().or(frame.pts());
+        let yuv = if matches!(fmt, Pixel::YUV420P | Pixel::YUVJ420P) {
+            frame
         } else {
             let stale = !matches!(&self.scaler, Some((f, sw, sh, _)) if *f == fmt && *sw == w && *sh == h);
             if stale {
@@ -304,22 +318,29 @@ impl Decoder {
             }
             let mut out = ff::frame::Video::empty();
             if let Some((_, _, _, ctx)) = self.scaler.as_mut() {
-                ctx.run(frame, &mut out).map_err(|e| derr(&self.src, e))?;
+                ctx.run(&frame, &mut out).map_err(|e| derr(&self.src, e))?;
             }
-            std::borrow::Cow::Owned(out)
+            out
         };
+        // The planes read FFmpeg's buffers where their rows are packed (the usual case: widths
+        // that are multiples of 64), and are copied out where rows are padded.
+        let yuv = std::sync::Arc::new(yuv);
         let plane = |i: usize, pw: u32, ph: u32| -> Plane {
             let stride = yuv.stride(i);
             let data = yuv.data(i);
-            let mut out = Vec::with_capacity((pw * ph) as usize);
-            for row in 0..ph as usize {
-                out.extend_from_slice(&data[row * stride..row * stride + pw as usize]);
-            }
-            Plane { width: pw, height: ph, channels: 1, data: out }
+            let samples = if stride == pw as usize && data.len() == (pw * ph) as usize {
+                Samples::shared(std::sync::Arc::new(DecodedPlane { frame: yuv.clone(), index: i }))
+            } else {
+                let mut out = Vec::with_capacity((pw * ph) as usize);
+                for row in 0..ph as usize {
+                    out.extend_from_slice(&data[row * stride..row * stride + pw as usize]);
+                }
+                out.into()
+            };
+            Plane { width: pw, height: ph, channels: 1, data: samples }
         };
         let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
         let planes = [plane(0, w, h), plane(1, cw, ch), plane(2, cw, ch)];
-        let pts = frame.timestamp().or(frame.pts());
         if self.first_pts.is_none() {
             self.first_pts = pts;
         }
@@ -364,7 +385,7 @@ pub fn to_rgb(frame_planes: &[Plane; 3], full_range: bool) -> Result<Plane> {
     for row in 0..h as usize {
         rgb.extend_from_slice(&data[row * stride..row * stride + 3 * w as usize]);
     }
-    Ok(Plane { width: w, height: h, channels: 3, data: rgb })
+    Ok(Plane { width: w, height: h, channels: 3, data: rgb.into() })
 }
 
 /// One packet's timing, from a demux-only scan.

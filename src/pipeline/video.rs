@@ -387,8 +387,9 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
                 "view": v.plan.name,
                 "camera": camera,
                 "plan": v.plan,
-                "lut_sha256": luts[k].luma.sha256(),
-                "chroma_lut_sha256": luts[k].chroma.sha256(),
+                // The tables' digests are for the records; without a ledger they are not needed.
+                "lut_sha256": job.ledger.as_ref().map(|_| luts[k].luma.sha256()),
+                "chroma_lut_sha256": job.ledger.as_ref().map(|_| luts[k].chroma.sha256()),
                 "recipe": {
                     "op": "flatten-video-frame",
                     "input": { "path": crate::provenance::absolute(Path::new(&job.source)).to_string_lossy() },

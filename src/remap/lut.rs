@@ -170,7 +170,21 @@ pub struct Lut {
     /// `blends[blend_rows[y]..blend_rows[y + 1]]` are the blends of output row `y` (empty
     /// when there are no blends).
     pub blend_rows: Vec<u32>,
+    /// [`Lut::sha256`], computed on first use (a table is not changed once made).
+    digest: TableDigest,
 }
+
+/// A table's SHA-256 once computed; not part of the table's value.
+#[derive(Debug, Clone, Default)]
+struct TableDigest(std::sync::OnceLock<String>);
+
+impl PartialEq for TableDigest {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl Eq for TableDigest {}
 
 /// How a table is built: the output is divided into square cells of `grid` pixels (one of
 /// [`GRIDS`]). A *smooth* cell's source positions are interpolated, in integer arithmetic, from
@@ -419,6 +433,7 @@ impl Lut {
             entries: entries.to_vec(),
             blends: Vec::new(),
             blend_rows: Vec::new(),
+            digest: TableDigest::default(),
         })
     }
 
@@ -517,6 +532,7 @@ impl Lut {
             entries,
             blends,
             blend_rows,
+            digest: TableDigest::default(),
         })
     }
 
@@ -594,12 +610,24 @@ impl Lut {
             blends.push(BlendEntry { index, second, weight });
         }
         let blend_rows = blend_rows(&blends, width, height);
-        Some(Lut { width, height, src_width, src_height, interp, wrap, levels, entries, blends, blend_rows })
+        Some(Lut {
+            width,
+            height,
+            src_width,
+            src_height,
+            interp,
+            wrap,
+            levels,
+            entries,
+            blends,
+            blend_rows,
+            digest: TableDigest::default(),
+        })
     }
 
-    /// SHA-256 of [`Lut::to_bytes`], the table's identity in the ledger.
+    /// SHA-256 of [`Lut::to_bytes`], the table's identity in the ledger (computed once).
     pub fn sha256(&self) -> String {
-        hex::encode(Sha256::digest(self.to_bytes()))
+        self.digest.0.get_or_init(|| hex::encode(Sha256::digest(self.to_bytes()))).clone()
     }
 }
 

@@ -1,5 +1,102 @@
 //! Pixel buffers: one plane of 8-bit samples with 1–4 interleaved channels (packed RGB for
-//! still images, single-channel planes for Y, U and V of video frames).
+//! still images, single-channel planes for Y, U and V of video frames). A plane's bytes are
+//! either its own or shared, read-only, with the decoder that produced them, so a decoded
+//! frame reaches the remap without being copied.
+
+use std::sync::Arc;
+
+/// Bytes owned by something else (a decoded video frame) that a plane may read without
+/// copying them. The bytes must not change while the holder is alive.
+pub trait SharedSamples: Send + Sync {
+    /// The bytes, rows packed.
+    fn samples(&self) -> &[u8];
+}
+
+/// The bytes of a plane: its own, or shared read-only (see [`SharedSamples`]). Reads see a
+/// `[u8]`; the first write to shared bytes copies them (copy on write).
+#[derive(Clone)]
+pub struct Samples(Store);
+
+#[derive(Clone)]
+enum Store {
+    Owned(Vec<u8>),
+    Shared(Arc<dyn SharedSamples>),
+}
+
+impl Samples {
+    /// Bytes another owner keeps alive.
+    pub fn shared(bytes: Arc<dyn SharedSamples>) -> Self {
+        Self(Store::Shared(bytes))
+    }
+
+    /// True when the bytes are shared rather than owned.
+    pub fn is_shared(&self) -> bool {
+        matches!(self.0, Store::Shared(_))
+    }
+}
+
+impl From<Vec<u8>> for Samples {
+    fn from(v: Vec<u8>) -> Self {
+        Self(Store::Owned(v))
+    }
+}
+
+impl FromIterator<u8> for Samples {
+    fn from_iter<I: IntoIterator<Item = u8>>(iter: I) -> Self {
+        Self(Store::Owned(iter.into_iter().collect()))
+    }
+}
+
+impl std::ops::Deref for Samples {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match &self.0 {
+            Store::Owned(v) => v,
+            Store::Shared(s) => s.samples(),
+        }
+    }
+}
+
+impl std::ops::DerefMut for Samples {
+    fn deref_mut(&mut self) -> &mut [u8] {
+        if let Store::Shared(s) = &self.0 {
+            self.0 = Store::Owned(s.samples().to_vec());
+        }
+        match &mut self.0 {
+            Store::Owned(v) => v,
+            // Made owned just above.
+            Store::Shared(_) => &mut [],
+        }
+    }
+}
+
+impl<'a> IntoIterator for &'a Samples {
+    type Item = &'a u8;
+    type IntoIter = std::slice::Iter<'a, u8>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.iter()
+    }
+}
+
+impl AsRef<[u8]> for Samples {
+    fn as_ref(&self) -> &[u8] {
+        self
+    }
+}
+
+impl PartialEq for Samples {
+    fn eq(&self, other: &Self) -> bool {
+        **self == **other
+    }
+}
+
+impl Eq for Samples {}
+
+impl std::fmt::Debug for Samples {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} bytes{}", self.len(), if self.is_shared() { " (shared)" } else { "" })
+    }
+}
 
 /// A `width` × `height` buffer of `channels` interleaved 8-bit samples, rows packed.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -11,7 +108,7 @@ pub struct Plane {
     /// Interleaved samples per pixel (1 to 4).
     pub channels: u8,
     /// `width × height × channels` bytes, row after row.
-    pub data: Vec<u8>,
+    pub data: Samples,
 }
 
 impl Plane {
@@ -23,13 +120,13 @@ impl Plane {
             [v] => vec![*v; n],
             _ => fill.repeat(n),
         };
-        Self { width, height, channels, data }
+        Self { width, height, channels, data: data.into() }
     }
 
     /// A plane around existing bytes; `None` when the length does not match.
     pub fn from_raw(width: u32, height: u32, channels: u8, data: Vec<u8>) -> Option<Self> {
         (data.len() == width as usize * height as usize * channels as usize && (1..=4).contains(&channels))
-            .then_some(Self { width, height, channels, data })
+            .then_some(Self { width, height, channels, data: data.into() })
     }
 
     /// Bytes per row.
@@ -61,6 +158,6 @@ impl Plane {
                 }
             }
         }
-        Plane { width: w as u32, height: h as u32, channels: self.channels, data }
+        Plane { width: w as u32, height: h as u32, channels: self.channels, data: data.into() }
     }
 }

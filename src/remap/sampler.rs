@@ -36,6 +36,26 @@ impl<'a> Pyramid<'a> {
     }
 }
 
+/// A pyramid level's bytes, reached once per remap rather than once per pixel (a plane's
+/// bytes may be shared with the decoder, and reaching them is a call).
+#[derive(Clone, Copy)]
+struct Level<'a> {
+    data: &'a [u8],
+    width: u32,
+    height: u32,
+    channels: u8,
+}
+
+impl<'a> Level<'a> {
+    fn of(p: &'a Plane) -> Self {
+        Self { data: &p.data, width: p.width, height: p.height, channels: p.channels }
+    }
+
+    fn stride(&self) -> usize {
+        self.width as usize * self.channels as usize
+    }
+}
+
 /// Renders `lut`'s view of `pyramid` into a new plane; `background` has one value per channel.
 pub fn remap(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<Plane> {
     let src = pyramid.level(0);
@@ -101,7 +121,7 @@ pub fn set_simd_level(level: u8) {
 }
 
 fn scalar_span<const C: usize, const N: usize>(
-    pyramid: &Pyramid<'_>,
+    levels: &[Level<'_>],
     entries: &[Entry],
     weights: &WeightTable,
     background: &[u8],
@@ -110,8 +130,8 @@ fn scalar_span<const C: usize, const N: usize>(
 ) {
     for (px, e) in row.chunks_exact_mut(C).zip(entries) {
         match e.kind() {
-            Kind::Interior => px.copy_from_slice(&sample_interior::<C, N>(pyramid.level(e.level), e, weights)),
-            Kind::Edge => px.copy_from_slice(&sample_edge::<C, N>(pyramid.level(e.level), e, weights, wrap)),
+            Kind::Interior => px.copy_from_slice(&sample_interior::<C, N>(&levels[e.level as usize], e, weights)),
+            Kind::Edge => px.copy_from_slice(&sample_edge::<C, N>(&levels[e.level as usize], e, weights, wrap)),
             Kind::Background => px.copy_from_slice(background),
             Kind::Blend => {}
         }
@@ -130,6 +150,7 @@ fn run<const C: usize, const N: usize>(
     let simd = C == 1 && level >= 1 && super::simd::available();
     let wide = simd && level >= 2 && super::simd::available_512();
     let pairs = simd.then(|| super::simd::PairTable::new(weights));
+    let levels: Vec<Level<'_>> = (0..=pyramid.extra()).map(|l| Level::of(pyramid.level(l))).collect();
     out.data.par_chunks_mut(w * C).enumerate().for_each(|(j, row)| {
         let entries = &lut.entries[j * w..(j + 1) * w];
         if let Some(pairs) = &pairs {
@@ -148,7 +169,7 @@ fn run<const C: usize, const N: usize>(
             for start in fallback {
                 let end = (start + 8).min(w);
                 scalar_span::<C, N>(
-                    pyramid,
+                    &levels,
                     &entries[start..end],
                     weights,
                     background,
@@ -157,12 +178,12 @@ fn run<const C: usize, const N: usize>(
                 );
             }
         } else {
-            scalar_span::<C, N>(pyramid, entries, weights, background, lut.wrap, row);
+            scalar_span::<C, N>(&levels, entries, weights, background, lut.wrap, row);
         }
         for b in lut.row_blends(j) {
             let i = b.index as usize - j * w;
-            let a = sample_any::<C, N>(pyramid, &entries[i], weights, lut.wrap);
-            let z = sample_any::<C, N>(pyramid, &b.second, weights, lut.wrap);
+            let a = sample_any::<C, N>(&levels, &entries[i], weights, lut.wrap);
+            let z = sample_any::<C, N>(&levels, &b.second, weights, lut.wrap);
             let wa = b.weight as u32;
             for (k, dst) in row[i * C..(i + 1) * C].iter_mut().enumerate() {
                 *dst = ((a[k] as u32 * wa + z[k] as u32 * (256 - wa) + 128) >> 8) as u8;
@@ -173,12 +194,12 @@ fn run<const C: usize, const N: usize>(
 
 #[inline]
 fn sample_any<const C: usize, const N: usize>(
-    pyramid: &Pyramid<'_>,
+    levels: &[Level<'_>],
     e: &Entry,
     weights: &WeightTable,
     wrap: bool,
 ) -> [u8; C] {
-    let p = pyramid.level(e.level);
+    let p = &levels[e.level as usize];
     let (x, y) = (e.x as i64, e.y as i64);
     if x >= 0 && y >= 0 && x + N as i64 <= p.width as i64 && y + N as i64 <= p.height as i64 {
         sample_interior::<C, N>(p, e, weights)
@@ -195,7 +216,7 @@ fn finish<const C: usize>(acc: [i32; C]) -> [u8; C] {
 
 /// The scalar reference kernel: all taps inside the plane.
 #[inline]
-pub(crate) fn sample_interior<const C: usize, const N: usize>(p: &Plane, e: &Entry, weights: &WeightTable) -> [u8; C] {
+fn sample_interior<const C: usize, const N: usize>(p: &Level<'_>, e: &Entry, weights: &WeightTable) -> [u8; C] {
     let stride = p.stride();
     let wx = weights.phase(e.fx);
     let wy = weights.phase(e.fy);
@@ -218,12 +239,7 @@ pub(crate) fn sample_interior<const C: usize, const N: usize>(p: &Plane, e: &Ent
 
 /// Taps beyond the plane wrap horizontally (`wrap`) or clamp, and always clamp vertically.
 #[inline]
-pub(crate) fn sample_edge<const C: usize, const N: usize>(
-    p: &Plane,
-    e: &Entry,
-    weights: &WeightTable,
-    wrap: bool,
-) -> [u8; C] {
+fn sample_edge<const C: usize, const N: usize>(p: &Level<'_>, e: &Entry, weights: &WeightTable, wrap: bool) -> [u8; C] {
     let (pw, ph) = (p.width as i64, p.height as i64);
     let stride = p.stride();
     let wx = weights.phase(e.fx);

@@ -192,7 +192,7 @@ impl Scene {
                 }
             }
         });
-        Plane { width: camera.width, height: camera.height, channels: 3, data }
+        Plane { width: camera.width, height: camera.height, channels: 3, data: data.into() }
     }
 
     /// Where `p` (world, cm) appears in `camera`'s image (the first lens for a dual fisheye).

@@ -88,7 +88,7 @@ pub fn flat_view(src: &Plane, model: &Source, w: u32, h: u32, hfov: f64, azimuth
             data.extend(px.iter().map(|c| c.round().clamp(0.0, 255.0) as u8));
         }
     }
-    Plane { width: w, height: h, channels: 3, data }
+    Plane { width: w, height: h, channels: 3, data: data.into() }
 }
 
 fn sample(src: &Plane, model: &Source, d: [f64; 3]) -> [f64; 3] {
