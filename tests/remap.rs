@@ -220,6 +220,56 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_random_tables() {
     }
 }
 
+/// Real views move slowly through their source, so most groups of pixels take the SIMD
+/// kernels' window path (rows loaded once, bytes permuted) rather than gathers; random tables
+/// above rarely do. Every kernel at every SIMD level gives the scalar reference's bytes.
+#[test]
+fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_real_views() {
+    use flat360::remap::{set_simd, set_simd_level};
+    let mut seed = 0x0bad_cafe_dead_beefu64;
+    let eq = equirect(1024, 512);
+    let src = Plane::from_raw(
+        1024,
+        512,
+        1,
+        (0..1024 * 512)
+            .map(|_| {
+                seed ^= seed << 13;
+                seed ^= seed >> 7;
+                seed ^= seed << 17;
+                (seed & 0xFF) as u8
+            })
+            .collect(),
+    )
+    .unwrap();
+    // Upsampling, about one to one, through the pole, and a view small enough for pyramid levels.
+    let views = [(0.0, 90.0, 640, 360), (120.0, 120.0, 320, 240), (0.0, 60.0, 480, 480), (45.0, 150.0, 96, 64)];
+    for (az, hfov, w, h) in views {
+        let mut cam = flat(&eq, az, hfov, w, h);
+        if w == 480 {
+            cam = ViewSpec { elevation: Some(80.0), hfov: Some(hfov), size: Some([w, h]), ..ViewSpec::default() }
+                .build(&eq, "v")
+                .unwrap()
+                .camera;
+        }
+        for interp in Interp::ALL {
+            let lut = Lut::build(&eq, &cam, interp, Antialias::Auto).unwrap();
+            let pyr = Pyramid::new(&src, lut.levels);
+            set_simd(false);
+            let scalar = remap(&lut, &pyr, &[7]).unwrap();
+            let mut by_level = Vec::new();
+            for level in 1..=3 {
+                set_simd_level(level);
+                by_level.push(remap(&lut, &pyr, &[7]).unwrap());
+            }
+            set_simd(true);
+            for (k, out) in by_level.iter().enumerate() {
+                assert!(*out == scalar, "{interp} view az {az} hfov {hfov} {w}x{h}: SIMD level {} differs", k + 1);
+            }
+        }
+    }
+}
+
 #[test]
 fn interpolated_cells_stay_within_their_tolerance_of_the_exact_positions() {
     use flat360::geometry::Hit;

@@ -106,16 +106,17 @@ pub fn remap(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<Plan
     Ok(out)
 }
 
-/// The widest SIMD kernels [`remap`] may use: 0 scalar, 1 AVX2, 2 AVX-512 (tests lower it to
-/// compare the paths).
-static SIMD_LEVEL: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(2);
+/// The widest SIMD kernels [`remap`] may use: 0 scalar, 1 AVX2, 2 AVX-512, 3 AVX-512 with
+/// VBMI (tests lower it to compare the paths).
+static SIMD_LEVEL: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(3);
 
 /// Turns the SIMD kernels on or off for this process (they are on where the CPU has them).
 pub fn set_simd(enabled: bool) {
-    set_simd_level(if enabled { 2 } else { 0 });
+    set_simd_level(if enabled { 3 } else { 0 });
 }
 
-/// Limits the SIMD kernels: 0 scalar only, 1 up to AVX2, 2 up to AVX-512.
+/// Limits the SIMD kernels: 0 scalar only, 1 up to AVX2, 2 up to AVX-512, 3 up to AVX-512
+/// with VBMI.
 pub fn set_simd_level(level: u8) {
     SIMD_LEVEL.store(level, std::sync::atomic::Ordering::Relaxed);
 }
@@ -149,6 +150,7 @@ fn run<const C: usize, const N: usize>(
     let level = SIMD_LEVEL.load(std::sync::atomic::Ordering::Relaxed);
     let simd = C == 1 && level >= 1 && super::simd::available();
     let wide = simd && level >= 2 && super::simd::available_512();
+    let vbmi = wide && level >= 3 && super::simd::available_vbmi();
     let pairs = simd.then(|| super::simd::PairTable::new(weights));
     let levels: Vec<Level<'_>> = (0..=pyramid.extra()).map(|l| Level::of(pyramid.level(l))).collect();
     out.data.par_chunks_mut(w * C).enumerate().for_each(|(j, row)| {
@@ -157,10 +159,13 @@ fn run<const C: usize, const N: usize>(
             let mut fallback = Vec::new();
             #[cfg(target_arch = "x86_64")]
             #[allow(unsafe_code)]
-            // SAFETY: `simd` (`wide`) is true only when the CPU has AVX2 (AVX-512 F and BW), by
-            // runtime detection; the plane has one channel and `row` one byte per entry.
+            // SAFETY: `simd` (`wide`, `vbmi`) is true only when the CPU has AVX2 (AVX-512 F and
+            // BW, and VBMI), by runtime detection; the plane has one channel and `row` one byte
+            // per entry.
             unsafe {
-                if wide {
+                if vbmi {
+                    super::simd::row512_vbmi::<N>(entries, pyramid.level(0), pairs, row, &mut fallback)
+                } else if wide {
                     super::simd::row512::<N>(entries, pyramid.level(0), pairs, row, &mut fallback)
                 } else {
                     super::simd::row::<N>(entries, pyramid.level(0), pairs, row, &mut fallback)

@@ -239,7 +239,160 @@ pub(crate) fn available_512() -> bool {
     }
 }
 
+/// The body of [`row512`] and [`row512_vbmi`], expanded in each so that it is compiled with
+/// their target features (closures included); `$vbmi` says whether VBMI permutes may be used.
+#[cfg(target_arch = "x86_64")]
+macro_rules! row512_body {
+    ($vbmi:literal, $entries:ident, $src:ident, $table:ident, $out:ident, $fallback:ident) => {{
+        let (entries, src, table, out, fallback) = ($entries, $src, $table, $out, $fallback);
+        use std::arch::x86_64::*;
+        debug_assert_eq!(src.channels, 1);
+        let data = src.data.as_ptr();
+        let len = src.data.len() as i64;
+        let stride = src.width as i32;
+        let read = if N <= 4 { 4 } else { 8 };
+        if len < (N as i64) * stride as i64 + read as i64 || len > i32::MAX as i64 {
+            fallback.extend((0..entries.len()).step_by(8));
+            return;
+        }
+        let last_ok = _mm512_set1_epi32((len - read as i64 - (N as i64 - 1) * stride as i64) as i32);
+        let stride_v = _mm512_set1_epi32(stride);
+        // Entries are (lo, hi) u32 pairs: even lanes lo, odd lanes hi.
+        let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+        let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+        let zero = _mm512_setzero_si512();
+        let one = _mm512_set1_epi32(1);
+        let byte = _mm512_set1_epi32(0xFF);
+        let lo_pair_128 = [0i8, -1, 1, -1, 4, -1, 5, -1, 8, -1, 9, -1, 12, -1, 13, -1];
+        let hi_pair_128 = [2i8, -1, 3, -1, 6, -1, 7, -1, 10, -1, 11, -1, 14, -1, 15, -1];
+        let lo_pair = _mm512_broadcast_i32x4(_mm_loadu_si128(lo_pair_128.as_ptr() as *const __m128i));
+        let hi_pair = _mm512_broadcast_i32x4(_mm_loadu_si128(hi_pair_128.as_ptr() as *const __m128i));
+        // A lane's first byte may be at most this far into the 64-byte window (it reads `read`).
+        let reach = _mm512_set1_epi32(64 - read);
+        let spread4 = _mm512_set1_epi32(0x0101_0101);
+        let bytes4 = _mm512_set1_epi32(0x0302_0100);
+        let plus4 = _mm512_set1_epi32(0x0404_0404);
+        let base = data as *const i32;
+        let mut i = 0;
+        while i + 16 <= entries.len() {
+            // SAFETY: i + 16 <= entries.len(); 16 entries are 128 readable bytes.
+            let p = entries.as_ptr().add(i) as *const __m512i;
+            let a = _mm512_loadu_si512(p);
+            let b = _mm512_loadu_si512(p.add(1));
+            let lo = _mm512_permutex2var_epi32(a, even, b);
+            let hi = _mm512_permutex2var_epi32(a, odd, b);
+            let x = _mm512_srai_epi32(_mm512_slli_epi32(lo, 16), 16);
+            let y = _mm512_srai_epi32(lo, 16);
+            let off = _mm512_add_epi32(_mm512_mullo_epi32(y, stride_v), x);
+            let plain = _mm512_cmpeq_epi32_mask(_mm512_srli_epi32(hi, 16), zero);
+            let inside = _mm512_cmple_epi32_mask(off, last_ok) & _mm512_cmpge_epi32_mask(off, zero);
+            if plain & inside != 0xFFFF {
+                fallback.push(i);
+                fallback.push(i + 8);
+                i += 16;
+                continue;
+            }
+            // The window: rows y0 ..= y0 + N of columns x0 .. x0 + 64, when every lane's taps are
+            // inside it (first row y0 or y0 + 1) and it is inside the plane.
+            let mut window = None;
+            // One or two taps per row gather faster than the window is found and permuted.
+            if $vbmi && N >= 4 {
+                let x0 = _mm512_reduce_min_epi32(x);
+                let y0 = _mm512_reduce_min_epi32(y);
+                let dx = _mm512_sub_epi32(x, _mm512_set1_epi32(x0));
+                let dy = _mm512_sub_epi32(y, _mm512_set1_epi32(y0));
+                let close = _mm512_cmple_epu32_mask(dx, reach) & _mm512_cmple_epu32_mask(dy, one);
+                let start = y0 as i64 * stride as i64 + x0 as i64;
+                if close == 0xFFFF && start + N as i64 * stride as i64 + 64 <= len {
+                    let idx = _mm512_add_epi32(_mm512_mullo_epi32(dx, spread4), bytes4);
+                    window = Some((start as usize, idx, _mm512_cmpeq_epi32_mask(dy, one)));
+                }
+            }
+            // Tap row r of every lane: the four bytes from its first tap (plus `skip` bytes).
+            let fetch = |r: usize, skip: i32| -> __m512i {
+                if $vbmi {
+                    if let Some((start, idx, lower)) = window {
+                        let idx = if skip == 0 { idx } else { _mm512_add_epi32(idx, plus4) };
+                        // SAFETY: the window check above keeps rows start .. start + N rows + 64
+                        // bytes inside the plane.
+                        let row =
+                            |k: usize| _mm512_loadu_si512(data.add(start + k * stride as usize) as *const __m512i);
+                        let upper = _mm512_permutexvar_epi8(idx, row(r));
+                        let below = _mm512_permutexvar_epi8(idx, row(r + 1));
+                        return _mm512_mask_blend_epi32(lower, upper, below);
+                    }
+                }
+                let roff = _mm512_add_epi32(off, _mm512_mullo_epi32(_mm512_set1_epi32(r as i32), stride_v));
+                _mm512_i32gather_epi32::<1>(_mm512_add_epi32(roff, _mm512_set1_epi32(skip)), base)
+            };
+            let fx = _mm512_and_si512(hi, byte);
+            let fy = _mm512_and_si512(_mm512_srli_epi32(hi, 8), byte);
+            let res = if N == 1 {
+                _mm512_and_si512(fetch(0, 0), byte)
+            } else if N == 2 {
+                let top = fetch(0, 0);
+                let bot = fetch(1, 0);
+                let c256 = _mm512_set1_epi32(256);
+                // (256 − f) | f << 16 as 16-bit pairs, times pixel pairs (p0 | p1 << 16): madd.
+                let wx = _mm512_or_si512(_mm512_sub_epi32(c256, fx), _mm512_slli_epi32(fx, 16));
+                let h = |g: __m512i| _mm512_madd_epi16(_mm512_shuffle_epi8(g, lo_pair), wx);
+                let r = _mm512_add_epi32(
+                    _mm512_mullo_epi32(h(top), _mm512_sub_epi32(c256, fy)),
+                    _mm512_mullo_epi32(h(bot), fy),
+                );
+                _mm512_srli_epi32(_mm512_add_epi32(r, _mm512_set1_epi32(1 << 15)), 16)
+            } else {
+                let pairs = table.pairs.as_ptr();
+                let pp = _mm512_set1_epi32(table.per_phase as i32);
+                let wxi = _mm512_mullo_epi32(fx, pp);
+                let wyi = _mm512_mullo_epi32(fy, pp);
+                let mut wxp = [zero; 3];
+                let mut wyp = [zero; 3];
+                for k in 0..table.per_phase {
+                    let kk = _mm512_set1_epi32(k as i32);
+                    wxp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wxi, kk), pairs);
+                    wyp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wyi, kk), pairs);
+                }
+                let mut acc = zero;
+                for r in 0..N {
+                    let g0 = fetch(r, 0);
+                    let mut h = _mm512_add_epi32(
+                        _mm512_madd_epi16(_mm512_shuffle_epi8(g0, lo_pair), wxp[0]),
+                        _mm512_madd_epi16(_mm512_shuffle_epi8(g0, hi_pair), wxp[1]),
+                    );
+                    if N == 6 {
+                        let g1 = fetch(r, 4);
+                        h = _mm512_add_epi32(h, _mm512_madd_epi16(_mm512_shuffle_epi8(g1, lo_pair), wxp[2]));
+                    }
+                    let pair = wyp[r / 2];
+                    let wy = if r % 2 == 0 {
+                        _mm512_srai_epi32(_mm512_slli_epi32(pair, 16), 16)
+                    } else {
+                        _mm512_srai_epi32(pair, 16)
+                    };
+                    acc = _mm512_add_epi32(acc, _mm512_mullo_epi32(h, wy));
+                }
+                let rounded = _mm512_srai_epi32(_mm512_add_epi32(acc, _mm512_set1_epi32(1 << 21)), 22);
+                _mm512_min_epi32(_mm512_max_epi32(rounded, zero), byte)
+            };
+            // Sixteen lanes (each 0..=255) to sixteen bytes.
+            let bytes = _mm512_cvtepi32_epi8(res);
+            _mm_storeu_si128(out.as_mut_ptr().add(i) as *mut __m128i, bytes);
+            i += 16;
+        }
+        if i < entries.len() {
+            // The remainder: eight at a time with AVX2, then the scalar code.
+            let mark = fallback.len();
+            row::<N>(&entries[i..], src, table, &mut out[i..], fallback);
+            for f in &mut fallback[mark..] {
+                *f += i;
+            }
+        }
+    }};
+}
+
 /// The AVX-512 version of [`row`]: sixteen output pixels per step, the same arithmetic.
+/// [`row512_vbmi`] also reads groups whose taps lie close together without gathers.
 ///
 /// # Safety
 /// The caller must have checked [`available_512`]. `out.len() == entries.len()`.
@@ -252,109 +405,36 @@ pub(crate) unsafe fn row512<const N: usize>(
     out: &mut [u8],
     fallback: &mut Vec<usize>,
 ) {
-    use std::arch::x86_64::*;
-    debug_assert_eq!(src.channels, 1);
-    let data = src.data.as_ptr();
-    let len = src.data.len() as i64;
-    let stride = src.width as i32;
-    let read = if N <= 4 { 4 } else { 8 };
-    if len < (N as i64) * stride as i64 + read as i64 || len > i32::MAX as i64 {
-        fallback.extend((0..entries.len()).step_by(8));
-        return;
+    row512_body!(false, entries, src, table, out, fallback)
+}
+
+/// True when the AVX-512 VBMI byte permutes are there too.
+pub(crate) fn available_vbmi() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        available_512() && std::is_x86_feature_detected!("avx512vbmi")
     }
-    let last_ok = _mm512_set1_epi32((len - read as i64 - (N as i64 - 1) * stride as i64) as i32);
-    let stride_v = _mm512_set1_epi32(stride);
-    // Entries are (lo, hi) u32 pairs: even lanes lo, odd lanes hi.
-    let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
-    let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
-    let zero = _mm512_setzero_si512();
-    let byte = _mm512_set1_epi32(0xFF);
-    let lo_pair_128 = [0i8, -1, 1, -1, 4, -1, 5, -1, 8, -1, 9, -1, 12, -1, 13, -1];
-    let hi_pair_128 = [2i8, -1, 3, -1, 6, -1, 7, -1, 10, -1, 11, -1, 14, -1, 15, -1];
-    let lo_pair = _mm512_broadcast_i32x4(_mm_loadu_si128(lo_pair_128.as_ptr() as *const __m128i));
-    let hi_pair = _mm512_broadcast_i32x4(_mm_loadu_si128(hi_pair_128.as_ptr() as *const __m128i));
-    let base = data as *const i32;
-    let mut i = 0;
-    while i + 16 <= entries.len() {
-        // SAFETY: i + 16 <= entries.len(); 16 entries are 128 readable bytes.
-        let p = entries.as_ptr().add(i) as *const __m512i;
-        let a = _mm512_loadu_si512(p);
-        let b = _mm512_loadu_si512(p.add(1));
-        let lo = _mm512_permutex2var_epi32(a, even, b);
-        let hi = _mm512_permutex2var_epi32(a, odd, b);
-        let x = _mm512_srai_epi32(_mm512_slli_epi32(lo, 16), 16);
-        let y = _mm512_srai_epi32(lo, 16);
-        let off = _mm512_add_epi32(_mm512_mullo_epi32(y, stride_v), x);
-        let plain = _mm512_cmpeq_epi32_mask(_mm512_srli_epi32(hi, 16), zero);
-        let inside = _mm512_cmple_epi32_mask(off, last_ok) & _mm512_cmpge_epi32_mask(off, zero);
-        if plain & inside != 0xFFFF {
-            fallback.push(i);
-            fallback.push(i + 8);
-            i += 16;
-            continue;
-        }
-        let fx = _mm512_and_si512(hi, byte);
-        let fy = _mm512_and_si512(_mm512_srli_epi32(hi, 8), byte);
-        let res = if N == 1 {
-            _mm512_and_si512(_mm512_i32gather_epi32::<1>(off, base), byte)
-        } else if N == 2 {
-            let top = _mm512_i32gather_epi32::<1>(off, base);
-            let bot = _mm512_i32gather_epi32::<1>(_mm512_add_epi32(off, stride_v), base);
-            let c256 = _mm512_set1_epi32(256);
-            // (256 − f) | f << 16 as 16-bit pairs, times pixel pairs (p0 | p1 << 16): madd.
-            let wx = _mm512_or_si512(_mm512_sub_epi32(c256, fx), _mm512_slli_epi32(fx, 16));
-            let h = |g: __m512i| _mm512_madd_epi16(_mm512_shuffle_epi8(g, lo_pair), wx);
-            let r = _mm512_add_epi32(
-                _mm512_mullo_epi32(h(top), _mm512_sub_epi32(c256, fy)),
-                _mm512_mullo_epi32(h(bot), fy),
-            );
-            _mm512_srli_epi32(_mm512_add_epi32(r, _mm512_set1_epi32(1 << 15)), 16)
-        } else {
-            let pairs = table.pairs.as_ptr();
-            let pp = _mm512_set1_epi32(table.per_phase as i32);
-            let wxi = _mm512_mullo_epi32(fx, pp);
-            let wyi = _mm512_mullo_epi32(fy, pp);
-            let mut wxp = [zero; 3];
-            let mut wyp = [zero; 3];
-            for k in 0..table.per_phase {
-                let kk = _mm512_set1_epi32(k as i32);
-                wxp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wxi, kk), pairs);
-                wyp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wyi, kk), pairs);
-            }
-            let mut acc = zero;
-            for r in 0..N {
-                let roff = _mm512_add_epi32(off, _mm512_mullo_epi32(_mm512_set1_epi32(r as i32), stride_v));
-                let g0 = _mm512_i32gather_epi32::<1>(roff, base);
-                let mut h = _mm512_add_epi32(
-                    _mm512_madd_epi16(_mm512_shuffle_epi8(g0, lo_pair), wxp[0]),
-                    _mm512_madd_epi16(_mm512_shuffle_epi8(g0, hi_pair), wxp[1]),
-                );
-                if N == 6 {
-                    let g1 = _mm512_i32gather_epi32::<1>(_mm512_add_epi32(roff, _mm512_set1_epi32(4)), base);
-                    h = _mm512_add_epi32(h, _mm512_madd_epi16(_mm512_shuffle_epi8(g1, lo_pair), wxp[2]));
-                }
-                let pair = wyp[r / 2];
-                let wy = if r % 2 == 0 {
-                    _mm512_srai_epi32(_mm512_slli_epi32(pair, 16), 16)
-                } else {
-                    _mm512_srai_epi32(pair, 16)
-                };
-                acc = _mm512_add_epi32(acc, _mm512_mullo_epi32(h, wy));
-            }
-            let rounded = _mm512_srai_epi32(_mm512_add_epi32(acc, _mm512_set1_epi32(1 << 21)), 22);
-            _mm512_min_epi32(_mm512_max_epi32(rounded, zero), byte)
-        };
-        // Sixteen lanes (each 0..=255) to sixteen bytes.
-        let bytes = _mm512_cvtepi32_epi8(res);
-        _mm_storeu_si128(out.as_mut_ptr().add(i) as *mut __m128i, bytes);
-        i += 16;
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
-    if i < entries.len() {
-        // The remainder: eight at a time with AVX2, then the scalar code.
-        let mark = fallback.len();
-        row::<N>(&entries[i..], src, table, &mut out[i..], fallback);
-        for f in &mut fallback[mark..] {
-            *f += i;
-        }
-    }
+}
+
+/// [`row512`] with AVX-512 VBMI: a group of sixteen pixels whose taps all lie in one 64-byte
+/// window of the same few source rows — the usual case, as a view moves slowly through its
+/// source — loads those rows once and picks each pixel's bytes with a byte permute instead of
+/// gathering them. The bytes are the same, so the output is too.
+///
+/// # Safety
+/// The caller must have checked [`available_vbmi`]. `out.len() == entries.len()`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
+pub(crate) unsafe fn row512_vbmi<const N: usize>(
+    entries: &[Entry],
+    src: &Plane,
+    table: &PairTable,
+    out: &mut [u8],
+    fallback: &mut Vec<usize>,
+) {
+    row512_body!(true, entries, src, table, out, fallback)
 }
