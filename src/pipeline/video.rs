@@ -43,9 +43,11 @@ pub fn yuv_luts(cache: &LutCache, input: &Camera, plan: &ViewPlan) -> Result<Yuv
             "video views need an even width and height (4:2:0 chroma)",
         ));
     }
-    let (luma, _) = cache.get(input, &plan.camera, plan.interp, plan.antialias)?;
-    let (chroma, _) = cache.get(&chroma_camera(input), &chroma_camera(&plan.camera), plan.interp, plan.antialias)?;
-    Ok(YuvLuts { luma, chroma })
+    let (luma, chroma) = rayon::join(
+        || cache.get(input, &plan.camera, plan.interp, plan.antialias),
+        || cache.get(&chroma_camera(input), &chroma_camera(&plan.camera), plan.interp, plan.antialias),
+    );
+    Ok(YuvLuts { luma: luma?.0, chroma: chroma?.0 })
 }
 
 /// Renders views of one frame, sharing each plane's pyramid between them.
@@ -55,10 +57,17 @@ pub fn render_yuv(frame: &VideoFrame, views: &[(&YuvLuts, [u8; 3])]) -> Result<V
     let py = Pyramid::new(&frame.planes[0], luma_levels);
     let pu = Pyramid::new(&frame.planes[1], chroma_levels);
     let pv = Pyramid::new(&frame.planes[2], chroma_levels);
+    // All planes of all views are one parallel job, so a worker that finishes one plane's
+    // rows goes on to the next plane instead of waiting for the other worker.
+    use rayon::prelude::*;
     views
-        .iter()
+        .par_iter()
         .map(|(l, bg)| {
-            Ok([remap(&l.luma, &py, &[bg[0]])?, remap(&l.chroma, &pu, &[bg[1]])?, remap(&l.chroma, &pv, &[bg[2]])?])
+            let (y, (u, v)) = rayon::join(
+                || remap(&l.luma, &py, &[bg[0]]),
+                || rayon::join(|| remap(&l.chroma, &pu, &[bg[1]]), || remap(&l.chroma, &pv, &[bg[2]])),
+            );
+            Ok([y?, u?, v?])
         })
         .collect()
 }
@@ -361,10 +370,11 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
         let camera = (job.camera)(first.width(), first.height())?;
         let resolved = (job.views)(&camera)?;
         let views: &Vec<VideoView> = views_cell.get_or_init(|| resolved);
-        let mut luts = Vec::with_capacity(views.len());
-        for v in views {
-            luts.push(yuv_luts(job.cache, &camera, &v.plan)?);
-        }
+        // Views' tables are fetched (read from the cache, or built) side by side.
+        let luts = {
+            use rayon::prelude::*;
+            views.par_iter().map(|v| yuv_luts(job.cache, &camera, &v.plan)).collect::<Result<Vec<_>>>()?
+        };
         let bgs: Vec<[u8; 3]> = views.iter().map(|v| background_yuv(v.plan.background, first.full_range)).collect();
         let bar = job.progress.then(|| {
             let b = indicatif::ProgressBar::new(info.declared);

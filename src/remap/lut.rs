@@ -590,10 +590,13 @@ impl Lut {
             return None;
         }
         let m = Maker::of_sizes(src_width, src_height, interp, wrap);
-        let mut entries = Vec::with_capacity(n);
-        for _ in 0..n {
-            entries.push(r.entry(levels, &m)?);
-        }
+        let body = bytes.get(HEADER_BYTES..HEADER_BYTES + n * 8)?;
+        let mut entries = vec![Entry::default(); n];
+        entries.par_iter_mut().zip(body.par_chunks_exact(8)).try_for_each(|(e, b)| {
+            *e = checked_entry(&<[u8; 8]>::try_from(b).ok()?, levels, &m)?;
+            Some(())
+        })?;
+        r.at = HEADER_BYTES + n * 8;
         let mut blends = Vec::with_capacity(nb);
         let mut last = None;
         for _ in 0..nb {
@@ -755,23 +758,28 @@ impl Reader<'_> {
     fn u64(&mut self) -> Option<u64> {
         Some(u64::from_le_bytes(self.take()?))
     }
-    /// An entry, refused when its level is beyond the table's or it claims to be interior
-    /// while a tap falls outside its level.
+    /// An entry (see [`checked_entry`]).
     fn entry(&mut self, levels: u8, m: &Maker) -> Option<Entry> {
-        let x = i16::from_le_bytes(self.take()?);
-        let y = i16::from_le_bytes(self.take()?);
-        let [fx, fy, kind, level] = self.take::<4>()?;
-        let k = Kind::from_u8(kind)?;
-        if level > levels {
-            return None;
-        }
-        let (lw, lh) = (m.src.0 >> level, m.src.1 >> level);
-        let (xi, yi) = (x as i64, y as i64);
-        if k == Kind::Interior && !(xi >= 0 && yi >= 0 && xi + m.taps <= lw && yi + m.taps <= lh) {
-            return None;
-        }
-        Some(Entry { x, y, fx, fy, kind, level })
+        checked_entry(&self.take::<8>()?, levels, m)
     }
+}
+
+/// An entry from its 8 bytes, refused when its level is beyond the table's or it claims to be
+/// interior while a tap falls outside its level.
+fn checked_entry(b: &[u8; 8], levels: u8, m: &Maker) -> Option<Entry> {
+    let x = i16::from_le_bytes([b[0], b[1]]);
+    let y = i16::from_le_bytes([b[2], b[3]]);
+    let [fx, fy, kind, level] = [b[4], b[5], b[6], b[7]];
+    let k = Kind::from_u8(kind)?;
+    if level > levels {
+        return None;
+    }
+    let (lw, lh) = (m.src.0 >> level, m.src.1 >> level);
+    let (xi, yi) = (x as i64, y as i64);
+    if k == Kind::Interior && !(xi >= 0 && yi >= 0 && xi + m.taps <= lw && yi + m.taps <= lh) {
+        return None;
+    }
+    Some(Entry { x, y, fx, fy, kind, level })
 }
 
 /// What a cell of a candidate grid can be.
