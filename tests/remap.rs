@@ -121,7 +121,7 @@ fn sampling_a_linear_ramp_is_exact_for_every_kernel() {
         let mut worst = 0.0f64;
         for j in 0..h {
             for i in 8..w - 8 {
-                let e = lut.entries[(j * w + i) as usize];
+                let e = lut.entry((j * w + i) as usize);
                 if e.kind() != Kind::Interior {
                     continue;
                 }
@@ -243,7 +243,14 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_real_views() {
     )
     .unwrap();
     // Upsampling, about one to one, through the pole, and a view small enough for pyramid levels.
-    let views = [(0.0, 90.0, 640, 360), (120.0, 120.0, 320, 240), (0.0, 60.0, 480, 480), (45.0, 150.0, 96, 64)];
+    // A width that is not a multiple of the packed groups' sixteen pixels.
+    let views = [
+        (0.0, 90.0, 640, 360),
+        (120.0, 120.0, 320, 240),
+        (0.0, 60.0, 480, 480),
+        (45.0, 150.0, 96, 64),
+        (10.0, 70.0, 250, 142),
+    ];
     for (az, hfov, w, h) in views {
         let mut cam = flat(&eq, az, hfov, w, h);
         if w == 480 {
@@ -266,6 +273,33 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_real_views() {
             for (k, out) in by_level.iter().enumerate() {
                 assert!(*out == scalar, "{interp} view az {az} hfov {hfov} {w}x{h}: SIMD level {} differs", k + 1);
             }
+        }
+    }
+}
+
+/// Tables are held packed (windows of sixteen pixels, or explicit entries); packing gives
+/// back every entry exactly, and the serialised form is the entries', so a table survives its
+/// cache file unchanged.
+#[test]
+fn packed_tables_give_back_every_entry_and_survive_serialisation() {
+    let eq = equirect(1024, 512);
+    for (az, hfov, w, h) in [(0.0, 90.0, 250u32, 142u32), (170.0, 160.0, 203, 61)] {
+        for interp in [Interp::Bilinear, Interp::Lanczos3] {
+            let lut = Lut::build(&eq, &flat(&eq, az, hfov, w, h), interp, Antialias::Auto).unwrap();
+            let entries: Vec<_> = (0..(w * h) as usize).map(|i| lut.entry(i)).collect();
+            let again = Lut::from_entries(w, h, 1024, 512, interp, lut.wrap, lut.levels, &entries).unwrap();
+            let mut row = vec![flat360::remap::Entry::default(); w as usize];
+            for j in 0..h as usize {
+                again.row_entries(j, &mut row);
+                assert_eq!(row[..], entries[j * w as usize..(j + 1) * w as usize], "{interp} row {j}");
+            }
+            // An ordinary view is nearly all windows; a 160° view across the seam far fewer.
+            if hfov < 100.0 {
+                assert!(lut.window_share() > 0.9, "{interp}: {:.2} of the groups are windows", lut.window_share());
+            }
+            let back = Lut::from_bytes(&lut.to_bytes(), interp).unwrap();
+            assert!(back == lut, "{interp}: a table read back differs");
+            assert_eq!(back.sha256(), lut.sha256());
         }
     }
 }
@@ -300,7 +334,7 @@ fn interpolated_cells_stay_within_their_tolerance_of_the_exact_positions() {
             let w = view.width as usize;
             for j in 0..view.height as usize {
                 for i in 0..w {
-                    let e = lut.entries[j * w + i];
+                    let e = lut.entry(j * w + i);
                     let hit = view.direction(i as f64 + 0.5, j as f64 + 0.5).map(|d| input.locate(d));
                     let Some(Hit::One(u, v)) = hit else { continue };
                     if e.kind() == Kind::Background {

@@ -12,6 +12,7 @@
 //! tap.
 
 use super::kernel::Interp;
+use super::packed::Packed;
 use crate::error::{Error, Result};
 use crate::geometry::{Camera, Hit};
 use rayon::prelude::*;
@@ -76,7 +77,7 @@ pub struct Entry {
 }
 
 impl Entry {
-    const BACKGROUND: Entry = Entry { x: 0, y: 0, fx: 0, fy: 0, kind: Kind::Background as u8, level: 0 };
+    pub(crate) const BACKGROUND: Entry = Entry { x: 0, y: 0, fx: 0, fy: 0, kind: Kind::Background as u8, level: 0 };
 
     /// The entry's kind.
     pub fn kind(&self) -> Kind {
@@ -146,7 +147,7 @@ const POS_BITS: u32 = 16;
 const SMOOTH: u32 = 1 << 31;
 
 /// A remap table from one source size to one output size: one [`Entry`] per output pixel,
-/// row-major, and the blend side table.
+/// row-major (held packed, see [`super::packed`]), and the blend side table.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Lut {
     /// Output width.
@@ -163,8 +164,8 @@ pub struct Lut {
     pub wrap: bool,
     /// Number of pyramid levels above the source the entries refer to.
     pub levels: u8,
-    /// One entry per output pixel, row-major.
-    pub entries: Vec<Entry>,
+    /// One entry per output pixel, row-major, packed ([`Lut::entry`], [`Lut::row_entries`]).
+    packed: Packed,
     /// Second samples of blended pixels, by increasing `index`.
     pub blends: Vec<BlendEntry>,
     /// `blends[blend_rows[y]..blend_rows[y + 1]]` are the blends of output row `y` (empty
@@ -430,7 +431,7 @@ impl Lut {
             interp,
             wrap,
             levels,
-            entries: entries.to_vec(),
+            packed: Packed::pack(entries, width as usize, height as usize, (src_width, src_height), interp),
             blends: Vec::new(),
             blend_rows: Vec::new(),
             digest: TableDigest::default(),
@@ -521,6 +522,8 @@ impl Lut {
         let mut entries = vec![Entry::default(); w * h];
         entries.par_chunks_mut(w).enumerate().for_each(|(j, row)| grid.row_entries(j, row));
         let blend_rows = blend_rows(&blends, view.width, view.height);
+        let packed = Packed::pack(&entries, w, h, (sw, sh), interp);
+        drop(entries);
         Ok(Lut {
             width: view.width,
             height: view.height,
@@ -529,24 +532,45 @@ impl Lut {
             interp,
             wrap,
             levels,
-            entries,
+            packed,
             blends,
             blend_rows,
             digest: TableDigest::default(),
         })
     }
 
+    /// The entry of output pixel `i` (row-major).
+    pub fn entry(&self, i: usize) -> Entry {
+        self.packed.entry(i)
+    }
+
+    /// The entries of output row `j` into `out` (`out.len() == width`).
+    pub fn row_entries(&self, j: usize, out: &mut [Entry]) {
+        self.packed.row_entries(j, out)
+    }
+
+    /// The packed entries.
+    pub(crate) fn packed(&self) -> &Packed {
+        &self.packed
+    }
+
+    /// Share of the groups of sixteen pixels whose taps share a 64-byte window of the source
+    /// (the fast path of the AVX-512 VBMI kernels).
+    pub fn window_share(&self) -> f64 {
+        self.packed.window_share()
+    }
+
     /// Bytes of table per output pixel (entries plus blend side table).
     pub fn bytes_per_pixel(&self) -> f64 {
-        let bytes =
-            self.entries.len() * std::mem::size_of::<Entry>() + self.blends.len() * 14 + self.blend_rows.len() * 4;
+        let bytes = self.packed.bytes() + self.blends.len() * 14 + self.blend_rows.len() * 4;
         bytes as f64 / (self.width as f64 * self.height as f64)
     }
 
     /// The canonical byte serialisation of the table (little-endian), as cached on disk and
     /// hashed for the ledger.
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut out = Vec::with_capacity(HEADER_BYTES + self.entries.len() * 8 + self.blends.len() * 14);
+        let (w, h) = (self.width as usize, self.height as usize);
+        let mut out = Vec::with_capacity(HEADER_BYTES + w * h * 8 + self.blends.len() * 14);
         for v in [self.width, self.height, self.src_width, self.src_height] {
             out.extend_from_slice(&v.to_le_bytes());
         }
@@ -554,10 +578,14 @@ impl Lut {
         out.push(self.wrap as u8);
         out.push(self.levels);
         out.push(0);
-        out.extend_from_slice(&(self.entries.len() as u64).to_le_bytes());
+        out.extend_from_slice(&((w * h) as u64).to_le_bytes());
         out.extend_from_slice(&(self.blends.len() as u64).to_le_bytes());
-        for e in &self.entries {
-            push_entry(&mut out, e);
+        let mut row = vec![Entry::default(); w];
+        for j in 0..h {
+            self.packed.row_entries(j, &mut row);
+            for e in &row {
+                push_entry(&mut out, e);
+            }
         }
         for b in &self.blends {
             out.extend_from_slice(&b.index.to_le_bytes());
@@ -613,6 +641,7 @@ impl Lut {
             blends.push(BlendEntry { index, second, weight });
         }
         let blend_rows = blend_rows(&blends, width, height);
+        let packed = Packed::pack(&entries, width as usize, height as usize, (src_width, src_height), interp);
         Some(Lut {
             width,
             height,
@@ -621,7 +650,7 @@ impl Lut {
             interp,
             wrap,
             levels,
-            entries,
+            packed,
             blends,
             blend_rows,
             digest: TableDigest::default(),

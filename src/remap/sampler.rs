@@ -39,11 +39,11 @@ impl<'a> Pyramid<'a> {
 /// A pyramid level's bytes, reached once per remap rather than once per pixel (a plane's
 /// bytes may be shared with the decoder, and reaching them is a call).
 #[derive(Clone, Copy)]
-struct Level<'a> {
-    data: &'a [u8],
-    width: u32,
-    height: u32,
-    channels: u8,
+pub(crate) struct Level<'a> {
+    pub(crate) data: &'a [u8],
+    pub(crate) width: u32,
+    pub(crate) height: u32,
+    pub(crate) channels: u8,
 }
 
 impl<'a> Level<'a> {
@@ -153,48 +153,70 @@ fn run<const C: usize, const N: usize>(
     let vbmi = wide && level >= 3 && super::simd::available_vbmi();
     let pairs = simd.then(|| super::simd::PairTable::new(weights));
     let levels: Vec<Level<'_>> = (0..=pyramid.extra()).map(|l| Level::of(pyramid.level(l))).collect();
-    out.data.par_chunks_mut(w * C).enumerate().for_each(|(j, row)| {
-        let entries = &lut.entries[j * w..(j + 1) * w];
-        if let Some(pairs) = &pairs {
-            let mut fallback = Vec::new();
-            #[cfg(target_arch = "x86_64")]
-            #[allow(unsafe_code)]
-            // SAFETY: `simd` (`wide`, `vbmi`) is true only when the CPU has AVX2 (AVX-512 F and
-            // BW, and VBMI), by runtime detection; the plane has one channel and `row` one byte
-            // per entry.
-            unsafe {
-                if vbmi {
-                    super::simd::row512_vbmi::<N>(entries, pyramid.level(0), pairs, row, &mut fallback)
-                } else if wide {
-                    super::simd::row512::<N>(entries, pyramid.level(0), pairs, row, &mut fallback)
-                } else {
-                    super::simd::row::<N>(entries, pyramid.level(0), pairs, row, &mut fallback)
-                }
-            };
-            for start in fallback {
-                let end = (start + 8).min(w);
-                scalar_span::<C, N>(
-                    &levels,
-                    &entries[start..end],
-                    weights,
-                    background,
-                    lut.wrap,
-                    &mut row[start * C..end * C],
-                );
-            }
-        } else {
-            scalar_span::<C, N>(&levels, entries, weights, background, lut.wrap, row);
-        }
-        for b in lut.row_blends(j) {
-            let i = b.index as usize - j * w;
-            let a = sample_any::<C, N>(&levels, &entries[i], weights, lut.wrap);
-            let z = sample_any::<C, N>(&levels, &b.second, weights, lut.wrap);
-            let wa = b.weight as u32;
-            for (k, dst) in row[i * C..(i + 1) * C].iter_mut().enumerate() {
-                *dst = ((a[k] as u32 * wa + z[k] as u32 * (256 - wa) + 128) >> 8) as u8;
-            }
-        }
+    // The VBMI kernel reads the planes through raw pointers within the windows the packing
+    // checked against the table's source size: the levels must have exactly that shape.
+    let shaped = levels.iter().enumerate().all(|(l, p)| {
+        p.width == lut.src_width >> l
+            && p.height == lut.src_height >> l
+            && p.data.len() == p.width as usize * p.height as usize * p.channels as usize
     });
+    let vbmi = vbmi && shaped;
+    out.data.par_chunks_mut(w * C).enumerate().for_each_init(
+        || vec![Entry::default(); w],
+        |entries, (j, row)| {
+            // The row's entries, unpacked unless the VBMI kernel reads the packed form.
+            let mut unpacked = false;
+            if let Some(pairs) = &pairs {
+                let mut fallback = Vec::new();
+                #[cfg(target_arch = "x86_64")]
+                #[allow(unsafe_code)]
+                // SAFETY: `simd` (`wide`, `vbmi`) is true only when the CPU has AVX2 (AVX-512 F
+                // and BW, and VBMI), by runtime detection; the planes have one channel, `row`
+                // one byte per entry, and for `vbmi` the levels the shape checked above.
+                unsafe {
+                    if vbmi {
+                        super::simd::row_packed::<N>(lut.packed(), j, &levels, pairs, row, &mut fallback)
+                    } else {
+                        lut.row_entries(j, entries);
+                        unpacked = true;
+                        if wide {
+                            super::simd::row512::<N>(entries, &levels[0], pairs, row, &mut fallback)
+                        } else {
+                            super::simd::row::<N>(entries, &levels[0], pairs, row, &mut fallback)
+                        }
+                    }
+                };
+                for start in fallback {
+                    let end = (start + 8).min(w);
+                    if !unpacked {
+                        for (i, e) in entries[start..end].iter_mut().enumerate() {
+                            *e = lut.entry(j * w + start + i);
+                        }
+                    }
+                    scalar_span::<C, N>(
+                        &levels,
+                        &entries[start..end],
+                        weights,
+                        background,
+                        lut.wrap,
+                        &mut row[start * C..end * C],
+                    );
+                }
+            } else {
+                lut.row_entries(j, entries);
+                scalar_span::<C, N>(&levels, entries, weights, background, lut.wrap, row);
+            }
+            for b in lut.row_blends(j) {
+                let i = b.index as usize - j * w;
+                let a = sample_any::<C, N>(&levels, &lut.entry(b.index as usize), weights, lut.wrap);
+                let z = sample_any::<C, N>(&levels, &b.second, weights, lut.wrap);
+                let wa = b.weight as u32;
+                for (k, dst) in row[i * C..(i + 1) * C].iter_mut().enumerate() {
+                    *dst = ((a[k] as u32 * wa + z[k] as u32 * (256 - wa) + 128) >> 8) as u8;
+                }
+            }
+        },
+    );
 }
 
 #[inline]

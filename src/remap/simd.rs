@@ -1,14 +1,17 @@
-//! AVX2 kernels for single-channel planes (the Y, U and V planes of video), eight output
-//! pixels at a time with gathers. They compute exactly the integer arithmetic of the scalar
-//! reference in `sampler.rs` — the same products and sums, one rounding at the end — so their
-//! output is byte-identical to it (tested on random tables). Groups that need bounds handling
-//! (edge taps, pyramid levels, background, blends) fall back to the scalar code.
+//! SIMD kernels for single-channel planes (the Y, U and V planes of video): AVX2, eight output
+//! pixels at a time with gathers; AVX-512, sixteen with gathers; and AVX-512 VBMI, sixteen
+//! from a packed table's windows ([`super::packed`]) with row loads and byte permutes. They
+//! compute exactly the integer arithmetic of the scalar reference in `sampler.rs` — the same
+//! products and sums, one rounding at the end — so their output is byte-identical to it
+//! (tested on random tables and on real views). Groups that need bounds handling (edge taps,
+//! background, blends; pyramid levels outside a window) fall back to the scalar code.
 
 #![allow(unsafe_code)]
 
 use super::kernel::WeightTable;
 use super::lut::Entry;
-use super::plane::Plane;
+use super::packed::{read_bytes, GroupKind, Packed, GROUP};
+use super::sampler::Level;
 
 /// Integer weights of one kernel as packed 16-bit pairs per phase: `pairs[phase * P + k]` holds
 /// taps 2k (low half) and 2k + 1 (high half).
@@ -105,7 +108,7 @@ pub(crate) fn available() -> bool {
 #[target_feature(enable = "avx2")]
 pub(crate) unsafe fn row<const N: usize>(
     entries: &[Entry],
-    src: &Plane,
+    src: &Level<'_>,
     table: &PairTable,
     out: &mut [u8],
     fallback: &mut Vec<usize>,
@@ -239,175 +242,6 @@ pub(crate) fn available_512() -> bool {
     }
 }
 
-/// The body of [`row512`] and [`row512_vbmi`], expanded in each so that it is compiled with
-/// their target features (closures included); `$vbmi` says whether VBMI permutes may be used.
-#[cfg(target_arch = "x86_64")]
-macro_rules! row512_body {
-    ($vbmi:literal, $entries:ident, $src:ident, $table:ident, $out:ident, $fallback:ident) => {{
-        let (entries, src, table, out, fallback) = ($entries, $src, $table, $out, $fallback);
-        use std::arch::x86_64::*;
-        debug_assert_eq!(src.channels, 1);
-        let data = src.data.as_ptr();
-        let len = src.data.len() as i64;
-        let stride = src.width as i32;
-        let read = if N <= 4 { 4 } else { 8 };
-        if len < (N as i64) * stride as i64 + read as i64 || len > i32::MAX as i64 {
-            fallback.extend((0..entries.len()).step_by(8));
-            return;
-        }
-        let last_ok = _mm512_set1_epi32((len - read as i64 - (N as i64 - 1) * stride as i64) as i32);
-        let stride_v = _mm512_set1_epi32(stride);
-        // Entries are (lo, hi) u32 pairs: even lanes lo, odd lanes hi.
-        let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
-        let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
-        let zero = _mm512_setzero_si512();
-        let one = _mm512_set1_epi32(1);
-        let byte = _mm512_set1_epi32(0xFF);
-        let lo_pair_128 = [0i8, -1, 1, -1, 4, -1, 5, -1, 8, -1, 9, -1, 12, -1, 13, -1];
-        let hi_pair_128 = [2i8, -1, 3, -1, 6, -1, 7, -1, 10, -1, 11, -1, 14, -1, 15, -1];
-        let lo_pair = _mm512_broadcast_i32x4(_mm_loadu_si128(lo_pair_128.as_ptr() as *const __m128i));
-        let hi_pair = _mm512_broadcast_i32x4(_mm_loadu_si128(hi_pair_128.as_ptr() as *const __m128i));
-        // A lane's first byte may be at most this far into the 64-byte window (it reads `read`).
-        let reach = _mm512_set1_epi32(64 - read);
-        let spread4 = _mm512_set1_epi32(0x0101_0101);
-        let bytes4 = _mm512_set1_epi32(0x0302_0100);
-        let plus4 = _mm512_set1_epi32(0x0404_0404);
-        let base = data as *const i32;
-        let mut i = 0;
-        while i + 16 <= entries.len() {
-            // SAFETY: i + 16 <= entries.len(); 16 entries are 128 readable bytes.
-            let p = entries.as_ptr().add(i) as *const __m512i;
-            let a = _mm512_loadu_si512(p);
-            let b = _mm512_loadu_si512(p.add(1));
-            let lo = _mm512_permutex2var_epi32(a, even, b);
-            let hi = _mm512_permutex2var_epi32(a, odd, b);
-            let x = _mm512_srai_epi32(_mm512_slli_epi32(lo, 16), 16);
-            let y = _mm512_srai_epi32(lo, 16);
-            let off = _mm512_add_epi32(_mm512_mullo_epi32(y, stride_v), x);
-            let plain = _mm512_cmpeq_epi32_mask(_mm512_srli_epi32(hi, 16), zero);
-            let inside = _mm512_cmple_epi32_mask(off, last_ok) & _mm512_cmpge_epi32_mask(off, zero);
-            if plain & inside != 0xFFFF {
-                fallback.push(i);
-                fallback.push(i + 8);
-                i += 16;
-                continue;
-            }
-            // The window: rows y0 ..= y0 + N of columns x0 .. x0 + 64, when every lane's taps are
-            // inside it (first row y0 or y0 + 1) and it is inside the plane.
-            let mut window = None;
-            // One or two taps per row gather faster than the window is found and permuted.
-            if $vbmi && N >= 4 {
-                let x0 = _mm512_reduce_min_epi32(x);
-                let y0 = _mm512_reduce_min_epi32(y);
-                let dx = _mm512_sub_epi32(x, _mm512_set1_epi32(x0));
-                let dy = _mm512_sub_epi32(y, _mm512_set1_epi32(y0));
-                let close = _mm512_cmple_epu32_mask(dx, reach) & _mm512_cmple_epu32_mask(dy, one);
-                let start = y0 as i64 * stride as i64 + x0 as i64;
-                if close == 0xFFFF && start + N as i64 * stride as i64 + 64 <= len {
-                    let idx = _mm512_add_epi32(_mm512_mullo_epi32(dx, spread4), bytes4);
-                    window = Some((start as usize, idx, _mm512_cmpeq_epi32_mask(dy, one)));
-                }
-            }
-            // Tap row r of every lane: the four bytes from its first tap (plus `skip` bytes).
-            let fetch = |r: usize, skip: i32| -> __m512i {
-                if $vbmi {
-                    if let Some((start, idx, lower)) = window {
-                        let idx = if skip == 0 { idx } else { _mm512_add_epi32(idx, plus4) };
-                        // SAFETY: the window check above keeps rows start .. start + N rows + 64
-                        // bytes inside the plane.
-                        let row =
-                            |k: usize| _mm512_loadu_si512(data.add(start + k * stride as usize) as *const __m512i);
-                        let upper = _mm512_permutexvar_epi8(idx, row(r));
-                        let below = _mm512_permutexvar_epi8(idx, row(r + 1));
-                        return _mm512_mask_blend_epi32(lower, upper, below);
-                    }
-                }
-                let roff = _mm512_add_epi32(off, _mm512_mullo_epi32(_mm512_set1_epi32(r as i32), stride_v));
-                _mm512_i32gather_epi32::<1>(_mm512_add_epi32(roff, _mm512_set1_epi32(skip)), base)
-            };
-            let fx = _mm512_and_si512(hi, byte);
-            let fy = _mm512_and_si512(_mm512_srli_epi32(hi, 8), byte);
-            let res = if N == 1 {
-                _mm512_and_si512(fetch(0, 0), byte)
-            } else if N == 2 {
-                let top = fetch(0, 0);
-                let bot = fetch(1, 0);
-                let c256 = _mm512_set1_epi32(256);
-                // (256 − f) | f << 16 as 16-bit pairs, times pixel pairs (p0 | p1 << 16): madd.
-                let wx = _mm512_or_si512(_mm512_sub_epi32(c256, fx), _mm512_slli_epi32(fx, 16));
-                let h = |g: __m512i| _mm512_madd_epi16(_mm512_shuffle_epi8(g, lo_pair), wx);
-                let r = _mm512_add_epi32(
-                    _mm512_mullo_epi32(h(top), _mm512_sub_epi32(c256, fy)),
-                    _mm512_mullo_epi32(h(bot), fy),
-                );
-                _mm512_srli_epi32(_mm512_add_epi32(r, _mm512_set1_epi32(1 << 15)), 16)
-            } else {
-                let pairs = table.pairs.as_ptr();
-                let pp = _mm512_set1_epi32(table.per_phase as i32);
-                let wxi = _mm512_mullo_epi32(fx, pp);
-                let wyi = _mm512_mullo_epi32(fy, pp);
-                let mut wxp = [zero; 3];
-                let mut wyp = [zero; 3];
-                for k in 0..table.per_phase {
-                    let kk = _mm512_set1_epi32(k as i32);
-                    wxp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wxi, kk), pairs);
-                    wyp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wyi, kk), pairs);
-                }
-                let mut acc = zero;
-                for r in 0..N {
-                    let g0 = fetch(r, 0);
-                    let mut h = _mm512_add_epi32(
-                        _mm512_madd_epi16(_mm512_shuffle_epi8(g0, lo_pair), wxp[0]),
-                        _mm512_madd_epi16(_mm512_shuffle_epi8(g0, hi_pair), wxp[1]),
-                    );
-                    if N == 6 {
-                        let g1 = fetch(r, 4);
-                        h = _mm512_add_epi32(h, _mm512_madd_epi16(_mm512_shuffle_epi8(g1, lo_pair), wxp[2]));
-                    }
-                    let pair = wyp[r / 2];
-                    let wy = if r % 2 == 0 {
-                        _mm512_srai_epi32(_mm512_slli_epi32(pair, 16), 16)
-                    } else {
-                        _mm512_srai_epi32(pair, 16)
-                    };
-                    acc = _mm512_add_epi32(acc, _mm512_mullo_epi32(h, wy));
-                }
-                let rounded = _mm512_srai_epi32(_mm512_add_epi32(acc, _mm512_set1_epi32(1 << 21)), 22);
-                _mm512_min_epi32(_mm512_max_epi32(rounded, zero), byte)
-            };
-            // Sixteen lanes (each 0..=255) to sixteen bytes.
-            let bytes = _mm512_cvtepi32_epi8(res);
-            _mm_storeu_si128(out.as_mut_ptr().add(i) as *mut __m128i, bytes);
-            i += 16;
-        }
-        if i < entries.len() {
-            // The remainder: eight at a time with AVX2, then the scalar code.
-            let mark = fallback.len();
-            row::<N>(&entries[i..], src, table, &mut out[i..], fallback);
-            for f in &mut fallback[mark..] {
-                *f += i;
-            }
-        }
-    }};
-}
-
-/// The AVX-512 version of [`row`]: sixteen output pixels per step, the same arithmetic.
-/// [`row512_vbmi`] also reads groups whose taps lie close together without gathers.
-///
-/// # Safety
-/// The caller must have checked [`available_512`]. `out.len() == entries.len()`.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw")]
-pub(crate) unsafe fn row512<const N: usize>(
-    entries: &[Entry],
-    src: &Plane,
-    table: &PairTable,
-    out: &mut [u8],
-    fallback: &mut Vec<usize>,
-) {
-    row512_body!(false, entries, src, table, out, fallback)
-}
-
 /// True when the AVX-512 VBMI byte permutes are there too.
 pub(crate) fn available_vbmi() -> bool {
     #[cfg(target_arch = "x86_64")]
@@ -420,21 +254,221 @@ pub(crate) fn available_vbmi() -> bool {
     }
 }
 
-/// [`row512`] with AVX-512 VBMI: a group of sixteen pixels whose taps all lie in one 64-byte
-/// window of the same few source rows — the usual case, as a view moves slowly through its
-/// source — loads those rows once and picks each pixel's bytes with a byte permute instead of
-/// gathering them. The bytes are the same, so the output is too.
+/// Sixteen output values (u32 lanes, 0..=255) of an `$n`-tap kernel, from `$fetch(r, skip)`
+/// — the four bytes from each lane's first tap in tap row `r`, `skip` bytes further — and the
+/// lanes' phases `$fx`, `$fy`. The scalar reference's arithmetic: the same products and sums,
+/// one rounding at the end. Expanded inside the AVX-512 kernels (so compiled for them).
+#[cfg(target_arch = "x86_64")]
+macro_rules! sample16 {
+    ($n:expr, $fetch:expr, $fx:expr, $fy:expr, $table:expr) => {{
+        let (fx, fy, table) = ($fx, $fy, $table);
+        let zero = _mm512_setzero_si512();
+        let byte = _mm512_set1_epi32(0xFF);
+        let lo_pair_128 = [0i8, -1, 1, -1, 4, -1, 5, -1, 8, -1, 9, -1, 12, -1, 13, -1];
+        let hi_pair_128 = [2i8, -1, 3, -1, 6, -1, 7, -1, 10, -1, 11, -1, 14, -1, 15, -1];
+        let lo_pair = _mm512_broadcast_i32x4(_mm_loadu_si128(lo_pair_128.as_ptr() as *const __m128i));
+        let hi_pair = _mm512_broadcast_i32x4(_mm_loadu_si128(hi_pair_128.as_ptr() as *const __m128i));
+        if $n == 1 {
+            _mm512_and_si512($fetch(0, 0), byte)
+        } else if $n == 2 {
+            let top = $fetch(0, 0);
+            let bot = $fetch(1, 0);
+            let c256 = _mm512_set1_epi32(256);
+            // (256 − f) | f << 16 as 16-bit pairs, times pixel pairs (p0 | p1 << 16): madd.
+            let wx = _mm512_or_si512(_mm512_sub_epi32(c256, fx), _mm512_slli_epi32(fx, 16));
+            let h = |g: __m512i| _mm512_madd_epi16(_mm512_shuffle_epi8(g, lo_pair), wx);
+            let r = _mm512_add_epi32(
+                _mm512_mullo_epi32(h(top), _mm512_sub_epi32(c256, fy)),
+                _mm512_mullo_epi32(h(bot), fy),
+            );
+            _mm512_srli_epi32(_mm512_add_epi32(r, _mm512_set1_epi32(1 << 15)), 16)
+        } else {
+            let pairs = table.pairs.as_ptr();
+            let pp = _mm512_set1_epi32(table.per_phase as i32);
+            let wxi = _mm512_mullo_epi32(fx, pp);
+            let wyi = _mm512_mullo_epi32(fy, pp);
+            let mut wxp = [zero; 3];
+            let mut wyp = [zero; 3];
+            for k in 0..table.per_phase {
+                let kk = _mm512_set1_epi32(k as i32);
+                wxp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wxi, kk), pairs);
+                wyp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wyi, kk), pairs);
+            }
+            let mut acc = zero;
+            for r in 0..$n {
+                let g0 = $fetch(r, 0);
+                let mut h = _mm512_add_epi32(
+                    _mm512_madd_epi16(_mm512_shuffle_epi8(g0, lo_pair), wxp[0]),
+                    _mm512_madd_epi16(_mm512_shuffle_epi8(g0, hi_pair), wxp[1]),
+                );
+                if $n == 6 {
+                    let g1 = $fetch(r, 4);
+                    h = _mm512_add_epi32(h, _mm512_madd_epi16(_mm512_shuffle_epi8(g1, lo_pair), wxp[2]));
+                }
+                let pair = wyp[r / 2];
+                let wy = if r % 2 == 0 {
+                    _mm512_srai_epi32(_mm512_slli_epi32(pair, 16), 16)
+                } else {
+                    _mm512_srai_epi32(pair, 16)
+                };
+                acc = _mm512_add_epi32(acc, _mm512_mullo_epi32(h, wy));
+            }
+            let rounded = _mm512_srai_epi32(_mm512_add_epi32(acc, _mm512_set1_epi32(1 << 21)), 22);
+            _mm512_min_epi32(_mm512_max_epi32(rounded, zero), byte)
+        }
+    }};
+}
+
+/// The AVX-512 version of [`row`]: sixteen output pixels per step with gathers, the same
+/// arithmetic.
 ///
 /// # Safety
-/// The caller must have checked [`available_vbmi`]. `out.len() == entries.len()`.
+/// The caller must have checked [`available_512`]. `out.len() == entries.len()`.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
-pub(crate) unsafe fn row512_vbmi<const N: usize>(
+#[target_feature(enable = "avx512f,avx512bw")]
+pub(crate) unsafe fn row512<const N: usize>(
     entries: &[Entry],
-    src: &Plane,
+    src: &Level<'_>,
     table: &PairTable,
     out: &mut [u8],
     fallback: &mut Vec<usize>,
 ) {
-    row512_body!(true, entries, src, table, out, fallback)
+    use std::arch::x86_64::*;
+    debug_assert_eq!(src.channels, 1);
+    let data = src.data.as_ptr();
+    let len = src.data.len() as i64;
+    let stride = src.width as i32;
+    let read = read_bytes(N) as i64;
+    if len < (N as i64) * stride as i64 + read || len > i32::MAX as i64 {
+        fallback.extend((0..entries.len()).step_by(8));
+        return;
+    }
+    let last_ok = _mm512_set1_epi32((len - read - (N as i64 - 1) * stride as i64) as i32);
+    let stride_v = _mm512_set1_epi32(stride);
+    // Entries are (lo, hi) u32 pairs: even lanes lo, odd lanes hi.
+    let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    let zero = _mm512_setzero_si512();
+    let byte = _mm512_set1_epi32(0xFF);
+    let base = data as *const i32;
+    let mut i = 0;
+    while i + 16 <= entries.len() {
+        // SAFETY: i + 16 <= entries.len(); 16 entries are 128 readable bytes.
+        let p = entries.as_ptr().add(i) as *const __m512i;
+        let a = _mm512_loadu_si512(p);
+        let b = _mm512_loadu_si512(p.add(1));
+        let lo = _mm512_permutex2var_epi32(a, even, b);
+        let hi = _mm512_permutex2var_epi32(a, odd, b);
+        let x = _mm512_srai_epi32(_mm512_slli_epi32(lo, 16), 16);
+        let y = _mm512_srai_epi32(lo, 16);
+        let off = _mm512_add_epi32(_mm512_mullo_epi32(y, stride_v), x);
+        let plain = _mm512_cmpeq_epi32_mask(_mm512_srli_epi32(hi, 16), zero);
+        let inside = _mm512_cmple_epi32_mask(off, last_ok) & _mm512_cmpge_epi32_mask(off, zero);
+        if plain & inside != 0xFFFF {
+            fallback.push(i);
+            fallback.push(i + 8);
+            i += 16;
+            continue;
+        }
+        // Tap row r of every lane, gathered: the four bytes from its first tap (plus `skip`).
+        let fetch = |r: usize, skip: i32| -> __m512i {
+            let roff = _mm512_add_epi32(off, _mm512_mullo_epi32(_mm512_set1_epi32(r as i32), stride_v));
+            _mm512_i32gather_epi32::<1>(_mm512_add_epi32(roff, _mm512_set1_epi32(skip)), base)
+        };
+        let fx = _mm512_and_si512(hi, byte);
+        let fy = _mm512_and_si512(_mm512_srli_epi32(hi, 8), byte);
+        let res = sample16!(N, fetch, fx, fy, table);
+        // Sixteen lanes (each 0..=255) to sixteen bytes.
+        let bytes = _mm512_cvtepi32_epi8(res);
+        _mm_storeu_si128(out.as_mut_ptr().add(i) as *mut __m128i, bytes);
+        i += 16;
+    }
+    if i < entries.len() {
+        // The remainder: eight at a time with AVX2, then the scalar code.
+        let mark = fallback.len();
+        row::<N>(&entries[i..], src, table, &mut out[i..], fallback);
+        for f in &mut fallback[mark..] {
+            *f += i;
+        }
+    }
+}
+
+/// Renders output row `j` of a packed table with AVX-512 VBMI: a window group
+/// ([`super::packed`]) loads the rows of its window once and picks each pixel's bytes with a
+/// byte permute — no gathers; an explicit group goes through [`row512`]. The bytes read are
+/// the same as the gathers', so the output is too. Returns in `fallback` the starts of the
+/// spans of eight pixels the scalar code must do.
+///
+/// # Safety
+/// The caller must have checked [`available_vbmi`], that `levels` are the pyramid of the
+/// table's source (level `l` is `(src_width >> l) × (src_height >> l)`, one channel, rows
+/// packed) and that `out` is row `j` (`out.len()` is the table's width).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
+pub(crate) unsafe fn row_packed<const N: usize>(
+    packed: &Packed,
+    j: usize,
+    levels: &[Level<'_>],
+    table: &PairTable,
+    out: &mut [u8],
+    fallback: &mut Vec<usize>,
+) {
+    use std::arch::x86_64::*;
+    let w = out.len();
+    // Byte 0 of each lane (the column in the window) to all four bytes, plus 0, 1, 2, 3.
+    let spread_128 = [0i8, 0, 0, 0, 4, 4, 4, 4, 8, 8, 8, 8, 12, 12, 12, 12];
+    let spread = _mm512_broadcast_i32x4(_mm_loadu_si128(spread_128.as_ptr() as *const __m128i));
+    let bytes4 = _mm512_set1_epi32(0x0302_0100);
+    let plus4 = _mm512_set1_epi32(0x0404_0404);
+    let byte = _mm512_set1_epi32(0xFF);
+    for k in 0..packed.per_row() {
+        let at = k * GROUP;
+        let n = (w - at).min(GROUP);
+        match packed.group(j, k) {
+            GroupKind::Explicit(e) => {
+                let mark = fallback.len();
+                row512::<N>(&e[..n], &levels[0], table, &mut out[at..at + n], fallback);
+                for f in &mut fallback[mark..] {
+                    *f += at;
+                }
+            }
+            GroupKind::Window { x, y, level, span, lanes } => {
+                let lv = &levels[level as usize];
+                let lw = lv.width as usize;
+                // SAFETY: packing checked that rows y .. y + N + span of 64 bytes from column x
+                // lie inside this level's plane.
+                let corner = lv.data.as_ptr().add(y as usize * lw + x as usize);
+                let v = _mm512_loadu_si512(lanes.as_ptr() as *const __m512i);
+                let idx = _mm512_add_epi32(_mm512_shuffle_epi8(v, spread), bytes4);
+                let dy = _mm512_srli_epi32(v, 24);
+                let one_down = _mm512_cmpeq_epi32_mask(dy, _mm512_set1_epi32(1));
+                let two_down = _mm512_cmpeq_epi32_mask(dy, _mm512_set1_epi32(2));
+                let three_down = _mm512_cmpeq_epi32_mask(dy, _mm512_set1_epi32(3));
+                let row = |r: usize| _mm512_loadu_si512(corner.add(r * lw) as *const __m512i);
+                let fetch = |r: usize, skip: i32| -> __m512i {
+                    let id = if skip == 0 { idx } else { _mm512_add_epi32(idx, plus4) };
+                    let mut v = _mm512_permutexvar_epi8(id, row(r));
+                    if span >= 1 {
+                        v = _mm512_mask_blend_epi32(one_down, v, _mm512_permutexvar_epi8(id, row(r + 1)));
+                    }
+                    if span >= 2 {
+                        v = _mm512_mask_blend_epi32(two_down, v, _mm512_permutexvar_epi8(id, row(r + 2)));
+                    }
+                    if span >= 3 {
+                        v = _mm512_mask_blend_epi32(three_down, v, _mm512_permutexvar_epi8(id, row(r + 3)));
+                    }
+                    v
+                };
+                let fx = _mm512_and_si512(_mm512_srli_epi32(v, 8), byte);
+                let fy = _mm512_and_si512(_mm512_srli_epi32(v, 16), byte);
+                let res = sample16!(N, fetch, fx, fy, table);
+                let bytes = _mm512_cvtepi32_epi8(res);
+                if n == GROUP {
+                    _mm_storeu_si128(out.as_mut_ptr().add(at) as *mut __m128i, bytes);
+                } else {
+                    _mm_mask_storeu_epi8(out.as_mut_ptr().add(at) as *mut i8, ((1u32 << n) - 1) as u16, bytes);
+                }
+            }
+        }
+    }
 }

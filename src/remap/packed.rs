@@ -1,0 +1,239 @@
+//! The in-memory form of a table's entries: each output row in groups of [`GROUP`] pixels.
+//! A view moves slowly through its source, so the taps of sixteen neighbouring output pixels
+//! nearly always lie in one 64-byte window of up to four neighbouring source rows. Such a
+//! *window* group is stored as its window's corner and, per pixel, four bytes (column in the
+//! window, phases, row in the window): 4.5 bytes per pixel instead of an 8-byte [`Entry`],
+//! and what the AVX-512 VBMI kernel reads directly — a few row loads and byte permutes, no
+//! gathers. Any other group (edges, background, blends, mixed levels, steep curves) is
+//! *explicit*: its sixteen entries are kept as they are.
+//!
+//! Packing is lossless: [`Packed::entry`] gives back exactly the entry that was packed.
+
+use super::kernel::Interp;
+use super::lut::{Entry, Kind};
+use rayon::prelude::*;
+
+/// Output pixels per group.
+pub const GROUP: usize = 16;
+
+/// A group's tag bit: its entries are explicit; the low bits index them.
+const EXPLICIT: u32 = 1 << 31;
+/// A window group's tag: how many rows below the window's first row its pixels' first taps
+/// reach (0 to [`MAX_SPAN`]), from this bit on.
+const SPAN_SHIFT: u32 = 8;
+/// The most rows a window's first taps may spread over, less one.
+const MAX_SPAN: i64 = 3;
+
+/// One group of [`GROUP`] output pixels of a row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(C)]
+pub(crate) struct Group {
+    /// Window groups: the window's first column at the group's pyramid level.
+    pub x: i16,
+    /// Window groups: the window's first row.
+    pub y: i16,
+    /// `EXPLICIT | index` of the explicit entries, or the pyramid level (low byte) and the
+    /// span (`<< SPAN_SHIFT`).
+    pub tag: u32,
+}
+
+/// Where a group's pixels are described.
+pub(crate) enum GroupKind<'a> {
+    /// Sixteen lanes `dx | fx << 8 | fy << 16 | dy << 24` relative to the window at
+    /// (`x`, `y`) of `level`; `span` is the largest `dy` (0 to 3).
+    Window { x: i16, y: i16, level: u8, span: u8, lanes: &'a [u32] },
+    /// Sixteen entries (past the end of a row: background).
+    Explicit(&'a [Entry]),
+}
+
+/// A table's entries, packed (see the module documentation).
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Packed {
+    width: usize,
+    height: usize,
+    per_row: usize,
+    groups: Vec<Group>,
+    lanes: Vec<u32>,
+    explicit: Vec<Entry>,
+}
+
+/// What a window may span: `reach` columns for a lane's first tap (it reads `read` bytes
+/// from there, all inside 64), rows for `taps` taps.
+#[derive(Clone, Copy)]
+struct Limits {
+    taps: i64,
+    reach: i64,
+    src: (i64, i64),
+}
+
+/// Bytes each row read of the kernels touches from a pixel's first tap.
+pub(crate) fn read_bytes(taps: usize) -> usize {
+    if taps <= 4 {
+        4
+    } else {
+        8
+    }
+}
+
+impl Packed {
+    /// Packs `entries` (row-major, `width × height`) of a table from a `src` sized source
+    /// whose kernel is `interp`.
+    pub fn pack(entries: &[Entry], width: usize, height: usize, src: (u32, u32), interp: Interp) -> Packed {
+        let per_row = width.div_ceil(GROUP);
+        let taps = interp.taps();
+        let lim =
+            Limits { taps: taps as i64, reach: (64 - read_bytes(taps)) as i64, src: (src.0 as i64, src.1 as i64) };
+        // Rows in parallel, each with its own explicit entries; then the explicit indices are
+        // made global.
+        let rows: Vec<(Vec<Group>, Vec<u32>, Vec<Entry>)> = (0..height)
+            .into_par_iter()
+            .map(|j| {
+                let row = &entries[j * width..(j + 1) * width];
+                let mut groups = Vec::with_capacity(per_row);
+                let mut lanes = vec![0u32; per_row * GROUP];
+                let mut explicit = Vec::new();
+                for (k, chunk) in row.chunks(GROUP).enumerate() {
+                    match window(chunk, &lim, &mut lanes[k * GROUP..(k + 1) * GROUP]) {
+                        Some(g) => groups.push(g),
+                        None => {
+                            let index = (explicit.len() / GROUP) as u32;
+                            explicit.extend_from_slice(chunk);
+                            explicit.resize(explicit.len() + GROUP - chunk.len(), Entry::BACKGROUND);
+                            groups.push(Group { x: 0, y: 0, tag: EXPLICIT | index });
+                        }
+                    }
+                }
+                (groups, lanes, explicit)
+            })
+            .collect();
+        let mut p = Packed {
+            width,
+            height,
+            per_row,
+            groups: Vec::with_capacity(per_row * height),
+            lanes: Vec::with_capacity(per_row * height * GROUP),
+            explicit: Vec::new(),
+        };
+        for (groups, lanes, explicit) in rows {
+            let base = (p.explicit.len() / GROUP) as u32;
+            p.groups.extend(groups.into_iter().map(|mut g| {
+                if g.tag & EXPLICIT != 0 {
+                    g.tag += base;
+                }
+                g
+            }));
+            p.lanes.extend_from_slice(&lanes);
+            p.explicit.extend_from_slice(&explicit);
+        }
+        p
+    }
+
+    /// Groups per output row.
+    pub(crate) fn per_row(&self) -> usize {
+        self.per_row
+    }
+
+    /// Group `k` of output row `j`.
+    pub(crate) fn group(&self, j: usize, k: usize) -> GroupKind<'_> {
+        let i = j * self.per_row + k;
+        let g = self.groups[i];
+        if g.tag & EXPLICIT != 0 {
+            let at = (g.tag & !EXPLICIT) as usize * GROUP;
+            GroupKind::Explicit(&self.explicit[at..at + GROUP])
+        } else {
+            GroupKind::Window {
+                x: g.x,
+                y: g.y,
+                level: g.tag as u8,
+                span: (g.tag >> SPAN_SHIFT) as u8 & 3,
+                lanes: &self.lanes[i * GROUP..(i + 1) * GROUP],
+            }
+        }
+    }
+
+    /// The entry of output pixel `i` (row-major), as it was packed.
+    pub fn entry(&self, i: usize) -> Entry {
+        let (j, c) = (i / self.width, i % self.width);
+        match self.group(j, c / GROUP) {
+            GroupKind::Explicit(e) => e[c % GROUP],
+            GroupKind::Window { x, y, level, lanes, .. } => unwindow(x, y, level, lanes[c % GROUP]),
+        }
+    }
+
+    /// The entries of output row `j` into `out` (`out.len()` is the table's width).
+    pub fn row_entries(&self, j: usize, out: &mut [Entry]) {
+        for (k, dst) in out.chunks_mut(GROUP).enumerate() {
+            match self.group(j, k) {
+                GroupKind::Explicit(e) => dst.copy_from_slice(&e[..dst.len()]),
+                GroupKind::Window { x, y, level, lanes, .. } => {
+                    for (d, &l) in dst.iter_mut().zip(lanes) {
+                        *d = unwindow(x, y, level, l);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.groups.len() * std::mem::size_of::<Group>()
+            + self.lanes.len() * 4
+            + self.explicit.len() * std::mem::size_of::<Entry>()
+    }
+
+    /// Share of groups stored as windows.
+    pub fn window_share(&self) -> f64 {
+        let windows = self.groups.iter().filter(|g| g.tag & EXPLICIT == 0).count();
+        windows as f64 / self.groups.len().max(1) as f64
+    }
+
+    /// Output size (width, height).
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+}
+
+fn unwindow(x: i16, y: i16, level: u8, lane: u32) -> Entry {
+    Entry {
+        x: x.wrapping_add((lane & 0xFF) as i16),
+        y: y.wrapping_add((lane >> 24) as i16),
+        fx: (lane >> 8) as u8,
+        fy: (lane >> 16) as u8,
+        kind: Kind::Interior as u8,
+        level,
+    }
+}
+
+/// The window group of `chunk` (up to [`GROUP`] entries; `lanes` gets sixteen, the missing
+/// ones repeating the last), or `None` when it must be explicit.
+fn window(chunk: &[Entry], lim: &Limits, lanes: &mut [u32]) -> Option<Group> {
+    let first = chunk.first()?;
+    let level = first.level;
+    if chunk.iter().any(|e| e.kind() != Kind::Interior || e.level != level) {
+        return None;
+    }
+    let x0 = chunk.iter().map(|e| e.x).min()? as i64;
+    let y0 = chunk.iter().map(|e| e.y).min()? as i64;
+    let mut span = 0;
+    for e in chunk {
+        let (dx, dy) = (e.x as i64 - x0, e.y as i64 - y0);
+        if dx > lim.reach || dy > MAX_SPAN {
+            return None;
+        }
+        span = span.max(dy);
+    }
+    // Every row the kernel loads — 64 bytes from the window's corner, in rows y0 .. y0 + taps
+    // + span — must lie inside the level's plane.
+    let (lw, lh) = (lim.src.0 >> level, lim.src.1 >> level);
+    let rows = lim.taps + span;
+    if x0 < 0 || y0 < 0 || (y0 + rows - 1) * lw + x0 + 64 > lw * lh {
+        return None;
+    }
+    let last = chunk.len() - 1;
+    for (k, lane) in lanes.iter_mut().enumerate() {
+        let e = &chunk[k.min(last)];
+        let (dx, dy) = ((e.x as i64 - x0) as u32, (e.y as i64 - y0) as u32);
+        *lane = dx | (e.fx as u32) << 8 | (e.fy as u32) << 16 | dy << 24;
+    }
+    Some(Group { x: x0 as i16, y: y0 as i16, tag: level as u32 | (span as u32) << SPAN_SHIFT })
+}
