@@ -518,12 +518,14 @@ impl Lut {
         blends.sort_by_key(|b| b.index);
         tracing::debug!(grid = grid.grid, explicit = grid.explicit.len(), pixels = w * h, "remap table built");
 
-        // 3. Every row's entries, from the grid.
-        let mut entries = vec![Entry::default(); w * h];
-        entries.par_chunks_mut(w).enumerate().for_each(|(j, row)| grid.row_entries(j, row));
+        // 3. Every row's entries, from the grid, packed as they are made.
+        let fill = |j: usize, row: &mut [Entry]| {
+            grid.row_entries(j, row);
+            Some(())
+        };
+        let packed = Packed::pack_rows(w, h, (sw, sh), interp, fill)
+            .ok_or_else(|| Error::Unsupported("remap table: a row could not be made".into()))?;
         let blend_rows = blend_rows(&blends, view.width, view.height);
-        let packed = Packed::pack(&entries, w, h, (sw, sh), interp);
-        drop(entries);
         Ok(Lut {
             width: view.width,
             height: view.height,
@@ -619,11 +621,14 @@ impl Lut {
         }
         let m = Maker::of_sizes(src_width, src_height, interp, wrap);
         let body = bytes.get(HEADER_BYTES..HEADER_BYTES + n * 8)?;
-        let mut entries = vec![Entry::default(); n];
-        entries.par_iter_mut().zip(body.par_chunks_exact(8)).try_for_each(|(e, b)| {
-            *e = checked_entry(&<[u8; 8]>::try_from(b).ok()?, levels, &m)?;
+        let (w, h) = (width as usize, height as usize);
+        let fill = |j: usize, row: &mut [Entry]| {
+            for (e, b) in row.iter_mut().zip(body.get(j * w * 8..(j + 1) * w * 8)?.chunks_exact(8)) {
+                *e = checked_entry(&<[u8; 8]>::try_from(b).ok()?, levels, &m)?;
+            }
             Some(())
-        })?;
+        };
+        let packed = Packed::pack_rows(w, h, (src_width, src_height), interp, fill)?;
         r.at = HEADER_BYTES + n * 8;
         let mut blends = Vec::with_capacity(nb);
         let mut last = None;
@@ -634,14 +639,13 @@ impl Lut {
             if index as usize >= n || weight > 256 || last.is_some_and(|l| index <= l) {
                 return None;
             }
-            if entries[index as usize].kind() != Kind::Blend {
+            if packed.entry(index as usize).kind() != Kind::Blend {
                 return None;
             }
             last = Some(index);
             blends.push(BlendEntry { index, second, weight });
         }
         let blend_rows = blend_rows(&blends, width, height);
-        let packed = Packed::pack(&entries, width as usize, height as usize, (src_width, src_height), interp);
         Some(Lut {
             width,
             height,

@@ -60,7 +60,7 @@ pub struct Packed {
 /// What a window may span: `reach` columns for a lane's first tap (it reads `read` bytes
 /// from there, all inside 64), rows for `taps` taps.
 #[derive(Clone, Copy)]
-struct Limits {
+pub(crate) struct Limits {
     taps: i64,
     reach: i64,
     src: (i64, i64),
@@ -79,53 +79,59 @@ impl Packed {
     /// Packs `entries` (row-major, `width × height`) of a table from a `src` sized source
     /// whose kernel is `interp`.
     pub fn pack(entries: &[Entry], width: usize, height: usize, src: (u32, u32), interp: Interp) -> Packed {
+        let fill = |j: usize, row: &mut [Entry]| {
+            row.copy_from_slice(&entries[j * width..(j + 1) * width]);
+            Some(())
+        };
+        Self::pack_rows(width, height, src, interp, fill).unwrap_or_default()
+    }
+
+    /// Packs the rows that `fill(j, row)` writes (rows in parallel, each written once, so no
+    /// table of full entries is ever held); `None` when `fill` refuses a row.
+    pub(crate) fn pack_rows<F>(width: usize, height: usize, src: (u32, u32), interp: Interp, fill: F) -> Option<Packed>
+    where
+        F: Fn(usize, &mut [Entry]) -> Option<()> + Sync,
+    {
         let per_row = width.div_ceil(GROUP);
         let taps = interp.taps();
         let lim =
             Limits { taps: taps as i64, reach: (64 - read_bytes(taps)) as i64, src: (src.0 as i64, src.1 as i64) };
+        let avx2 = super::simd::available();
+        let mut groups = vec![Group::default(); per_row * height];
+        let mut lanes = vec![0u32; per_row * height * GROUP];
         // Rows in parallel, each with its own explicit entries; then the explicit indices are
         // made global.
-        let rows: Vec<(Vec<Group>, Vec<u32>, Vec<Entry>)> = (0..height)
-            .into_par_iter()
-            .map(|j| {
-                let row = &entries[j * width..(j + 1) * width];
-                let mut groups = Vec::with_capacity(per_row);
-                let mut lanes = vec![0u32; per_row * GROUP];
-                let mut explicit = Vec::new();
-                for (k, chunk) in row.chunks(GROUP).enumerate() {
-                    match window(chunk, &lim, &mut lanes[k * GROUP..(k + 1) * GROUP]) {
-                        Some(g) => groups.push(g),
-                        None => {
-                            let index = (explicit.len() / GROUP) as u32;
-                            explicit.extend_from_slice(chunk);
-                            explicit.resize(explicit.len() + GROUP - chunk.len(), Entry::BACKGROUND);
-                            groups.push(Group { x: 0, y: 0, tag: EXPLICIT | index });
-                        }
+        let explicit: Vec<Vec<Entry>> = groups
+            .par_chunks_mut(per_row.max(1))
+            .zip(lanes.par_chunks_mut((per_row * GROUP).max(1)))
+            .enumerate()
+            .map_init(
+                || vec![Entry::default(); width],
+                |row, (j, (groups, lanes))| {
+                    fill(j, row)?;
+                    let mut explicit = Vec::new();
+                    if avx2 {
+                        super::simd::pack_row_avx2(row, &lim, groups, lanes, &mut explicit);
+                    } else {
+                        pack_row::<false>(row, &lim, groups, lanes, &mut explicit);
+                    }
+                    Some(explicit)
+                },
+            )
+            .collect::<Option<Vec<_>>>()?;
+        let mut all = Vec::with_capacity(explicit.iter().map(Vec::len).sum());
+        for (j, e) in explicit.into_iter().enumerate() {
+            let base = (all.len() / GROUP) as u32;
+            if base > 0 {
+                for g in &mut groups[j * per_row..(j + 1) * per_row] {
+                    if g.tag & EXPLICIT != 0 {
+                        g.tag += base;
                     }
                 }
-                (groups, lanes, explicit)
-            })
-            .collect();
-        let mut p = Packed {
-            width,
-            height,
-            per_row,
-            groups: Vec::with_capacity(per_row * height),
-            lanes: Vec::with_capacity(per_row * height * GROUP),
-            explicit: Vec::new(),
-        };
-        for (groups, lanes, explicit) in rows {
-            let base = (p.explicit.len() / GROUP) as u32;
-            p.groups.extend(groups.into_iter().map(|mut g| {
-                if g.tag & EXPLICIT != 0 {
-                    g.tag += base;
-                }
-                g
-            }));
-            p.lanes.extend_from_slice(&lanes);
-            p.explicit.extend_from_slice(&explicit);
+            }
+            all.extend_from_slice(&e);
         }
-        p
+        Some(Packed { width, height, per_row, groups, lanes, explicit: all })
     }
 
     /// Groups per output row.
@@ -193,6 +199,29 @@ impl Packed {
     }
 }
 
+/// Packs one row's entries into its groups and lanes, explicit groups appended to `explicit`
+/// (indices local to the row). Inlined where it is compiled (also for AVX2, in `simd`).
+#[inline(always)]
+pub(crate) fn pack_row<const AVX2: bool>(
+    row: &[Entry],
+    lim: &Limits,
+    groups: &mut [Group],
+    lanes: &mut [u32],
+    explicit: &mut Vec<Entry>,
+) {
+    for (k, chunk) in row.chunks(GROUP).enumerate() {
+        groups[k] = match window::<AVX2>(chunk, lim, &mut lanes[k * GROUP..(k + 1) * GROUP]) {
+            Some(g) => g,
+            None => {
+                let index = (explicit.len() / GROUP) as u32;
+                explicit.extend_from_slice(chunk);
+                explicit.resize(explicit.len() + GROUP - chunk.len(), Entry::BACKGROUND);
+                Group { x: 0, y: 0, tag: EXPLICIT | index }
+            }
+        };
+    }
+}
+
 fn unwindow(x: i16, y: i16, level: u8, lane: u32) -> Entry {
     Entry {
         x: x.wrapping_add((lane & 0xFF) as i16),
@@ -206,21 +235,41 @@ fn unwindow(x: i16, y: i16, level: u8, lane: u32) -> Entry {
 
 /// The window group of `chunk` (up to [`GROUP`] entries; `lanes` gets sixteen, the missing
 /// ones repeating the last), or `None` when it must be explicit.
-fn window(chunk: &[Entry], lim: &Limits, lanes: &mut [u32]) -> Option<Group> {
-    let first = chunk.first()?;
-    let level = first.level;
-    if chunk.iter().any(|e| e.kind() != Kind::Interior || e.level != level) {
-        return None;
-    }
-    let x0 = chunk.iter().map(|e| e.x).min()? as i64;
-    let y0 = chunk.iter().map(|e| e.y).min()? as i64;
-    let mut span = 0;
+/// Whether every entry is interior at `level`, and the box of their first taps, as
+/// (plain, x0, x1, y0, y1).
+fn bounding_box(chunk: &[Entry], level: u8) -> (bool, i16, i16, i16, i16) {
+    let (mut plain, mut x0, mut y0, mut x1, mut y1) = (true, i16::MAX, i16::MAX, i16::MIN, i16::MIN);
     for e in chunk {
-        let (dx, dy) = (e.x as i64 - x0, e.y as i64 - y0);
-        if dx > lim.reach || dy > MAX_SPAN {
-            return None;
+        plain &= e.kind == Kind::Interior as u8 && e.level == level;
+        x0 = x0.min(e.x);
+        x1 = x1.max(e.x);
+        y0 = y0.min(e.y);
+        y1 = y1.max(e.y);
+    }
+    (plain, x0, x1, y0, y1)
+}
+
+#[inline(always)]
+fn window<const AVX2: bool>(chunk: &[Entry], lim: &Limits, lanes: &mut [u32]) -> Option<Group> {
+    let level = chunk.first()?.level;
+    // All interior at one level, and the bounding box.
+    #[cfg(target_arch = "x86_64")]
+    let (plain, x0, x1, y0, y1) = if AVX2 && chunk.len() == GROUP {
+        // SAFETY: `AVX2` is true only inside `simd::pack_row_avx2`, compiled for AVX2 and
+        // called when the CPU has it; the chunk has sixteen entries.
+        #[allow(unsafe_code)]
+        unsafe {
+            super::simd::box16(chunk, level)
         }
-        span = span.max(dy);
+    } else {
+        bounding_box(chunk, level)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let (plain, x0, x1, y0, y1) = bounding_box(chunk, level);
+    let (x0, y0) = (x0 as i64, y0 as i64);
+    let span = y1 as i64 - y0;
+    if !plain || x1 as i64 - x0 > lim.reach || span > MAX_SPAN {
+        return None;
     }
     // Every row the kernel loads — 64 bytes from the window's corner, in rows y0 .. y0 + taps
     // + span — must lie inside the level's plane.
@@ -229,11 +278,17 @@ fn window(chunk: &[Entry], lim: &Limits, lanes: &mut [u32]) -> Option<Group> {
     if x0 < 0 || y0 < 0 || (y0 + rows - 1) * lw + x0 + 64 > lw * lh {
         return None;
     }
-    let last = chunk.len() - 1;
-    for (k, lane) in lanes.iter_mut().enumerate() {
-        let e = &chunk[k.min(last)];
-        let (dx, dy) = ((e.x as i64 - x0) as u32, (e.y as i64 - y0) as u32);
-        *lane = dx | (e.fx as u32) << 8 | (e.fy as u32) << 16 | dy << 24;
+    let (bx, by) = (x0 as i32, y0 as i32);
+    let lane = |e: &Entry| {
+        ((e.x as i32 - bx) as u32) | (e.fx as u32) << 8 | (e.fy as u32) << 16 | ((e.y as i32 - by) as u32) << 24
+    };
+    for (dst, e) in lanes.iter_mut().zip(chunk) {
+        *dst = lane(e);
+    }
+    // Past the end of a row the last pixel repeats (its output is not stored).
+    let last = lane(&chunk[chunk.len() - 1]);
+    for dst in lanes.iter_mut().skip(chunk.len()) {
+        *dst = last;
     }
     Some(Group { x: x0 as i16, y: y0 as i16, tag: level as u32 | (span as u32) << SPAN_SHIFT })
 }

@@ -51,6 +51,68 @@ pub(crate) fn row_entries_avx2(lut: &super::lut::Grid, j: usize, out: &mut [Entr
     lut.row_entries_with::<false>(j, out)
 }
 
+/// [`super::packed::pack_row`] compiled for AVX2. The caller has checked [`available`].
+pub(crate) fn pack_row_avx2(
+    row: &[Entry],
+    lim: &super::packed::Limits,
+    groups: &mut [super::packed::Group],
+    lanes: &mut [u32],
+    explicit: &mut Vec<Entry>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn go(
+            row: &[Entry],
+            lim: &super::packed::Limits,
+            groups: &mut [super::packed::Group],
+            lanes: &mut [u32],
+            explicit: &mut Vec<Entry>,
+        ) {
+            super::packed::pack_row::<true>(row, lim, groups, lanes, explicit)
+        }
+        // SAFETY: the caller checked that the CPU has AVX2.
+        unsafe { go(row, lim, groups, lanes, explicit) }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    super::packed::pack_row::<false>(row, lim, groups, lanes, explicit)
+}
+
+/// The bounding box of sixteen entries' first taps and whether they are all interior at
+/// `level`, as (plain, x0, x1, y0, y1): what [`super::packed`] decides a window by.
+///
+/// # Safety
+/// Only to be inlined into a function compiled for AVX2; `chunk.len() == 16`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(crate) unsafe fn box16(chunk: &[Entry], level: u8) -> (bool, i16, i16, i16, i16) {
+    use std::arch::x86_64::*;
+    debug_assert_eq!(chunk.len(), 16);
+    // Each entry is four 16-bit words: x, y, fx | fy << 8, kind | level << 8.
+    let p = chunk.as_ptr() as *const __m256i;
+    let v = [
+        _mm256_loadu_si256(p),
+        _mm256_loadu_si256(p.add(1)),
+        _mm256_loadu_si256(p.add(2)),
+        _mm256_loadu_si256(p.add(3)),
+    ];
+    let lo = _mm256_min_epi16(_mm256_min_epi16(v[0], v[1]), _mm256_min_epi16(v[2], v[3]));
+    let hi = _mm256_max_epi16(_mm256_max_epi16(v[0], v[1]), _mm256_max_epi16(v[2], v[3]));
+    // Across the four entries of a register: swap 64-bit halves, then 128-bit halves.
+    let lo = _mm256_min_epi16(lo, _mm256_permute4x64_epi64::<0b10_11_00_01>(lo));
+    let lo = _mm256_min_epi16(lo, _mm256_permute4x64_epi64::<0b01_00_11_10>(lo));
+    let hi = _mm256_max_epi16(hi, _mm256_permute4x64_epi64::<0b10_11_00_01>(hi));
+    let hi = _mm256_max_epi16(hi, _mm256_permute4x64_epi64::<0b01_00_11_10>(hi));
+    let (l, h) = (_mm256_extract_epi64::<0>(lo) as u64, _mm256_extract_epi64::<0>(hi) as u64);
+    // Word 3 must be exactly `level << 8` (kind interior) in every entry.
+    let want = _mm256_set1_epi64x(((level as i64) << 8) << 48);
+    let mask = _mm256_set1_epi64x(-1i64 << 48);
+    let same = |x: __m256i| _mm256_cmpeq_epi64(_mm256_and_si256(x, mask), want);
+    let all = _mm256_and_si256(_mm256_and_si256(same(v[0]), same(v[1])), _mm256_and_si256(same(v[2]), same(v[3])));
+    let plain = _mm256_movemask_epi8(all) == -1;
+    (plain, l as i16, h as i16, (l >> 16) as i16, (h >> 16) as i16)
+}
+
 /// [`super::lut::smooth_span`] for a span of eight pixels in AVX2: the same integer
 /// arithmetic, so the same entries.
 ///
