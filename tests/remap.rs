@@ -269,7 +269,17 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_real_views() {
                 set_simd_level(level);
                 by_level.push(remap(&lut, &pyr, &[7]).unwrap());
             }
+            // Two planes through one table (as U and V are) give each plane's own result.
+            let other = Plane::from_raw(1024, 512, 1, src.data.iter().map(|v| v.wrapping_mul(7)).collect()).unwrap();
+            let pyr2 = Pyramid::new(&other, lut.levels);
+            set_simd(false);
+            let scalar2 = remap(&lut, &pyr2, &[9]).unwrap();
             set_simd(true);
+            let both = flat360::remap::remap_planes(&lut, &[&pyr, &pyr2], &[7, 9]).unwrap();
+            assert!(
+                both[0] == scalar && both[1] == scalar2,
+                "{interp} view az {az} {w}x{h}: two planes at once differ"
+            );
             for (k, out) in by_level.iter().enumerate() {
                 assert!(*out == scalar, "{interp} view az {az} hfov {hfov} {w}x{h}: SIMD level {} differs", k + 1);
             }

@@ -9,7 +9,7 @@ use crate::geometry::Camera;
 use crate::media::still;
 use crate::media::video::{to_rgb, Decoder, OpenOptions, VideoCodec, VideoFrame, VideoWriter};
 use crate::provenance::{temp_name, LedgerClient};
-use crate::remap::{remap, Lut, LutCache, Plane, Pyramid};
+use crate::remap::{remap, remap_planes, Lut, LutCache, Plane, Pyramid};
 use crossbeam_channel::{bounded, Receiver, Sender};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
@@ -63,11 +63,14 @@ pub fn render_yuv(frame: &VideoFrame, views: &[(&YuvLuts, [u8; 3])]) -> Result<V
     views
         .par_iter()
         .map(|(l, bg)| {
-            let (y, (u, v)) = rayon::join(
-                || remap(&l.luma, &py, &[bg[0]]),
-                || rayon::join(|| remap(&l.chroma, &pu, &[bg[1]]), || remap(&l.chroma, &pv, &[bg[2]])),
-            );
-            Ok([y?, u?, v?])
+            // U and V share their table: one pass reads it for both.
+            let (y, uv) =
+                rayon::join(|| remap(&l.luma, &py, &[bg[0]]), || remap_planes(&l.chroma, &[&pu, &pv], &bg[1..]));
+            let mut uv = uv?.into_iter();
+            match (uv.next(), uv.next()) {
+                (Some(u), Some(v)) => Ok([y?, u, v]),
+                _ => Err(Error::Unsupported("chroma planes missing".into())),
+            }
         })
         .collect()
 }

@@ -20,4 +20,4 @@ pub use lut::{
 };
 pub use packed::{Packed, GROUP};
 pub use plane::{Plane, Samples, SharedSamples};
-pub use sampler::{remap, set_simd, set_simd_level, Pyramid};
+pub use sampler::{remap, remap_planes, set_simd, set_simd_level, Pyramid};

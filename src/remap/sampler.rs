@@ -56,8 +56,8 @@ impl<'a> Level<'a> {
     }
 }
 
-/// Renders `lut`'s view of `pyramid` into a new plane; `background` has one value per channel.
-pub fn remap(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<Plane> {
+/// Checks that `pyramid` is what `lut` was built for and `background` has its channels.
+fn check(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<()> {
     let src = pyramid.level(0);
     if src.width != lut.src_width || src.height != lut.src_height {
         return Err(Error::Unsupported(format!(
@@ -79,6 +79,13 @@ pub fn remap(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<Plan
             src.channels
         )));
     }
+    Ok(())
+}
+
+/// Renders `lut`'s view of `pyramid` into a new plane; `background` has one value per channel.
+pub fn remap(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<Plane> {
+    check(lut, pyramid, background)?;
+    let src = pyramid.level(0);
     let mut out = Plane::filled(lut.width, lut.height, background);
     let weights = WeightTable::new(lut.interp);
     macro_rules! go {
@@ -104,6 +111,42 @@ pub fn remap(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<Plan
         c => return Err(Error::Unsupported(format!("{c} channels per pixel"))),
     }
     Ok(out)
+}
+
+/// Renders `lut`'s view of several single-channel sources of the same size — the U and V
+/// planes of a frame share a table — with `backgrounds[p]` for source `p`. Where the VBMI
+/// kernel runs, two planes read the table once for both; the output is what [`remap`] gives
+/// for each.
+pub fn remap_planes(lut: &Lut, pyramids: &[&Pyramid<'_>], backgrounds: &[u8]) -> Result<Vec<Plane>> {
+    if pyramids.len() != backgrounds.len() {
+        return Err(Error::Unsupported(format!(
+            "{} planes but {} background values",
+            pyramids.len(),
+            backgrounds.len()
+        )));
+    }
+    for (p, b) in pyramids.iter().zip(backgrounds) {
+        check(lut, p, std::slice::from_ref(b))?;
+    }
+    let levels: Vec<Vec<Level<'_>>> = pyramids.iter().map(|p| levels_of(p)).collect();
+    let (Some(lu), Some(lv), 2) = (levels.first(), levels.get(1), levels.len()) else {
+        return pyramids.iter().zip(backgrounds).map(|(p, b)| remap(lut, p, std::slice::from_ref(b))).collect();
+    };
+    if !(vbmi_enabled() && shaped(lut, lu) && shaped(lut, lv)) {
+        return pyramids.iter().zip(backgrounds).map(|(p, b)| remap(lut, p, std::slice::from_ref(b))).collect();
+    }
+    let weights = WeightTable::new(lut.interp);
+    let bgs = [backgrounds[0], backgrounds[1]];
+    let mut a = Plane::filled(lut.width, lut.height, &[bgs[0]]);
+    let mut b = Plane::filled(lut.width, lut.height, &[bgs[1]]);
+    let (ls, outs) = ([lu.as_slice(), lv.as_slice()], [&mut a, &mut b]);
+    match lut.interp {
+        Interp::Nearest => run_pair::<1>(lut, ls, &weights, bgs, outs),
+        Interp::Bilinear => run_pair::<2>(lut, ls, &weights, bgs, outs),
+        Interp::Bicubic => run_pair::<4>(lut, ls, &weights, bgs, outs),
+        Interp::Lanczos3 => run_pair::<6>(lut, ls, &weights, bgs, outs),
+    }
+    Ok(vec![a, b])
 }
 
 /// The widest SIMD kernels [`remap`] may use: 0 scalar, 1 AVX2, 2 AVX-512, 3 AVX-512 with
@@ -139,6 +182,68 @@ fn scalar_span<const C: usize, const N: usize>(
     }
 }
 
+/// A pyramid's levels, each reached once.
+fn levels_of<'a>(pyramid: &'a Pyramid<'_>) -> Vec<Level<'a>> {
+    (0..=pyramid.extra()).map(|l| Level::of(pyramid.level(l))).collect()
+}
+
+/// The VBMI kernel reads the planes through raw pointers within the windows the packing
+/// checked against the table's source size: the levels must have exactly that shape.
+fn shaped(lut: &Lut, levels: &[Level<'_>]) -> bool {
+    levels.iter().enumerate().all(|(l, p)| {
+        p.channels == 1
+            && p.width == lut.src_width >> l
+            && p.height == lut.src_height >> l
+            && p.data.len() == p.width as usize * p.height as usize
+    })
+}
+
+/// True when the VBMI kernel may run (the CPU has it and tests have not lowered the level).
+fn vbmi_enabled() -> bool {
+    SIMD_LEVEL.load(std::sync::atomic::Ordering::Relaxed) >= 3
+        && super::simd::available()
+        && super::simd::available_vbmi()
+}
+
+/// What the SIMD kernels left of row `j` (spans of eight from each of `fallback`; `entries`
+/// when the row was unpacked) and its blends, in the scalar code.
+#[allow(clippy::too_many_arguments)]
+fn finish_row<const C: usize, const N: usize>(
+    lut: &Lut,
+    j: usize,
+    levels: &[Level<'_>],
+    weights: &WeightTable,
+    background: &[u8],
+    fallback: &[usize],
+    entries: Option<&[Entry]>,
+    row: &mut [u8],
+) {
+    let w = lut.width as usize;
+    for &start in fallback {
+        let end = (start + 8).min(w);
+        let mut span = [Entry::default(); 8];
+        let span = match entries {
+            Some(e) => &e[start..end],
+            None => {
+                for (i, e) in span[..end - start].iter_mut().enumerate() {
+                    *e = lut.entry(j * w + start + i);
+                }
+                &span[..end - start]
+            }
+        };
+        scalar_span::<C, N>(levels, span, weights, background, lut.wrap, &mut row[start * C..end * C]);
+    }
+    for b in lut.row_blends(j) {
+        let i = b.index as usize - j * w;
+        let a = sample_any::<C, N>(levels, &lut.entry(b.index as usize), weights, lut.wrap);
+        let z = sample_any::<C, N>(levels, &b.second, weights, lut.wrap);
+        let wa = b.weight as u32;
+        for (k, dst) in row[i * C..(i + 1) * C].iter_mut().enumerate() {
+            *dst = ((a[k] as u32 * wa + z[k] as u32 * (256 - wa) + 128) >> 8) as u8;
+        }
+    }
+}
+
 fn run<const C: usize, const N: usize>(
     lut: &Lut,
     pyramid: &Pyramid<'_>,
@@ -150,73 +255,71 @@ fn run<const C: usize, const N: usize>(
     let level = SIMD_LEVEL.load(std::sync::atomic::Ordering::Relaxed);
     let simd = C == 1 && level >= 1 && super::simd::available();
     let wide = simd && level >= 2 && super::simd::available_512();
-    let vbmi = wide && level >= 3 && super::simd::available_vbmi();
     let pairs = simd.then(|| super::simd::PairTable::new(weights));
-    let levels: Vec<Level<'_>> = (0..=pyramid.extra()).map(|l| Level::of(pyramid.level(l))).collect();
-    // The VBMI kernel reads the planes through raw pointers within the windows the packing
-    // checked against the table's source size: the levels must have exactly that shape.
-    let shaped = levels.iter().enumerate().all(|(l, p)| {
-        p.width == lut.src_width >> l
-            && p.height == lut.src_height >> l
-            && p.data.len() == p.width as usize * p.height as usize * p.channels as usize
-    });
-    let vbmi = vbmi && shaped;
+    let levels = levels_of(pyramid);
+    let vbmi = simd && vbmi_enabled() && shaped(lut, &levels);
     out.data.par_chunks_mut(w * C).enumerate().for_each_init(
         || vec![Entry::default(); w],
         |entries, (j, row)| {
-            // The row's entries, unpacked unless the VBMI kernel reads the packed form.
-            let mut unpacked = false;
-            if let Some(pairs) = &pairs {
-                let mut fallback = Vec::new();
-                #[cfg(target_arch = "x86_64")]
-                #[allow(unsafe_code)]
-                // SAFETY: `simd` (`wide`, `vbmi`) is true only when the CPU has AVX2 (AVX-512 F
-                // and BW, and VBMI), by runtime detection; the planes have one channel, `row`
-                // one byte per entry, and for `vbmi` the levels the shape checked above.
-                unsafe {
-                    if vbmi {
-                        super::simd::row_packed::<N>(lut.packed(), j, &levels, pairs, row, &mut fallback)
-                    } else {
-                        lut.row_entries(j, entries);
-                        unpacked = true;
-                        if wide {
-                            super::simd::row512::<N>(entries, &levels[0], pairs, row, &mut fallback)
-                        } else {
-                            super::simd::row::<N>(entries, &levels[0], pairs, row, &mut fallback)
-                        }
-                    }
-                };
-                for start in fallback {
-                    let end = (start + 8).min(w);
-                    if !unpacked {
-                        for (i, e) in entries[start..end].iter_mut().enumerate() {
-                            *e = lut.entry(j * w + start + i);
-                        }
-                    }
-                    scalar_span::<C, N>(
-                        &levels,
-                        &entries[start..end],
-                        weights,
-                        background,
-                        lut.wrap,
-                        &mut row[start * C..end * C],
-                    );
-                }
-            } else {
+            let Some(pairs) = &pairs else {
                 lut.row_entries(j, entries);
                 scalar_span::<C, N>(&levels, entries, weights, background, lut.wrap, row);
-            }
-            for b in lut.row_blends(j) {
-                let i = b.index as usize - j * w;
-                let a = sample_any::<C, N>(&levels, &lut.entry(b.index as usize), weights, lut.wrap);
-                let z = sample_any::<C, N>(&levels, &b.second, weights, lut.wrap);
-                let wa = b.weight as u32;
-                for (k, dst) in row[i * C..(i + 1) * C].iter_mut().enumerate() {
-                    *dst = ((a[k] as u32 * wa + z[k] as u32 * (256 - wa) + 128) >> 8) as u8;
+                finish_row::<C, N>(lut, j, &levels, weights, background, &[], Some(entries), row);
+                return;
+            };
+            let mut fallback = [Vec::new()];
+            #[cfg(target_arch = "x86_64")]
+            #[allow(unsafe_code)]
+            // SAFETY: `simd` (`wide`, `vbmi`) is true only when the CPU has AVX2 (AVX-512 F
+            // and BW, and VBMI), by runtime detection; the planes have one channel, `row` one
+            // byte per entry, and for `vbmi` the levels have the shape checked by `shaped`.
+            unsafe {
+                if vbmi {
+                    super::simd::row_packed::<N, 1>(lut.packed(), j, [&levels], pairs, &mut [&mut *row], &mut fallback);
+                    finish_row::<C, N>(lut, j, &levels, weights, background, &fallback[0], None, row);
+                    return;
                 }
-            }
+                lut.row_entries(j, entries);
+                if wide {
+                    super::simd::row512::<N>(entries, &levels[0], pairs, row, &mut fallback[0])
+                } else {
+                    super::simd::row::<N>(entries, &levels[0], pairs, row, &mut fallback[0])
+                }
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            lut.row_entries(j, entries);
+            finish_row::<C, N>(lut, j, &levels, weights, background, &fallback[0], Some(entries), row);
         },
     );
+}
+
+/// [`run`] for two single-channel planes sharing `lut` (U and V), with the VBMI kernel (the
+/// caller checked it may run and the planes' shape).
+fn run_pair<const N: usize>(
+    lut: &Lut,
+    levels: [&[Level<'_>]; 2],
+    weights: &WeightTable,
+    backgrounds: [u8; 2],
+    outs: [&mut Plane; 2],
+) {
+    let w = lut.width as usize;
+    let pairs = super::simd::PairTable::new(weights);
+    let [a, b] = outs;
+    a.data.par_chunks_mut(w).zip(b.data.par_chunks_mut(w)).enumerate().for_each(|(j, (ra, rb))| {
+        let mut fallbacks = [Vec::new(), Vec::new()];
+        let mut rows = [ra, rb];
+        #[cfg(target_arch = "x86_64")]
+        #[allow(unsafe_code)]
+        // SAFETY: the caller checked that the CPU has VBMI and that both planes' levels have
+        // the table's source shape; each row has one byte per entry.
+        unsafe {
+            super::simd::row_packed::<N, 2>(lut.packed(), j, levels, &pairs, &mut rows, &mut fallbacks)
+        };
+        for (p, row) in rows.into_iter().enumerate() {
+            let bg = std::slice::from_ref(&backgrounds[p]);
+            finish_row::<1, N>(lut, j, levels[p], weights, bg, &fallbacks[p], None, row);
+        }
+    });
 }
 
 #[inline]

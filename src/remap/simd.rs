@@ -316,14 +316,38 @@ pub(crate) fn available_vbmi() -> bool {
     }
 }
 
+/// The weights of sixteen lanes for an `$n`-tap kernel from their phases `$fx`, `$fy`: the
+/// phases themselves for one and two taps, gathered 16-bit pairs (x, y) for more.
+#[cfg(target_arch = "x86_64")]
+macro_rules! weights16 {
+    ($n:expr, $fx:expr, $fy:expr, $table:expr) => {{
+        let (fx, fy, table) = ($fx, $fy, $table);
+        let zero = _mm512_setzero_si512();
+        let mut wxp = [zero; 3];
+        let mut wyp = [zero; 3];
+        if $n > 2 {
+            let pairs = table.pairs.as_ptr();
+            let pp = _mm512_set1_epi32(table.per_phase as i32);
+            let wxi = _mm512_mullo_epi32(fx, pp);
+            let wyi = _mm512_mullo_epi32(fy, pp);
+            for k in 0..table.per_phase {
+                let kk = _mm512_set1_epi32(k as i32);
+                wxp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wxi, kk), pairs);
+                wyp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wyi, kk), pairs);
+            }
+        }
+        (fx, fy, wxp, wyp)
+    }};
+}
+
 /// Sixteen output values (u32 lanes, 0..=255) of an `$n`-tap kernel, from `$fetch(r, skip)`
 /// — the four bytes from each lane's first tap in tap row `r`, `skip` bytes further — and the
-/// lanes' phases `$fx`, `$fy`. The scalar reference's arithmetic: the same products and sums,
-/// one rounding at the end. Expanded inside the AVX-512 kernels (so compiled for them).
+/// lanes' weights from [`weights16`]. The scalar reference's arithmetic: the same products and
+/// sums, one rounding at the end. Expanded inside the AVX-512 kernels (so compiled for them).
 #[cfg(target_arch = "x86_64")]
-macro_rules! sample16 {
-    ($n:expr, $fetch:expr, $fx:expr, $fy:expr, $table:expr) => {{
-        let (fx, fy, table) = ($fx, $fy, $table);
+macro_rules! apply16 {
+    ($n:expr, $fetch:expr, $w:expr) => {{
+        let (fx, fy, wxp, wyp) = $w;
         let zero = _mm512_setzero_si512();
         let byte = _mm512_set1_epi32(0xFF);
         let lo_pair_128 = [0i8, -1, 1, -1, 4, -1, 5, -1, 8, -1, 9, -1, 12, -1, 13, -1];
@@ -345,17 +369,6 @@ macro_rules! sample16 {
             );
             _mm512_srli_epi32(_mm512_add_epi32(r, _mm512_set1_epi32(1 << 15)), 16)
         } else {
-            let pairs = table.pairs.as_ptr();
-            let pp = _mm512_set1_epi32(table.per_phase as i32);
-            let wxi = _mm512_mullo_epi32(fx, pp);
-            let wyi = _mm512_mullo_epi32(fy, pp);
-            let mut wxp = [zero; 3];
-            let mut wyp = [zero; 3];
-            for k in 0..table.per_phase {
-                let kk = _mm512_set1_epi32(k as i32);
-                wxp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wxi, kk), pairs);
-                wyp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wyi, kk), pairs);
-            }
             let mut acc = zero;
             for r in 0..$n {
                 let g0 = $fetch(r, 0);
@@ -439,7 +452,7 @@ pub(crate) unsafe fn row512<const N: usize>(
         };
         let fx = _mm512_and_si512(hi, byte);
         let fy = _mm512_and_si512(_mm512_srli_epi32(hi, 8), byte);
-        let res = sample16!(N, fetch, fx, fy, table);
+        let res = apply16!(N, fetch, weights16!(N, fx, fy, table));
         // Sixteen lanes (each 0..=255) to sixteen bytes.
         let bytes = _mm512_cvtepi32_epi8(res);
         _mm_storeu_si128(out.as_mut_ptr().add(i) as *mut __m128i, bytes);
@@ -455,28 +468,31 @@ pub(crate) unsafe fn row512<const N: usize>(
     }
 }
 
-/// Renders output row `j` of a packed table with AVX-512 VBMI: a window group
-/// ([`super::packed`]) loads the rows of its window once and picks each pixel's bytes with a
-/// byte permute — no gathers; an explicit group goes through [`row512`]. The bytes read are
-/// the same as the gathers', so the output is too. Returns in `fallback` the starts of the
-/// spans of eight pixels the scalar code must do.
+/// Renders output row `j` of a packed table with AVX-512 VBMI into one or more planes of the
+/// same size (the U and V planes share a table): a window group ([`super::packed`]) loads the
+/// rows of its window once and picks each pixel's bytes with a byte permute — no gathers —
+/// its lanes and weights read once for all the planes; an explicit group goes through
+/// [`row512`]. The bytes read are the same as the gathers', so the output is too. Returns in
+/// `fallbacks[p]` the starts of the spans of eight pixels of plane `p` the scalar code must do.
 ///
 /// # Safety
-/// The caller must have checked [`available_vbmi`], that `levels` are the pyramid of the
+/// The caller must have checked [`available_vbmi`], that each `levels[p]` is a pyramid of the
 /// table's source (level `l` is `(src_width >> l) × (src_height >> l)`, one channel, rows
-/// packed) and that `out` is row `j` (`out.len()` is the table's width).
+/// packed) and that each `outs[p]` is row `j` (its length is the table's width); `levels`,
+/// `outs` and `fallbacks` have the same length.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
-pub(crate) unsafe fn row_packed<const N: usize>(
+pub(crate) unsafe fn row_packed<const N: usize, const P: usize>(
     packed: &Packed,
     j: usize,
-    levels: &[Level<'_>],
+    levels: [&[Level<'_>]; P],
     table: &PairTable,
-    out: &mut [u8],
-    fallback: &mut Vec<usize>,
+    outs: &mut [&mut [u8]; P],
+    fallbacks: &mut [Vec<usize>; P],
 ) {
     use std::arch::x86_64::*;
-    let w = out.len();
+    let w = outs.first().map_or(0, |o| o.len());
+    debug_assert!(outs.iter().all(|o| o.len() == w));
     // Byte 0 of each lane (the column in the window) to all four bytes, plus 0, 1, 2, 3.
     let spread_128 = [0i8, 0, 0, 0, 4, 4, 4, 4, 8, 8, 8, 8, 12, 12, 12, 12];
     let spread = _mm512_broadcast_i32x4(_mm_loadu_si128(spread_128.as_ptr() as *const __m128i));
@@ -488,47 +504,55 @@ pub(crate) unsafe fn row_packed<const N: usize>(
         let n = (w - at).min(GROUP);
         match packed.group(j, k) {
             GroupKind::Explicit(e) => {
-                let mark = fallback.len();
-                row512::<N>(&e[..n], &levels[0], table, &mut out[at..at + n], fallback);
-                for f in &mut fallback[mark..] {
-                    *f += at;
+                for p in 0..P {
+                    let fallback = &mut fallbacks[p];
+                    let mark = fallback.len();
+                    row512::<N>(&e[..n], &levels[p][0], table, &mut outs[p][at..at + n], fallback);
+                    for f in &mut fallback[mark..] {
+                        *f += at;
+                    }
                 }
             }
             GroupKind::Window { x, y, level, span, lanes } => {
-                let lv = &levels[level as usize];
-                let lw = lv.width as usize;
-                // SAFETY: packing checked that rows y .. y + N + span of 64 bytes from column x
-                // lie inside this level's plane.
-                let corner = lv.data.as_ptr().add(y as usize * lw + x as usize);
                 let v = _mm512_loadu_si512(lanes.as_ptr() as *const __m512i);
                 let idx = _mm512_add_epi32(_mm512_shuffle_epi8(v, spread), bytes4);
+                let idx4 = _mm512_add_epi32(idx, plus4);
                 let dy = _mm512_srli_epi32(v, 24);
                 let one_down = _mm512_cmpeq_epi32_mask(dy, _mm512_set1_epi32(1));
                 let two_down = _mm512_cmpeq_epi32_mask(dy, _mm512_set1_epi32(2));
                 let three_down = _mm512_cmpeq_epi32_mask(dy, _mm512_set1_epi32(3));
-                let row = |r: usize| _mm512_loadu_si512(corner.add(r * lw) as *const __m512i);
-                let fetch = |r: usize, skip: i32| -> __m512i {
-                    let id = if skip == 0 { idx } else { _mm512_add_epi32(idx, plus4) };
-                    let mut v = _mm512_permutexvar_epi8(id, row(r));
-                    if span >= 1 {
-                        v = _mm512_mask_blend_epi32(one_down, v, _mm512_permutexvar_epi8(id, row(r + 1)));
-                    }
-                    if span >= 2 {
-                        v = _mm512_mask_blend_epi32(two_down, v, _mm512_permutexvar_epi8(id, row(r + 2)));
-                    }
-                    if span >= 3 {
-                        v = _mm512_mask_blend_epi32(three_down, v, _mm512_permutexvar_epi8(id, row(r + 3)));
-                    }
-                    v
-                };
                 let fx = _mm512_and_si512(_mm512_srli_epi32(v, 8), byte);
                 let fy = _mm512_and_si512(_mm512_srli_epi32(v, 16), byte);
-                let res = sample16!(N, fetch, fx, fy, table);
-                let bytes = _mm512_cvtepi32_epi8(res);
-                if n == GROUP {
-                    _mm_storeu_si128(out.as_mut_ptr().add(at) as *mut __m128i, bytes);
-                } else {
-                    _mm_mask_storeu_epi8(out.as_mut_ptr().add(at) as *mut i8, ((1u32 << n) - 1) as u16, bytes);
+                let weights = weights16!(N, fx, fy, table);
+                for p in 0..P {
+                    let lv = &levels[p][level as usize];
+                    let out = &mut outs[p];
+                    let lw = lv.width as usize;
+                    // SAFETY: packing checked that rows y .. y + N + span of 64 bytes from
+                    // column x lie inside this level's plane.
+                    let corner = lv.data.as_ptr().add(y as usize * lw + x as usize);
+                    let row = |r: usize| _mm512_loadu_si512(corner.add(r * lw) as *const __m512i);
+                    let fetch = |r: usize, skip: i32| -> __m512i {
+                        let id = if skip == 0 { idx } else { idx4 };
+                        let mut v = _mm512_permutexvar_epi8(id, row(r));
+                        if span >= 1 {
+                            v = _mm512_mask_blend_epi32(one_down, v, _mm512_permutexvar_epi8(id, row(r + 1)));
+                        }
+                        if span >= 2 {
+                            v = _mm512_mask_blend_epi32(two_down, v, _mm512_permutexvar_epi8(id, row(r + 2)));
+                        }
+                        if span >= 3 {
+                            v = _mm512_mask_blend_epi32(three_down, v, _mm512_permutexvar_epi8(id, row(r + 3)));
+                        }
+                        v
+                    };
+                    let res = apply16!(N, fetch, weights);
+                    let bytes = _mm512_cvtepi32_epi8(res);
+                    if n == GROUP {
+                        _mm_storeu_si128(out.as_mut_ptr().add(at) as *mut __m128i, bytes);
+                    } else {
+                        _mm_mask_storeu_epi8(out.as_mut_ptr().add(at) as *mut i8, ((1u32 << n) - 1) as u16, bytes);
+                    }
                 }
             }
         }
