@@ -201,6 +201,12 @@ impl Decoder {
         })
     }
 
+    /// The frame size the stream declares (0 × 0 when it does not say); decoded frames say
+    /// for sure.
+    pub fn declared_size(&self) -> (u32, u32) {
+        (self.decoder.width(), self.decoder.height())
+    }
+
     /// The source as given.
     pub fn source(&self) -> &str {
         &self.src

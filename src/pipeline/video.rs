@@ -301,6 +301,7 @@ fn publish_video(ledger: &Option<LedgerClient>, base_body: &Value, abs: &Path, t
 
 struct StreamInfo {
     declared: u64,
+    size: (u32, u32),
     time_base: (i32, i32),
     rate: Option<(i32, i32)>,
 }
@@ -326,6 +327,7 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
             let mut decoder = Decoder::open(&source, &open)?;
             let _ = itx.send(StreamInfo {
                 declared: decoder.declared_frames,
+                size: decoder.declared_size(),
                 time_base: decoder.time_base(),
                 rate: decoder.frame_rate,
             });
@@ -364,20 +366,31 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
             Ok(r) => r,
             Err(_) => Err(Error::Unsupported("the decoder thread failed".into())),
         };
-        let (Ok(info), Ok((first, first_at))) = (irx.recv(), frx.recv()) else {
+        // The tables are fetched for the size the stream declares while the decoder works on
+        // its first frames; the first frame confirms the size (or they are fetched again).
+        let resolve = |w: u32, h: u32| -> Result<(Camera, Vec<VideoView>, Vec<YuvLuts>)> {
+            let camera = (job.camera)(w, h)?;
+            let views = (job.views)(&camera)?;
+            use rayon::prelude::*;
+            let luts = views.par_iter().map(|v| yuv_luts(job.cache, &camera, &v.plan)).collect::<Result<Vec<_>>>()?;
+            Ok((camera, views, luts))
+        };
+        let info = irx.recv().ok();
+        let early = match info.as_ref().map(|i| i.size) {
+            Some((w, h)) if w > 0 && h > 0 => resolve(w, h).ok().map(|r| ((w, h), r)),
+            _ => None,
+        };
+        let (Some(info), Ok((first, first_at))) = (info, frx.recv()) else {
             drop(frx);
             joined_decode(decode)?;
             return Err(Error::Decode { path: PathBuf::from(&job.source), reason: "no frame could be decoded".into() });
         };
         summary.declared_frames = info.declared;
-        let camera = (job.camera)(first.width(), first.height())?;
-        let resolved = (job.views)(&camera)?;
-        let views: &Vec<VideoView> = views_cell.get_or_init(|| resolved);
-        // Views' tables are fetched (read from the cache, or built) side by side.
-        let luts = {
-            use rayon::prelude::*;
-            views.par_iter().map(|v| yuv_luts(job.cache, &camera, &v.plan)).collect::<Result<Vec<_>>>()?
+        let (camera, resolved, luts) = match early {
+            Some((size, r)) if size == (first.width(), first.height()) => r,
+            _ => resolve(first.width(), first.height())?,
         };
+        let views: &Vec<VideoView> = views_cell.get_or_init(|| resolved);
         let bgs: Vec<[u8; 3]> = views.iter().map(|v| background_yuv(v.plan.background, first.full_range)).collect();
         let bar = job.progress.then(|| {
             let b = indicatif::ProgressBar::new(info.declared);
