@@ -14,13 +14,66 @@ pub trait SharedSamples: Send + Sync {
 
 /// The bytes of a plane: its own, or shared read-only (see [`SharedSamples`]). Reads see a
 /// `[u8]`; the first write to shared bytes copies them (copy on write).
-#[derive(Clone)]
 pub struct Samples(Store);
 
-#[derive(Clone)]
 enum Store {
     Owned(Vec<u8>),
     Shared(Arc<dyn SharedSamples>),
+    /// Owned, and given back to [`POOL`] when dropped.
+    Recycled(Vec<u8>),
+}
+
+impl Clone for Samples {
+    fn clone(&self) -> Self {
+        match &self.0 {
+            Store::Owned(v) | Store::Recycled(v) => Self(Store::Owned(v.clone())),
+            Store::Shared(s) => Self(Store::Shared(s.clone())),
+        }
+    }
+}
+
+impl Drop for Samples {
+    fn drop(&mut self) {
+        if let Store::Recycled(v) = &mut self.0 {
+            give_back(std::mem::take(v));
+        }
+    }
+}
+
+/// Output buffers given back by dropped planes, for the next frame's planes: a fresh
+/// allocation of a few megabytes costs the kernel a page fault per 4 KiB every frame (with
+/// four views, more than a tenth of the remap's time). Bounded by [`POOL_BYTES`].
+static POOL: std::sync::Mutex<Vec<Vec<u8>>> = std::sync::Mutex::new(Vec::new());
+
+/// Most bytes the pool keeps.
+const POOL_BYTES: usize = 256 << 20;
+
+/// Smallest buffer worth keeping (smaller ones come from the allocator's own free lists).
+const POOL_MIN: usize = 256 << 10;
+
+fn give_back(v: Vec<u8>) {
+    if v.capacity() < POOL_MIN {
+        return;
+    }
+    if let Ok(mut pool) = POOL.lock() {
+        let held: usize = pool.iter().map(Vec::capacity).sum();
+        if held + v.capacity() <= POOL_BYTES {
+            pool.push(v);
+        }
+    }
+}
+
+/// A buffer of `len` bytes, all `fill`, from the pool when it has one of that size.
+fn recycled(len: usize, fill: u8) -> Vec<u8> {
+    let reused = (len >= POOL_MIN)
+        .then(|| {
+            POOL.lock().ok().and_then(|mut p| p.iter().position(|v| v.capacity() == len).map(|i| p.swap_remove(i)))
+        })
+        .flatten();
+    let mut v = reused.unwrap_or_default();
+    v.clear();
+    v.resize(len, fill);
+    v
 }
 
 impl Samples {
@@ -51,7 +104,7 @@ impl std::ops::Deref for Samples {
     type Target = [u8];
     fn deref(&self) -> &[u8] {
         match &self.0 {
-            Store::Owned(v) => v,
+            Store::Owned(v) | Store::Recycled(v) => v,
             Store::Shared(s) => s.samples(),
         }
     }
@@ -63,7 +116,7 @@ impl std::ops::DerefMut for Samples {
             self.0 = Store::Owned(s.samples().to_vec());
         }
         match &mut self.0 {
-            Store::Owned(v) => v,
+            Store::Owned(v) | Store::Recycled(v) => v,
             // Made owned just above.
             Store::Shared(_) => &mut [],
         }
@@ -123,6 +176,20 @@ impl Plane {
         Self { width, height, channels, data: data.into() }
     }
 
+    /// [`Plane::filled`] in a buffer reused from planes dropped before (a remap's output:
+    /// every frame needs the same sizes again).
+    pub fn filled_recycled(width: u32, height: u32, fill: &[u8]) -> Self {
+        let channels = fill.len() as u8;
+        let n = width as usize * height as usize;
+        let mut v = recycled(n * fill.len(), fill.first().copied().unwrap_or(0));
+        if fill.len() > 1 {
+            for px in v.chunks_exact_mut(fill.len()) {
+                px.copy_from_slice(fill);
+            }
+        }
+        Self { width, height, channels, data: Samples(Store::Recycled(v)) }
+    }
+
     /// A plane around existing bytes; `None` when the length does not match.
     pub fn from_raw(width: u32, height: u32, channels: u8, data: Vec<u8>) -> Option<Self> {
         (data.len() == width as usize * height as usize * channels as usize && (1..=4).contains(&channels))
@@ -159,5 +226,26 @@ impl Plane {
             }
         }
         Plane { width: w as u32, height: h as u32, channels: self.channels, data: data.into() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn recycled_planes_start_filled_whatever_the_buffer_held() {
+        let (w, h) = (1024u32, 512u32);
+        for round in 0..3u8 {
+            let mut p = Plane::filled_recycled(w, h, &[7 + round]);
+            assert!(p.data.iter().all(|&v| v == 7 + round), "round {round}: stale bytes");
+            p.data.iter_mut().for_each(|v| *v = 200);
+            let copy = p.clone();
+            drop(p);
+            assert!(copy.data.iter().all(|&v| v == 200), "a clone keeps its own bytes");
+        }
+        let rgb = Plane::filled_recycled(w, h / 2, &[1, 2, 3]);
+        assert_eq!(rgb.pixel(5, 5), &[1, 2, 3]);
+        assert_eq!(rgb.data.len(), (w * h / 2 * 3) as usize);
     }
 }
