@@ -205,8 +205,8 @@ fn vbmi_enabled() -> bool {
         && super::simd::available_vbmi()
 }
 
-/// What the SIMD kernels left of row `j` (spans of eight from each of `fallback`; `entries`
-/// when the row was unpacked) and its blends, in the scalar code.
+/// What the SIMD kernels left of row `j` (spans of eight from each of `fallback`, or single
+/// pixels; `entries` when the row was unpacked) and its blends, in the scalar code.
 #[allow(clippy::too_many_arguments)]
 fn finish_row<const C: usize, const N: usize>(
     lut: &Lut,
@@ -219,8 +219,10 @@ fn finish_row<const C: usize, const N: usize>(
     row: &mut [u8],
 ) {
     let w = lut.width as usize;
-    for &start in fallback {
-        let end = (start + 8).min(w);
+    for &f in fallback {
+        // A span of eight pixels, or one (`ONE_PIXEL`).
+        let (start, len) = if f & super::simd::ONE_PIXEL != 0 { (f & !super::simd::ONE_PIXEL, 1) } else { (f, 8) };
+        let end = (start + len).min(w);
         let mut span = [Entry::default(); 8];
         let span = match entries {
             Some(e) => &e[start..end],

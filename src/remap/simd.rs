@@ -292,6 +292,9 @@ pub(crate) unsafe fn row<const N: usize>(
     }
 }
 
+/// A fallback entry with this bit is one pixel (the low bits its index), not a span of eight.
+pub(crate) const ONE_PIXEL: usize = 1 << (usize::BITS - 1);
+
 /// True when the AVX-512 kernels can run (AVX-512 F and BW).
 pub(crate) fn available_512() -> bool {
     #[cfg(target_arch = "x86_64")]
@@ -395,7 +398,8 @@ macro_rules! apply16 {
 }
 
 /// The AVX-512 version of [`row`]: sixteen output pixels per step with gathers, the same
-/// arithmetic.
+/// arithmetic. A group with some pixels that need bounds handling renders the others and
+/// leaves those one by one (`ONE_PIXEL` entries in `fallback`).
 ///
 /// # Safety
 /// The caller must have checked [`available_512`]. `out.len() == entries.len()`.
@@ -439,23 +443,32 @@ pub(crate) unsafe fn row512<const N: usize>(
         let off = _mm512_add_epi32(_mm512_mullo_epi32(y, stride_v), x);
         let plain = _mm512_cmpeq_epi32_mask(_mm512_srli_epi32(hi, 16), zero);
         let inside = _mm512_cmple_epi32_mask(off, last_ok) & _mm512_cmpge_epi32_mask(off, zero);
-        if plain & inside != 0xFFFF {
+        // Lanes that need bounds handling (an edge, the background, a blend, a pyramid level)
+        // go to the scalar code one by one; the others are gathered (only they: the mask keeps
+        // every read inside the plane) and stored.
+        let good = plain & inside;
+        if good == 0 {
             fallback.push(i);
             fallback.push(i + 8);
             i += 16;
             continue;
         }
+        let mut bad = !good;
+        while bad != 0 {
+            fallback.push((i + bad.trailing_zeros() as usize) | ONE_PIXEL);
+            bad &= bad - 1;
+        }
         // Tap row r of every lane, gathered: the four bytes from its first tap (plus `skip`).
         let fetch = |r: usize, skip: i32| -> __m512i {
             let roff = _mm512_add_epi32(off, _mm512_mullo_epi32(_mm512_set1_epi32(r as i32), stride_v));
-            _mm512_i32gather_epi32::<1>(_mm512_add_epi32(roff, _mm512_set1_epi32(skip)), base)
+            _mm512_mask_i32gather_epi32::<1>(zero, good, _mm512_add_epi32(roff, _mm512_set1_epi32(skip)), base)
         };
         let fx = _mm512_and_si512(hi, byte);
         let fy = _mm512_and_si512(_mm512_srli_epi32(hi, 8), byte);
         let res = apply16!(N, fetch, weights16!(N, fx, fy, table));
         // Sixteen lanes (each 0..=255) to sixteen bytes.
         let bytes = _mm512_cvtepi32_epi8(res);
-        _mm_storeu_si128(out.as_mut_ptr().add(i) as *mut __m128i, bytes);
+        _mm_mask_storeu_epi8(out.as_mut_ptr().add(i) as *mut i8, good, bytes);
         i += 16;
     }
     if i < entries.len() {
@@ -473,7 +486,7 @@ pub(crate) unsafe fn row512<const N: usize>(
 /// rows of its window once and picks each pixel's bytes with a byte permute — no gathers —
 /// its lanes and weights read once for all the planes; an explicit group goes through
 /// [`row512`]. The bytes read are the same as the gathers', so the output is too. Returns in
-/// `fallbacks[p]` the starts of the spans of eight pixels of plane `p` the scalar code must do.
+/// `fallbacks[p]` what of plane `p` the scalar code must do (see [`row512`]).
 ///
 /// # Safety
 /// The caller must have checked [`available_vbmi`], that each `levels[p]` is a pyramid of the
