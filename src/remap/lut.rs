@@ -423,7 +423,24 @@ impl Lut {
         levels: u8,
         entries: &[Entry],
     ) -> Option<Lut> {
-        (entries.len() == width as usize * height as usize).then(|| Lut {
+        (entries.len() == width as usize * height as usize).then(|| {
+            let packed = Packed::pack(entries, width as usize, height as usize, (src_width, src_height), interp);
+            Lut::assemble((width, height), (src_width, src_height), interp, wrap, levels, packed, Vec::new())
+        })
+    }
+
+    /// A table from its parts; the blends' row index is derived here.
+    fn assemble(
+        (width, height): (u32, u32),
+        (src_width, src_height): (u32, u32),
+        interp: Interp,
+        wrap: bool,
+        levels: u8,
+        packed: Packed,
+        blends: Vec<BlendEntry>,
+    ) -> Lut {
+        let blend_rows = blend_rows(&blends, width, height);
+        Lut {
             width,
             height,
             src_width,
@@ -431,11 +448,11 @@ impl Lut {
             interp,
             wrap,
             levels,
-            packed: Packed::pack(entries, width as usize, height as usize, (src_width, src_height), interp),
-            blends: Vec::new(),
-            blend_rows: Vec::new(),
+            packed,
+            blends,
+            blend_rows,
             digest: TableDigest::default(),
-        })
+        }
     }
 
     /// Builds the table that renders `view` from images of `input`.
@@ -525,20 +542,7 @@ impl Lut {
         };
         let packed = Packed::pack_rows(w, h, (sw, sh), interp, fill)
             .ok_or_else(|| Error::Unsupported("remap table: a row could not be made".into()))?;
-        let blend_rows = blend_rows(&blends, view.width, view.height);
-        Ok(Lut {
-            width: view.width,
-            height: view.height,
-            src_width: sw,
-            src_height: sh,
-            interp,
-            wrap,
-            levels,
-            packed,
-            blends,
-            blend_rows,
-            digest: TableDigest::default(),
-        })
+        Ok(Lut::assemble((view.width, view.height), (sw, sh), interp, wrap, levels, packed, blends))
     }
 
     /// The entry of output pixel `i` (row-major).
@@ -645,20 +649,7 @@ impl Lut {
             last = Some(index);
             blends.push(BlendEntry { index, second, weight });
         }
-        let blend_rows = blend_rows(&blends, width, height);
-        Some(Lut {
-            width,
-            height,
-            src_width,
-            src_height,
-            interp,
-            wrap,
-            levels,
-            packed,
-            blends,
-            blend_rows,
-            digest: TableDigest::default(),
-        })
+        Some(Lut::assemble((width, height), (src_width, src_height), interp, wrap, levels, packed, blends))
     }
 
     /// SHA-256 of [`Lut::to_bytes`], the table's identity in the ledger (computed once).
