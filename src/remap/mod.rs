@@ -18,6 +18,5 @@ pub use kernel::{Interp, WeightTable, PHASES, PHASE_BITS, WEIGHT_BITS, WEIGHT_ON
 pub use lut::{
     Antialias, BlendEntry, Entry, Kind, Lut, FORMAT_VERSION, GRIDS, GRID_TOLERANCE, MAX_LEVELS, MAX_SOURCE_SIDE,
 };
-pub use packed::{Packed, GROUP};
 pub use plane::{Plane, Samples, SharedSamples};
 pub use sampler::{remap, remap_planes, set_simd, set_simd_level, Pyramid};

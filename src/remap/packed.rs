@@ -14,7 +14,7 @@ use super::lut::{Entry, Kind};
 use rayon::prelude::*;
 
 /// Output pixels per group.
-pub const GROUP: usize = 16;
+pub(crate) const GROUP: usize = 16;
 
 /// A group's tag bit: its entries are explicit; the low bits index them.
 const EXPLICIT: u32 = 1 << 31;
@@ -48,9 +48,8 @@ pub(crate) enum GroupKind<'a> {
 
 /// A table's entries, packed (see the module documentation).
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
-pub struct Packed {
+pub(crate) struct Packed {
     width: usize,
-    height: usize,
     per_row: usize,
     groups: Vec<Group>,
     lanes: Vec<u32>,
@@ -78,7 +77,7 @@ pub(crate) fn read_bytes(taps: usize) -> usize {
 impl Packed {
     /// Packs `entries` (row-major, `width × height`) of a table from a `src` sized source
     /// whose kernel is `interp`.
-    pub fn pack(entries: &[Entry], width: usize, height: usize, src: (u32, u32), interp: Interp) -> Packed {
+    pub(crate) fn pack(entries: &[Entry], width: usize, height: usize, src: (u32, u32), interp: Interp) -> Packed {
         let fill = |j: usize, row: &mut [Entry]| {
             row.copy_from_slice(&entries[j * width..(j + 1) * width]);
             Some(())
@@ -131,7 +130,7 @@ impl Packed {
             }
             all.extend_from_slice(&e);
         }
-        Some(Packed { width, height, per_row, groups, lanes, explicit: all })
+        Some(Packed { width, per_row, groups, lanes, explicit: all })
     }
 
     /// Groups per output row.
@@ -158,7 +157,7 @@ impl Packed {
     }
 
     /// The entry of output pixel `i` (row-major), as it was packed.
-    pub fn entry(&self, i: usize) -> Entry {
+    pub(crate) fn entry(&self, i: usize) -> Entry {
         let (j, c) = (i / self.width, i % self.width);
         match self.group(j, c / GROUP) {
             GroupKind::Explicit(e) => e[c % GROUP],
@@ -167,7 +166,7 @@ impl Packed {
     }
 
     /// The entries of output row `j` into `out` (`out.len()` is the table's width).
-    pub fn row_entries(&self, j: usize, out: &mut [Entry]) {
+    pub(crate) fn row_entries(&self, j: usize, out: &mut [Entry]) {
         for (k, dst) in out.chunks_mut(GROUP).enumerate() {
             match self.group(j, k) {
                 GroupKind::Explicit(e) => dst.copy_from_slice(&e[..dst.len()]),
@@ -181,21 +180,16 @@ impl Packed {
     }
 
     /// Bytes held.
-    pub fn bytes(&self) -> usize {
+    pub(crate) fn bytes(&self) -> usize {
         self.groups.len() * std::mem::size_of::<Group>()
             + self.lanes.len() * 4
             + self.explicit.len() * std::mem::size_of::<Entry>()
     }
 
     /// Share of groups stored as windows.
-    pub fn window_share(&self) -> f64 {
+    pub(crate) fn window_share(&self) -> f64 {
         let windows = self.groups.iter().filter(|g| g.tag & EXPLICIT == 0).count();
         windows as f64 / self.groups.len().max(1) as f64
-    }
-
-    /// Output size (width, height).
-    pub fn size(&self) -> (usize, usize) {
-        (self.width, self.height)
     }
 }
 
