@@ -287,6 +287,64 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_real_views() {
     }
 }
 
+/// Remap outputs take buffers given back by earlier planes without clearing them first, so
+/// every kernel must write every pixel — background beyond the lens and blended overlaps
+/// included. The same view rendered into buffers that held 0x00 and 0xFF is the same.
+#[test]
+fn every_output_pixel_is_written_whatever_the_reused_buffer_held() {
+    use flat360::config::{LensField, LensSpec};
+    use flat360::remap::{remap_planes, set_simd_level};
+    let (w, h) = (640u32, 480u32);
+    let lens = |cx: f64, yaw: f64, roll: f64| LensSpec {
+        center: Some([cx, 240.0]),
+        radius: Some(235.0),
+        fov: Some(190.0),
+        yaw: Some(yaw),
+        roll: Some(roll),
+        ..LensSpec::default()
+    };
+    let cameras = [
+        // Looking at the horizon from a ceiling lens: the top of the view is background.
+        CameraSpec { projection: Some("fisheye".into()), fov: Some(180.0), ..Default::default() }
+            .build(512, 512)
+            .unwrap(),
+        // Looking sideways at a dual-fisheye pair: the lenses' overlap is blended.
+        CameraSpec {
+            projection: Some("dual-fisheye".into()),
+            lens: Some(LensField::Lenses(vec![lens(240.0, 0.0, -90.0), lens(720.0, 180.0, 90.0)])),
+            ..CameraSpec::default()
+        }
+        .build(960, 480)
+        .unwrap(),
+        equirect(1024, 512),
+    ];
+    for cam in &cameras {
+        let (sw, sh) = (cam.width, cam.height);
+        let src = Plane::from_raw(sw, sh, 1, (0..sw * sh).map(|i| (i * 7 % 251) as u8).collect()).unwrap();
+        let view = flat(cam, 90.0, 120.0, w, h);
+        for interp in Interp::ALL {
+            let lut = Lut::build(cam, &view, interp, Antialias::Auto).unwrap();
+            assert!(!lut.blends.is_empty() || sw != 960, "the dual-fisheye view should cross the overlap");
+            let pyr = Pyramid::new(&src, lut.levels);
+            for level in 0..=3 {
+                set_simd_level(level);
+                let render = |stale: u8| {
+                    for _ in 0..2 {
+                        let mut p = Plane::for_overwrite(w, h, 1);
+                        p.data.iter_mut().for_each(|v| *v = stale);
+                        drop(p);
+                    }
+                    (remap(&lut, &pyr, &[7]).unwrap(), remap_planes(&lut, &[&pyr, &pyr], &[7, 9]).unwrap())
+                };
+                let (zeros, ones) = (render(0x00), render(0xFF));
+                assert!(zeros.0 == ones.0, "{interp}, {sw}x{sh}, SIMD level {level}: unwritten pixels");
+                assert!(zeros.1 == ones.1, "{interp}, {sw}x{sh}, SIMD level {level}: unwritten pixels (two planes)");
+            }
+            set_simd_level(3);
+        }
+    }
+}
+
 /// Tables are held packed (windows of sixteen pixels, or explicit entries); packing gives
 /// back every entry exactly, and the serialised form is the entries', so a table survives its
 /// cache file unchanged.

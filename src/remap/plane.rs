@@ -63,17 +63,13 @@ fn give_back(v: Vec<u8>) {
     }
 }
 
-/// A buffer of `len` bytes, all `fill`, from the pool when it has one of that size.
-fn recycled(len: usize, fill: u8) -> Vec<u8> {
-    let reused = (len >= POOL_MIN)
+/// A buffer of capacity `len` from the pool, holding what it held, when the pool has one.
+fn pooled(len: usize) -> Option<Vec<u8>> {
+    (len >= POOL_MIN)
         .then(|| {
             POOL.lock().ok().and_then(|mut p| p.iter().position(|v| v.capacity() == len).map(|i| p.swap_remove(i)))
         })
-        .flatten();
-    let mut v = reused.unwrap_or_default();
-    v.clear();
-    v.resize(len, fill);
-    v
+        .flatten()
 }
 
 impl Samples {
@@ -176,16 +172,15 @@ impl Plane {
         Self { width, height, channels, data: data.into() }
     }
 
-    /// [`Plane::filled`] in a buffer reused from planes dropped before (a remap's output:
-    /// every frame needs the same sizes again).
-    pub fn filled_recycled(width: u32, height: u32, fill: &[u8]) -> Self {
-        let channels = fill.len() as u8;
-        let n = width as usize * height as usize;
-        let mut v = recycled(n * fill.len(), fill.first().copied().unwrap_or(0));
-        if fill.len() > 1 {
-            for px in v.chunks_exact_mut(fill.len()) {
-                px.copy_from_slice(fill);
-            }
+    /// A `width` × `height` plane of `channels` samples whose bytes are whatever its buffer
+    /// held: one given back by an earlier plane of that size, or zeros. For outputs that write
+    /// every sample (the remap's), which so skip filling megabytes they overwrite at once.
+    pub fn for_overwrite(width: u32, height: u32, channels: u8) -> Self {
+        let len = width as usize * height as usize * channels as usize;
+        let mut v = pooled(len).unwrap_or_default();
+        if v.len() != len {
+            v.clear();
+            v.resize(len, 0);
         }
         Self { width, height, channels, data: Samples(Store::Recycled(v)) }
     }
@@ -234,18 +229,19 @@ mod tests {
     use super::*;
 
     #[test]
-    fn recycled_planes_start_filled_whatever_the_buffer_held() {
-        let (w, h) = (1024u32, 512u32);
-        for round in 0..3u8 {
-            let mut p = Plane::filled_recycled(w, h, &[7 + round]);
-            assert!(p.data.iter().all(|&v| v == 7 + round), "round {round}: stale bytes");
-            p.data.iter_mut().for_each(|v| *v = 200);
-            let copy = p.clone();
-            drop(p);
-            assert!(copy.data.iter().all(|&v| v == 200), "a clone keeps its own bytes");
-        }
-        let rgb = Plane::filled_recycled(w, h / 2, &[1, 2, 3]);
-        assert_eq!(rgb.pixel(5, 5), &[1, 2, 3]);
-        assert_eq!(rgb.data.len(), (w * h / 2 * 3) as usize);
+    fn planes_for_overwrite_reuse_dropped_buffers_and_clones_keep_their_own() {
+        // A size no other test uses: the pool is shared by the whole process.
+        let (w, h) = (1023u32, 513u32);
+        let mut p = Plane::for_overwrite(w, h, 1);
+        assert_eq!(p.data.len(), (w * h) as usize);
+        p.data.iter_mut().for_each(|v| *v = 200);
+        let (at, copy) = (p.data.as_ptr(), p.clone());
+        drop(p);
+        let q = Plane::for_overwrite(w, h, 1);
+        assert_eq!(q.data.as_ptr(), at, "the dropped plane's buffer is used again");
+        assert!(q.data.iter().all(|&v| v == 200), "and holds what it held");
+        assert!(copy.data.iter().all(|&v| v == 200), "a clone keeps its own bytes");
+        let rgb = Plane::for_overwrite(w, h / 2, 3);
+        assert_eq!(rgb.data.len(), (w * (h / 2) * 3) as usize);
     }
 }

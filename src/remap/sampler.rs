@@ -86,7 +86,8 @@ fn check(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<()> {
 pub fn remap(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<Plane> {
     check(lut, pyramid, background)?;
     let src = pyramid.level(0);
-    let mut out = Plane::filled_recycled(lut.width, lut.height, background);
+    // Every pixel is written below (background pixels too): no fill first.
+    let mut out = Plane::for_overwrite(lut.width, lut.height, src.channels);
     let weights = WeightTable::new(lut.interp);
     macro_rules! go {
         ($c:literal, $n:literal) => {
@@ -137,8 +138,8 @@ pub fn remap_planes(lut: &Lut, pyramids: &[&Pyramid<'_>], backgrounds: &[u8]) ->
     }
     let weights = WeightTable::new(lut.interp);
     let bgs = [backgrounds[0], backgrounds[1]];
-    let mut a = Plane::filled_recycled(lut.width, lut.height, &[bgs[0]]);
-    let mut b = Plane::filled_recycled(lut.width, lut.height, &[bgs[1]]);
+    let mut a = Plane::for_overwrite(lut.width, lut.height, 1);
+    let mut b = Plane::for_overwrite(lut.width, lut.height, 1);
     let (ls, outs) = ([lu.as_slice(), lv.as_slice()], [&mut a, &mut b]);
     match lut.interp {
         Interp::Nearest => run_pair::<1>(lut, ls, &weights, bgs, outs),
