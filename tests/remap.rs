@@ -62,6 +62,13 @@ fn cache_hits_misses_and_rejects_damaged_or_stale_files() {
     let (fixed, o) = LutCache::on_disk(dir.path()).get(&input, &view, args.0, args.1).unwrap();
     assert_eq!(o, Origin::Built, "a table filed under another key must not be used");
     assert_eq!(*fixed, *built);
+
+    // A file of an older layout (its eighth byte counts layouts) is rebuilt, not misread.
+    let mut old = std::fs::read(&file).unwrap();
+    old[7] = 0;
+    std::fs::write(&file, &old).unwrap();
+    assert_eq!(LutCache::on_disk(dir.path()).get(&input, &view, args.0, args.1).unwrap().1, Origin::Built);
+    assert_eq!(LutCache::on_disk(dir.path()).get(&input, &view, args.0, args.1).unwrap().1, Origin::Disk);
 }
 
 fn scene_image(cam: &Camera) -> Plane {

@@ -15,7 +15,18 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-const MAGIC: &[u8; 8] = b"F360LUT\0";
+/// The file's first bytes; the last one counts the file's layouts (0 ended with a SHA-256,
+/// 1 ends with a CRC-32: checking 80 MB of tables took a tenth of a second of CPU at startup).
+const MAGIC: &[u8; 8] = b"F360LUT\x01";
+
+/// Bytes of the checksum that ends a cache file.
+const SUM: usize = 4;
+
+fn checksum(body: &[u8]) -> [u8; SUM] {
+    let mut h = crc32fast::Hasher::new();
+    h.update(body);
+    h.finalize().to_le_bytes()
+}
 
 /// The identity of a table: SHA-256 over the canonical JSON of everything it depends on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -164,15 +175,18 @@ fn read_file(path: &Path, key: &LutKey, interp: Interp) -> std::result::Result<O
         Err(e) => return Err(e.to_string()),
     };
     let head = 8 + 4 + 32;
-    if bytes.len() < head + 32 {
+    if bytes.len() < head + SUM {
         return Err("truncated".into());
     }
-    let (body, sum) = bytes.split_at(bytes.len() - 32);
-    if Sha256::digest(body).as_slice() != sum {
-        return Err("checksum mismatch".into());
+    if bytes[..7] == MAGIC[..7] && bytes[7] != MAGIC[7] {
+        return Err(format!("cache file layout {}, expected {}", bytes[7], MAGIC[7]));
     }
-    if &body[..8] != MAGIC {
+    if &bytes[..8] != MAGIC {
         return Err("not a flat360 remap table".into());
+    }
+    let (body, sum) = bytes.split_at(bytes.len() - SUM);
+    if checksum(body) != sum {
+        return Err("checksum mismatch".into());
     }
     let version = u32::from_le_bytes([body[8], body[9], body[10], body[11]]);
     if version != FORMAT_VERSION {
@@ -192,7 +206,7 @@ fn write_file(path: &Path, key: &LutKey, lut: &Lut) -> Result<()> {
     body.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
     body.extend_from_slice(&key.0);
     body.extend_from_slice(&lut.to_bytes());
-    let sum = Sha256::digest(&body);
+    let sum = checksum(&body);
     body.extend_from_slice(&sum);
     let tmp = path.with_extension(format!("tmp.{}", std::process::id()));
     let mut f = fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
