@@ -352,6 +352,80 @@ fn every_output_pixel_is_written_whatever_the_reused_buffer_held() {
     }
 }
 
+/// Views of an equirect camera at azimuths a whole number of source columns apart see the same
+/// source shifted: the cache gives them one copy of their per-pixel window data. The entries,
+/// and so every pixel rendered, are those of tables built alone.
+#[test]
+fn views_at_other_azimuths_share_window_data_and_render_the_same() {
+    use flat360::remap::set_simd;
+    let eq = equirect(1024, 512);
+    // One channel, as the Y, U and V planes of video are: the kernels that read window data.
+    let rgb = scene_image(&eq);
+    let src = Plane::from_raw(1024, 512, 1, rgb.data.iter().step_by(3).copied().collect()).unwrap();
+    let cache = LutCache::in_memory();
+    let get = |az: f64, el: f64| {
+        let view = ViewSpec {
+            azimuth: Some(az),
+            elevation: Some(el),
+            hfov: Some(90.0),
+            size: Some([640, 360]),
+            ..ViewSpec::default()
+        }
+        .build(&eq, "v")
+        .unwrap()
+        .camera;
+        let (shared, _) = cache.get(&eq, &view, Interp::Bicubic, Antialias::Auto).unwrap();
+        (shared, Lut::build(&eq, &view, Interp::Bicubic, Antialias::Auto).unwrap())
+    };
+    // 90° is 256 columns here; 180° also moves some groups across the seam (those become explicit).
+    let tables: Vec<_> = [(0.0, 0.0), (90.0, 0.0), (180.0, 0.0), (-90.0, 0.0), (0.0, 40.0)]
+        .into_iter()
+        .map(|(az, el)| get(az, el))
+        .collect();
+    for (k, (shared, alone)) in tables.iter().enumerate() {
+        assert!(**shared == *alone, "table {k}: sharing changed an entry");
+        assert_eq!(shared.to_bytes(), alone.to_bytes());
+        let pyr = Pyramid::new(&src, alone.levels);
+        set_simd(false);
+        let reference = remap(alone, &pyr, &[0]).unwrap();
+        set_simd(true);
+        assert!(remap(shared, &pyr, &[0]).unwrap() == reference, "table {k}: rendered differently");
+        let pair = flat360::remap::remap_planes(shared, &[&pyr, &pyr], &[0, 0]).unwrap();
+        assert!(pair[0] == reference && pair[1] == reference, "table {k}: rendered differently in pairs");
+    }
+    for k in 1..4 {
+        assert!(tables[k].0.shares_lanes_with(&tables[0].0), "azimuth view {k} keeps its own copy");
+    }
+    assert!(!tables[4].0.shares_lanes_with(&tables[0].0), "a view looking up is another shape of source");
+
+    // A table equal to another shifted, but for a few pixels: it shares, and the groups of
+    // those pixels keep their own entries.
+    let base = &tables[0].1;
+    let (w, h) = (base.width, base.height);
+    let mut entries: Vec<_> = (0..(w * h) as usize)
+        .map(|i| {
+            let mut e = base.entry(i);
+            e.x = (e.x + 100) % 1024;
+            e
+        })
+        .collect();
+    for i in [5usize, 700, 641 * 200 + 3] {
+        entries[i].fx = entries[i].fx.wrapping_add(77);
+    }
+    let make = || Lut::from_entries(w, h, 1024, 512, Interp::Bicubic, true, base.levels, &entries).unwrap();
+    let (mut shifted, alone) = (make(), make());
+    assert!(shifted.share_lanes(base) && shifted.shares_lanes_with(base));
+    assert!(shifted == alone, "sharing changed an entry");
+    let pyr = Pyramid::new(&src, base.levels);
+    set_simd(false);
+    let reference = remap(&alone, &pyr, &[0]).unwrap();
+    set_simd(true);
+    assert!(remap(&shifted, &pyr, &[0]).unwrap() == reference, "the shifted table rendered differently");
+    // Unrelated tables of the same size do not share.
+    let mut other = tables[4].1.clone();
+    assert!(!other.share_lanes(base));
+}
+
 /// Tables are held packed (windows of sixteen pixels, or explicit entries); packing gives
 /// back every entry exactly, and the serialised form is the entries', so a table survives its
 /// cache file unchanged.

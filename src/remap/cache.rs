@@ -144,7 +144,7 @@ impl LutCache {
                 }
             }
         }
-        let lut = match lut {
+        let mut lut = match lut {
             Some(l) => l,
             None => {
                 let l = Lut::build(input, view, interp, antialias)?;
@@ -156,8 +156,19 @@ impl LutCache {
                 l
             }
         };
+        let mut memory = self.memory.lock().map_err(|_| poisoned())?;
+        // Tables of the same size often have the same window data (views of one camera at
+        // other azimuths): one copy serves them all. The comparison runs under the lock, so
+        // tables made at the same time still find each other (it does not use rayon: a
+        // worker waiting here must not pick up a task that takes the lock too).
+        for other in memory.values() {
+            if lut.share_lanes(other) {
+                break;
+            }
+        }
         let lut = Arc::new(lut);
-        self.memory.lock().map_err(|_| poisoned())?.insert(key, lut.clone());
+        memory.insert(key, lut.clone());
+        drop(memory);
         self.count(origin);
         Ok((lut, origin))
     }

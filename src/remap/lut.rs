@@ -560,6 +560,18 @@ impl Lut {
         &self.packed
     }
 
+    /// Makes this table read `base`'s per-pixel window data where the two have the same
+    /// (views of one equirect camera at other azimuths nearly always do: their source is the
+    /// same shifted by whole columns); its entries do not change. True when it now shares.
+    pub fn share_lanes(&mut self, base: &Lut) -> bool {
+        (self.width, self.height) == (base.width, base.height) && self.packed.share_lanes(&base.packed)
+    }
+
+    /// True when this table and `other` read the same per-pixel window data.
+    pub fn shares_lanes_with(&self, other: &Lut) -> bool {
+        self.packed.shares_lanes_with(&other.packed)
+    }
+
     /// Share of the groups of sixteen pixels whose taps share a 64-byte window of the source
     /// (the fast path of the AVX-512 VBMI kernels).
     pub fn window_share(&self) -> f64 {

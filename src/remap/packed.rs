@@ -8,10 +8,17 @@
 //! *explicit*: its sixteen entries are kept as they are.
 //!
 //! Packing is lossless: [`Packed::entry`] gives back exactly the entry that was packed.
+//!
+//! Lanes are relative to their window, so two views that see the same shape of source in
+//! different places — views of an equirect camera at other azimuths: the source shifted by
+//! whole columns — have the same lanes group for group, and only the corners differ. Such
+//! tables hold one copy of the lanes between them ([`Packed::share_lanes`]): every frame then
+//! reads the lanes once from memory for all of those views, not once per view.
 
 use super::kernel::Interp;
 use super::lut::{Entry, Kind};
 use rayon::prelude::*;
+use std::sync::Arc;
 
 /// Output pixels per group.
 pub(crate) const GROUP: usize = 16;
@@ -46,15 +53,38 @@ pub(crate) enum GroupKind<'a> {
     Explicit(&'a [Entry]),
 }
 
-/// A table's entries, packed (see the module documentation).
-#[derive(Debug, Clone, PartialEq, Eq, Default)]
+/// A table's entries, packed (see the module documentation). Two are equal when they give
+/// the same entries, whether or not they share lanes.
+#[derive(Debug, Clone, Default)]
 pub(crate) struct Packed {
     width: usize,
     per_row: usize,
     groups: Vec<Group>,
-    lanes: Vec<u32>,
+    /// [`GROUP`] lanes per group (those of explicit groups unused), perhaps shared with other
+    /// tables of the same size.
+    lanes: Arc<Vec<u32>>,
     explicit: Vec<Entry>,
 }
+
+impl PartialEq for Packed {
+    fn eq(&self, other: &Self) -> bool {
+        if (self.width, self.per_row, self.groups.len()) != (other.width, other.per_row, other.groups.len()) {
+            return false;
+        }
+        let (mut a, mut b) = (vec![Entry::default(); self.width], vec![Entry::default(); self.width]);
+        (0..self.groups.len() / self.per_row.max(1)).all(|j| {
+            self.row_entries(j, &mut a);
+            other.row_entries(j, &mut b);
+            a == b
+        })
+    }
+}
+
+impl Eq for Packed {}
+
+/// Least share of a table's window groups whose lanes must match another table's for the two
+/// to share lanes (the rest become explicit).
+const SHARE_AT_LEAST: f64 = 0.95;
 
 /// What a window may span: `reach` columns for a lane's first tap (it reads `read` bytes
 /// from there, all inside 64), rows for `taps` taps.
@@ -130,7 +160,51 @@ impl Packed {
             }
             all.extend_from_slice(&e);
         }
-        Some(Packed { width, per_row, groups, lanes, explicit: all })
+        Some(Packed { width, per_row, groups, lanes: Arc::new(lanes), explicit: all })
+    }
+
+    /// Makes this table read `base`'s lanes when nearly all of its window groups have the same
+    /// lanes as `base`'s group in the same place ([`SHARE_AT_LEAST`]); the window groups whose
+    /// lanes differ become explicit, so every entry stays what it was. True when it now shares.
+    pub(crate) fn share_lanes(&mut self, base: &Packed) -> bool {
+        if (self.width, self.groups.len()) != (base.width, base.groups.len()) || Arc::ptr_eq(&self.lanes, &base.lanes) {
+            return false;
+        }
+        fn lanes_of(p: &Packed, i: usize) -> &[u32] {
+            &p.lanes[i * GROUP..(i + 1) * GROUP]
+        }
+        let window = |i: usize| self.groups[i].tag & EXPLICIT == 0;
+        let windows = (0..self.groups.len()).filter(|&i| window(i)).count();
+        let allowed = ((1.0 - SHARE_AT_LEAST) * windows as f64) as usize;
+        // A sample first, so unrelated tables of the same size cost little to turn down.
+        let sample: Vec<usize> = (0..self.groups.len()).step_by(61).filter(|&i| window(i)).collect();
+        let sample_misses = sample.iter().filter(|&&i| lanes_of(self, i) != lanes_of(base, i)).count();
+        if windows == 0 || sample_misses as f64 > (1.0 - SHARE_AT_LEAST) * sample.len() as f64 {
+            return false;
+        }
+        let differ: Vec<usize> =
+            (0..self.groups.len()).filter(|&i| window(i) && lanes_of(self, i) != lanes_of(base, i)).collect();
+        if differ.len() > allowed {
+            return false;
+        }
+        for i in differ {
+            let (j, k) = (i / self.per_row, i % self.per_row);
+            let n = (self.width - k * GROUP).min(GROUP);
+            let GroupKind::Window { x, y, level, lanes, .. } = self.group(j, k) else { continue };
+            let mut entries = [Entry::BACKGROUND; GROUP];
+            for (e, &l) in entries[..n].iter_mut().zip(lanes) {
+                *e = unwindow(x, y, level, l);
+            }
+            self.groups[i] = Group { x: 0, y: 0, tag: EXPLICIT | (self.explicit.len() / GROUP) as u32 };
+            self.explicit.extend_from_slice(&entries);
+        }
+        self.lanes = base.lanes.clone();
+        true
+    }
+
+    /// True when the two tables read the same lanes.
+    pub(crate) fn shares_lanes_with(&self, other: &Packed) -> bool {
+        Arc::ptr_eq(&self.lanes, &other.lanes)
     }
 
     /// Groups per output row.
