@@ -88,10 +88,10 @@ pub fn remap(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<Plan
     let src = pyramid.level(0);
     // Every pixel is written below (background pixels too): no fill first.
     let mut out = Plane::for_overwrite(lut.width, lut.height, src.channels);
-    let weights = WeightTable::new(lut.interp);
+    let weights = WeightTable::of(lut.interp);
     macro_rules! go {
         ($c:literal, $n:literal) => {
-            run::<$c, $n>(lut, pyramid, &weights, background, &mut out)
+            run::<$c, $n>(lut, pyramid, weights, background, &mut out)
         };
     }
     macro_rules! by_taps {
@@ -136,16 +136,16 @@ pub fn remap_planes(lut: &Lut, pyramids: &[&Pyramid<'_>], backgrounds: &[u8]) ->
     if !(vbmi_enabled() && shaped(lut, lu) && shaped(lut, lv)) {
         return pyramids.iter().zip(backgrounds).map(|(p, b)| remap(lut, p, std::slice::from_ref(b))).collect();
     }
-    let weights = WeightTable::new(lut.interp);
+    let weights = WeightTable::of(lut.interp);
     let bgs = [backgrounds[0], backgrounds[1]];
     let mut a = Plane::for_overwrite(lut.width, lut.height, 1);
     let mut b = Plane::for_overwrite(lut.width, lut.height, 1);
     let (ls, outs) = ([lu.as_slice(), lv.as_slice()], [&mut a, &mut b]);
     match lut.interp {
-        Interp::Nearest => run_pair::<1>(lut, ls, &weights, bgs, outs),
-        Interp::Bilinear => run_pair::<2>(lut, ls, &weights, bgs, outs),
-        Interp::Bicubic => run_pair::<4>(lut, ls, &weights, bgs, outs),
-        Interp::Lanczos3 => run_pair::<6>(lut, ls, &weights, bgs, outs),
+        Interp::Nearest => run_pair::<1>(lut, ls, weights, bgs, outs),
+        Interp::Bilinear => run_pair::<2>(lut, ls, weights, bgs, outs),
+        Interp::Bicubic => run_pair::<4>(lut, ls, weights, bgs, outs),
+        Interp::Lanczos3 => run_pair::<6>(lut, ls, weights, bgs, outs),
     }
     Ok(vec![a, b])
 }
@@ -258,7 +258,7 @@ fn run<const C: usize, const N: usize>(
     let level = SIMD_LEVEL.load(std::sync::atomic::Ordering::Relaxed);
     let simd = C == 1 && level >= 1 && super::simd::available();
     let wide = simd && level >= 2 && super::simd::available_512();
-    let pairs = simd.then(|| super::simd::PairTable::new(weights));
+    let pairs = simd.then(|| super::simd::PairTable::of(lut.interp));
     let levels = levels_of(pyramid);
     let vbmi = simd && vbmi_enabled() && shaped(lut, &levels);
     out.data.par_chunks_mut(w * C).enumerate().for_each_init(
@@ -306,7 +306,7 @@ fn run_pair<const N: usize>(
     outs: [&mut Plane; 2],
 ) {
     let w = lut.width as usize;
-    let pairs = super::simd::PairTable::new(weights);
+    let pairs = super::simd::PairTable::of(lut.interp);
     let [a, b] = outs;
     a.data.par_chunks_mut(w).zip(b.data.par_chunks_mut(w)).enumerate().for_each(|(j, (ra, rb))| {
         let mut fallbacks = [Vec::new(), Vec::new()];
@@ -316,7 +316,7 @@ fn run_pair<const N: usize>(
         // SAFETY: the caller checked that the CPU has VBMI and that both planes' levels have
         // the table's source shape; each row has one byte per entry.
         unsafe {
-            super::simd::row_packed::<N, 2>(lut.packed(), j, levels, &pairs, &mut rows, &mut fallbacks)
+            super::simd::row_packed::<N, 2>(lut.packed(), j, levels, pairs, &mut rows, &mut fallbacks)
         };
         for (p, row) in rows.into_iter().enumerate() {
             let bg = std::slice::from_ref(&backgrounds[p]);

@@ -21,6 +21,13 @@ pub(crate) struct PairTable {
 }
 
 impl PairTable {
+    /// The table for `interp`, made once per process.
+    pub(crate) fn of(interp: super::kernel::Interp) -> &'static PairTable {
+        static TABLES: [std::sync::OnceLock<PairTable>; 4] = [const { std::sync::OnceLock::new() }; 4];
+        let k = super::kernel::Interp::ALL.iter().position(|&i| i == interp).unwrap_or(0);
+        TABLES[k].get_or_init(|| PairTable::new(WeightTable::of(interp)))
+    }
+
     pub(crate) fn new(w: &WeightTable) -> Self {
         let per_phase = w.taps.div_ceil(2);
         let mut pairs = Vec::with_capacity(256 * per_phase);
