@@ -396,6 +396,19 @@ fn views_at_other_azimuths_share_window_data_and_render_the_same() {
     for k in 1..4 {
         assert!(tables[k].0.shares_lanes_with(&tables[0].0), "azimuth view {k} keeps its own copy");
     }
+    // All five views row by row together, of one source and of two, give each view's own.
+    let pyr = Pyramid::new(&src, tables.iter().map(|t| t.1.levels).max().unwrap());
+    let other = Plane::from_raw(1024, 512, 1, src.data.iter().map(|v| v.wrapping_mul(7)).collect()).unwrap();
+    let pyr2 = Pyramid::new(&other, pyr.extra());
+    let luts: Vec<&Lut> = tables.iter().map(|t| &*t.0).collect();
+    let one = flat360::remap::remap_together(&luts, &[&pyr], &[&[3u8][..]; 5]).unwrap();
+    let two = flat360::remap::remap_together(&luts, &[&pyr, &pyr2], &[&[3u8, 5][..]; 5]).unwrap();
+    set_simd(false);
+    for (k, (_, alone)) in tables.iter().enumerate() {
+        assert!(one[k][0] == remap(alone, &pyr, &[3]).unwrap(), "view {k} rendered with the others differs");
+        assert!(two[k][0] == one[k][0] && two[k][1] == remap(alone, &pyr2, &[5]).unwrap(), "view {k}, two sources");
+    }
+    set_simd(true);
     assert!(!tables[4].0.shares_lanes_with(&tables[0].0), "a view looking up is another shape of source");
 
     // A table equal to another shifted, but for a few pixels: it shares, and the groups of

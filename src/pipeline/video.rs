@@ -9,7 +9,7 @@ use crate::geometry::Camera;
 use crate::media::still;
 use crate::media::video::{to_rgb, Decoder, OpenOptions, VideoCodec, VideoFrame, VideoWriter};
 use crate::provenance::{temp_name, LedgerClient};
-use crate::remap::{remap, remap_planes, Lut, LutCache, Plane, Pyramid};
+use crate::remap::{remap_together, Lut, LutCache, Plane, Pyramid};
 use crossbeam_channel::{bounded, Receiver, Sender};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
@@ -57,22 +57,45 @@ pub fn render_yuv(frame: &VideoFrame, views: &[(&YuvLuts, [u8; 3])]) -> Result<V
     let py = Pyramid::new(&frame.planes[0], luma_levels);
     let pu = Pyramid::new(&frame.planes[1], chroma_levels);
     let pv = Pyramid::new(&frame.planes[2], chroma_levels);
-    // All planes of all views are one parallel job, so a worker that finishes one plane's
-    // rows goes on to the next plane instead of waiting for the other worker.
+    // Views of one size and kernel render row by row together (their tables often share
+    // window data, see `remap_together`); all planes of all views are one parallel job, so a
+    // worker that finishes its rows goes on to others instead of waiting.
     use rayon::prelude::*;
-    views
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    for (k, (l, _)) in views.iter().enumerate() {
+        let shape = |l: &YuvLuts| (l.luma.width, l.luma.height, l.luma.interp);
+        match groups.iter_mut().find(|g| shape(views[g[0]].0) == shape(l)) {
+            Some(g) => g.push(k),
+            None => groups.push(vec![k]),
+        }
+    }
+    let rendered: Vec<(usize, [Plane; 3])> = groups
         .par_iter()
-        .map(|(l, bg)| {
-            // U and V share their table: one pass reads it for both.
-            let (y, uv) =
-                rayon::join(|| remap(&l.luma, &py, &[bg[0]]), || remap_planes(&l.chroma, &[&pu, &pv], &bg[1..]));
-            let mut uv = uv?.into_iter();
-            match (uv.next(), uv.next()) {
-                (Some(u), Some(v)) => Ok([y?, u, v]),
-                _ => Err(Error::Unsupported("chroma planes missing".into())),
-            }
+        .map(|g| {
+            let (luma, chroma): (Vec<&Lut>, Vec<&Lut>) =
+                g.iter().map(|&k| (&*views[k].0.luma, &*views[k].0.chroma)).unzip();
+            let bgs: Vec<[u8; 3]> = g.iter().map(|&k| views[k].1).collect();
+            let y_bgs: Vec<&[u8]> = bgs.iter().map(|b| &b[..1]).collect();
+            let uv_bgs: Vec<&[u8]> = bgs.iter().map(|b| &b[1..]).collect();
+            let (ys, uvs) =
+                rayon::join(|| remap_together(&luma, &[&py], &y_bgs), || remap_together(&chroma, &[&pu, &pv], &uv_bgs));
+            g.iter()
+                .zip(ys?.into_iter().zip(uvs?))
+                .map(|(&k, (y, uv))| match (<[Plane; 1]>::try_from(y), <[Plane; 2]>::try_from(uv)) {
+                    (Ok([y]), Ok([u, v])) => Ok((k, [y, u, v])),
+                    _ => Err(Error::Unsupported("a view's planes are missing".into())),
+                })
+                .collect::<Result<Vec<_>>>()
         })
-        .collect()
+        .collect::<Result<Vec<_>>>()?
+        .into_iter()
+        .flatten()
+        .collect();
+    let mut out: Vec<Option<[Plane; 3]>> = views.iter().map(|_| None).collect();
+    for (k, planes) in rendered {
+        out[k] = Some(planes);
+    }
+    out.into_iter().map(|p| p.ok_or_else(|| Error::Unsupported("a view was not rendered".into()))).collect()
 }
 
 /// Where one view's frames go.

@@ -19,4 +19,4 @@ pub use lut::{
     Antialias, BlendEntry, Entry, Kind, Lut, FORMAT_VERSION, GRIDS, GRID_TOLERANCE, MAX_LEVELS, MAX_SOURCE_SIDE,
 };
 pub use plane::{Plane, Samples, SharedSamples};
-pub use sampler::{remap, remap_planes, set_simd, set_simd_level, Pyramid};
+pub use sampler::{remap, remap_planes, remap_together, set_simd, set_simd_level, Pyramid};

@@ -119,35 +119,69 @@ pub fn remap(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<Plan
 /// kernel runs, two planes read the table once for both; the output is what [`remap`] gives
 /// for each.
 pub fn remap_planes(lut: &Lut, pyramids: &[&Pyramid<'_>], backgrounds: &[u8]) -> Result<Vec<Plane>> {
-    if pyramids.len() != backgrounds.len() {
+    remap_together(&[lut], pyramids, &[backgrounds])?
+        .pop()
+        .ok_or_else(|| Error::Unsupported("no planes rendered".into()))
+}
+
+/// Renders the view of every table of `luts` of the same single-channel sources (`pyramids`:
+/// one plane, or the U and V planes), `backgrounds[t][p]` for table `t` and source `p`; the
+/// result holds, per table, one plane per source — what [`remap`] gives for each. Where the
+/// VBMI kernel runs and the tables have one size and kernel, they render row by row together:
+/// tables sharing their window data ([`Lut::share_lanes`]: the views of one equirect camera
+/// at other azimuths) then read each row of it from memory once for all of them, and each row
+/// of the table once for all sources.
+pub fn remap_together(luts: &[&Lut], pyramids: &[&Pyramid<'_>], backgrounds: &[&[u8]]) -> Result<Vec<Vec<Plane>>> {
+    if luts.len() != backgrounds.len() || backgrounds.iter().any(|b| b.len() != pyramids.len()) {
         return Err(Error::Unsupported(format!(
-            "{} planes but {} background values",
+            "{} tables and {} sources, but background values for {} tables",
+            luts.len(),
             pyramids.len(),
             backgrounds.len()
         )));
     }
-    for (p, b) in pyramids.iter().zip(backgrounds) {
-        check(lut, p, std::slice::from_ref(b))?;
+    for (lut, bgs) in luts.iter().zip(backgrounds) {
+        for (p, b) in pyramids.iter().zip(bgs.iter()) {
+            check(lut, p, std::slice::from_ref(b))?;
+        }
+    }
+    if luts.is_empty() {
+        return Ok(Vec::new());
     }
     let levels: Vec<Vec<Level<'_>>> = pyramids.iter().map(|p| levels_of(p)).collect();
-    let (Some(lu), Some(lv), 2) = (levels.first(), levels.get(1), levels.len()) else {
-        return pyramids.iter().zip(backgrounds).map(|(p, b)| remap(lut, p, std::slice::from_ref(b))).collect();
-    };
-    if !(vbmi_enabled() && shaped(lut, lu) && shaped(lut, lv)) {
-        return pyramids.iter().zip(backgrounds).map(|(p, b)| remap(lut, p, std::slice::from_ref(b))).collect();
+    let alike = |l: &&Lut| (l.width, l.height, l.interp) == (luts[0].width, luts[0].height, luts[0].interp);
+    let together = vbmi_enabled()
+        && luts.iter().all(alike)
+        && luts.iter().all(|l| levels.iter().all(|lv| shaped(l, lv)))
+        && (1..=2).contains(&pyramids.len());
+    if !together {
+        return luts
+            .par_iter()
+            .zip(backgrounds)
+            .map(|(l, bgs)| {
+                pyramids.iter().zip(bgs.iter()).map(|(p, b)| remap(l, p, std::slice::from_ref(b))).collect()
+            })
+            .collect();
     }
-    let weights = WeightTable::of(lut.interp);
-    let bgs = [backgrounds[0], backgrounds[1]];
-    let mut a = Plane::for_overwrite(lut.width, lut.height, 1);
-    let mut b = Plane::for_overwrite(lut.width, lut.height, 1);
-    let (ls, outs) = ([lu.as_slice(), lv.as_slice()], [&mut a, &mut b]);
-    match lut.interp {
-        Interp::Nearest => run_pair::<1>(lut, ls, weights, bgs, outs),
-        Interp::Bilinear => run_pair::<2>(lut, ls, weights, bgs, outs),
-        Interp::Bicubic => run_pair::<4>(lut, ls, weights, bgs, outs),
-        Interp::Lanczos3 => run_pair::<6>(lut, ls, weights, bgs, outs),
+    let (w, h) = (luts[0].width, luts[0].height);
+    let mut outs: Vec<Vec<Plane>> =
+        luts.iter().map(|_| pyramids.iter().map(|_| Plane::for_overwrite(w, h, 1)).collect()).collect();
+    macro_rules! go {
+        ($n:literal) => {
+            match levels.as_slice() {
+                [a] => run_together::<$n, 1>(luts, [a], backgrounds, &mut outs),
+                [a, b] => run_together::<$n, 2>(luts, [a, b], backgrounds, &mut outs),
+                _ => {}
+            }
+        };
     }
-    Ok(vec![a, b])
+    match luts[0].interp {
+        Interp::Nearest => go!(1),
+        Interp::Bilinear => go!(2),
+        Interp::Bicubic => go!(4),
+        Interp::Lanczos3 => go!(6),
+    }
+    Ok(outs)
 }
 
 /// The widest SIMD kernels [`remap`] may use: 0 scalar, 1 AVX2, 2 AVX-512, 3 AVX-512 with
@@ -296,31 +330,40 @@ fn run<const C: usize, const N: usize>(
     );
 }
 
-/// [`run`] for two single-channel planes sharing `lut` (U and V), with the VBMI kernel (the
-/// caller checked it may run and the planes' shape).
-fn run_pair<const N: usize>(
-    lut: &Lut,
-    levels: [&[Level<'_>]; 2],
-    weights: &WeightTable,
-    backgrounds: [u8; 2],
-    outs: [&mut Plane; 2],
+/// [`remap_together`]'s rows: each task renders one output row of every table for every
+/// source, with the VBMI kernel (the caller checked it may run, that the tables have one size
+/// and kernel, and the sources' shape); `outs[t][p]` is table `t`'s plane for source `p`.
+fn run_together<const N: usize, const P: usize>(
+    luts: &[&Lut],
+    levels: [&[Level<'_>]; P],
+    backgrounds: &[&[u8]],
+    outs: &mut [Vec<Plane>],
 ) {
-    let w = lut.width as usize;
-    let pairs = super::simd::PairTable::of(lut.interp);
-    let [a, b] = outs;
-    a.data.par_chunks_mut(w).zip(b.data.par_chunks_mut(w)).enumerate().for_each(|(j, (ra, rb))| {
-        let mut fallbacks = [Vec::new(), Vec::new()];
-        let mut rows = [ra, rb];
-        #[cfg(target_arch = "x86_64")]
-        #[allow(unsafe_code)]
-        // SAFETY: the caller checked that the CPU has VBMI and that both planes' levels have
-        // the table's source shape; each row has one byte per entry.
-        unsafe {
-            super::simd::row_packed::<N, 2>(lut.packed(), j, levels, pairs, &mut rows, &mut fallbacks)
-        };
-        for (p, row) in rows.into_iter().enumerate() {
-            let bg = std::slice::from_ref(&backgrounds[p]);
-            finish_row::<1, N>(lut, j, levels[p], weights, bg, &fallbacks[p], None, row);
+    let w = luts[0].width as usize;
+    let weights = WeightTable::of(luts[0].interp);
+    let pairs = super::simd::PairTable::of(luts[0].interp);
+    // Row j of every output plane, table by table and source by source.
+    let mut rows: Vec<Vec<&mut [u8]>> = (0..luts[0].height).map(|_| Vec::with_capacity(luts.len() * P)).collect();
+    for plane in outs.iter_mut().flatten() {
+        for (j, r) in plane.data.chunks_mut(w).enumerate() {
+            rows[j].push(r);
+        }
+    }
+    rows.into_par_iter().enumerate().for_each(|(j, mut row)| {
+        for ((lut, bgs), planes) in luts.iter().zip(backgrounds).zip(row.chunks_exact_mut(P)) {
+            let Ok(planes) = <&mut [&mut [u8]; P]>::try_from(planes) else { continue };
+            let mut fallbacks: [Vec<usize>; P] = std::array::from_fn(|_| Vec::new());
+            #[cfg(target_arch = "x86_64")]
+            #[allow(unsafe_code)]
+            // SAFETY: the caller checked that the CPU has VBMI and that every source's levels
+            // have the tables' source shape; each row has one byte per entry.
+            unsafe {
+                super::simd::row_packed::<N, P>(lut.packed(), j, levels, pairs, planes, &mut fallbacks)
+            };
+            for (p, out) in planes.iter_mut().enumerate() {
+                let bg = std::slice::from_ref(&bgs[p]);
+                finish_row::<1, N>(lut, j, levels[p], weights, bg, &fallbacks[p], None, out);
+            }
         }
     });
 }
