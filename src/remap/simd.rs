@@ -340,10 +340,21 @@ macro_rules! weights16 {
             let pp = _mm512_set1_epi32(table.per_phase as i32);
             let wxi = _mm512_mullo_epi32(fx, pp);
             let wyi = _mm512_mullo_epi32(fy, pp);
-            for k in 0..table.per_phase {
-                let kk = _mm512_set1_epi32(k as i32);
-                wxp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wxi, kk), pairs);
-                wyp[k] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wyi, kk), pairs);
+            // Pairs 0 and 1 of a phase are adjacent: one 8-byte gather element fetches both
+            // (half the elements of two 4-byte gathers), then even and odd dwords are split.
+            let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+            let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+            let both = |idx: __m512i| -> (__m512i, __m512i) {
+                let lo = _mm512_i32gather_epi64::<4>(_mm512_castsi512_si256(idx), pairs as *const i64);
+                let hi = _mm512_i32gather_epi64::<4>(_mm512_extracti64x4_epi64::<1>(idx), pairs as *const i64);
+                (_mm512_permutex2var_epi32(lo, even, hi), _mm512_permutex2var_epi32(lo, odd, hi))
+            };
+            (wxp[0], wxp[1]) = both(wxi);
+            (wyp[0], wyp[1]) = both(wyi);
+            if table.per_phase > 2 {
+                let two = _mm512_set1_epi32(2);
+                wxp[2] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wxi, two), pairs);
+                wyp[2] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wyi, two), pairs);
             }
         }
         (fx, fy, wxp, wyp)
