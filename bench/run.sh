@@ -99,11 +99,11 @@ wall() { local t0 t1; t0=$(now); "$@" >/dev/null 2>&1 </dev/null; t1=$(now); ech
 "$BIN" flatten "$W/e2e.mp4" --discard --size 1920x1080 --interp bilinear -q --cache-dir "$W/cache" --max-frames 1 >/dev/null 2>&1
 "$BIN" flatten "$W/e2e.mp4" --discard --size 1920x1080 --interp bicubic -q --cache-dir "$W/cache" --max-frames 1 >/dev/null 2>&1
 "$BIN" flatten "$W/e2e.mp4" --discard --config "$W/four.toml" --camera cam -q --cache-dir "$W/cache" --max-frames 1 >/dev/null 2>&1
-# Each pair alternates three times and keeps each side's best time: on a shared machine the
-# best of three is the least disturbed by other load, for both sides alike.
+# Each pair alternates five times and keeps each side's best time: on a shared machine the
+# best of five is the least disturbed by other load, for both sides alike.
 best() { printf '%s\n' "$@" | sort -n | head -1; }
 F1=(); G1=(); F2=(); G2=(); F4=(); G4=(); DEC=()
-for _ in 1 2 3; do
+for _ in 1 2 3 4 5; do
   F1+=("$(wall "$BIN" flatten "$W/e2e.mp4" --discard --size 1920x1080 --interp bilinear -q --cache-dir "$W/cache")")
   G1+=("$(wall ffmpeg -v error -i "$W/e2e.mp4" -vf "$V360:interp=linear" -f null -)")
   F2+=("$(wall "$BIN" flatten "$W/e2e.mp4" --discard --size 1920x1080 --interp bicubic -q --cache-dir "$W/cache")")
@@ -115,7 +115,7 @@ done
 f1=$(best "${F1[@]}"); g1=$(best "${G1[@]}"); f2=$(best "${F2[@]}"); g2=$(best "${G2[@]}")
 f4=$(best "${F4[@]}"); g4=$(best "${G4[@]}"); dec=$(best "${DEC[@]}")
 echo
-printf '%-34s %10s %10s %8s\n' "end to end, 150 frames, best of 3 (s)" flat360 ffmpeg "ffmpeg/flat360"
+printf '%-34s %10s %10s %8s\n' "end to end, 150 frames, best of 5 (s)" flat360 ffmpeg "ffmpeg/flat360"
 printf '%-34s %10s %10s %8s\n' "1 bilinear view" "$f1" "$g1" "$(ratio "$g1" "$f1")"
 printf '%-34s %10s %10s %8s\n' "1 bicubic view" "$f2" "$g2" "$(ratio "$g2" "$f2")"
 printf '%-34s %10s %10s %8s\n' "4 bilinear views" "$f4" "$g4" "$(ratio "$g4" "$f4")"

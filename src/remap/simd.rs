@@ -337,9 +337,17 @@ macro_rules! weights16 {
         let mut wyp = [zero; 3];
         if $n > 2 {
             let pairs = table.pairs.as_ptr();
-            let pp = _mm512_set1_epi32(table.per_phase as i32);
-            let wxi = _mm512_mullo_epi32(fx, pp);
-            let wyi = _mm512_mullo_epi32(fy, pp);
+            // Index of a phase's first pair: phase × per_phase (2 or 3), by shift and add.
+            debug_assert_eq!(table.per_phase, ($n as usize).div_ceil(2));
+            let scaled = |f: __m512i| {
+                let twice = _mm512_slli_epi32(f, 1);
+                if $n > 4 {
+                    _mm512_add_epi32(twice, f)
+                } else {
+                    twice
+                }
+            };
+            let (wxi, wyi) = (scaled(fx), scaled(fy));
             // Pairs 0 and 1 of a phase are adjacent: one 8-byte gather element fetches both
             // (half the elements of two 4-byte gathers), then even and odd dwords are split.
             let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
@@ -384,10 +392,9 @@ macro_rules! apply16 {
             // (256 − f) | f << 16 as 16-bit pairs, times pixel pairs (p0 | p1 << 16): madd.
             let wx = _mm512_or_si512(_mm512_sub_epi32(c256, fx), _mm512_slli_epi32(fx, 16));
             let h = |g: __m512i| _mm512_madd_epi16(_mm512_shuffle_epi8(g, lo_pair), wx);
-            let r = _mm512_add_epi32(
-                _mm512_mullo_epi32(h(top), _mm512_sub_epi32(c256, fy)),
-                _mm512_mullo_epi32(h(bot), fy),
-            );
+            // top·(256 − fy) + bottom·fy, as top·256 + (bottom − top)·fy: one multiply.
+            let (t, b) = (h(top), h(bot));
+            let r = _mm512_add_epi32(_mm512_slli_epi32(t, 8), _mm512_mullo_epi32(_mm512_sub_epi32(b, t), fy));
             _mm512_srli_epi32(_mm512_add_epi32(r, _mm512_set1_epi32(1 << 15)), 16)
         } else {
             let mut acc = zero;
