@@ -60,7 +60,7 @@ printf '%-34s %10s %10s %8s\n' "table build (ms), 1 thread" "${R[table_build_t1]
 printf '%-34s %10s %10s\n' "table bytes per pixel, bilinear" "${R[table_bytes_per_pixel_bilinear]}" "24"
 printf '%-34s %10s %10s\n' "table bytes per pixel, bicubic" "${R[table_bytes_per_pixel_bicubic]}" "96"
 for th in 1 2; do
-  printf '%-34s %10s %10s %8s\n' "4 views vs 4 x 1 view, $th" "${R[remap_4views_bilinear_t$th]}" "$(echo "${R[remap_bilinear_t$th]}" | awk '{printf "%.3f", 4 * $1}')" "$(ratio "${R[remap_4views_bilinear_t$th]}" "$(echo "${R[remap_bilinear_t$th]}" | awk '{print 4 * $1}')")"
+  printf '%-34s %10s %10s %8s\n' "4 views vs 4 x 1 view, $th" "${R[remap_4views_bilinear_t$th]}" "$(echo "${R[remap_same_1view_bilinear_t$th]}" | awk '{printf "%.3f", 4 * $1}')" "$(ratio "${R[remap_4views_bilinear_t$th]}" "$(echo "${R[remap_same_1view_bilinear_t$th]}" | awk '{print 4 * $1}')")"
 done
 
 for th in 1 2; do

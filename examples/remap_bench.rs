@@ -7,7 +7,7 @@
 
 use flat360::config::{CameraSpec, ViewSpec};
 use flat360::media::video::VideoFrame;
-use flat360::pipeline::video::{render_yuv, yuv_luts};
+use flat360::pipeline::video::{render_yuv, yuv_luts, YuvLuts};
 use flat360::remap::{Antialias, Interp, Lut, LutCache, Plane};
 use std::time::Instant;
 
@@ -82,28 +82,32 @@ fn main() {
                 .map(|a| yuv_luts(&cache, &input, &view(*a, "bilinear")).unwrap())
                 .collect();
             let args: Vec<_> = luts.iter().map(|l| (l, [16u8, 128, 128])).collect();
-            let t = Instant::now();
-            for _ in 0..frames {
-                std::hint::black_box(render_yuv(&f, &args).unwrap());
-            }
-            println!("remap_4views_bilinear_t{threads} {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / frames as f64);
+            let one = [(&luts[0], [16u8, 128, 128])];
             // The same with a new frame each time (three frames in turn, as a decoder delivers
             // them), so that neither case keeps its source in the cache.
             let fresh = [frame_k(1), frame_k(2), frame_k(3)];
-            let one = luts[0].clone();
-            let t = Instant::now();
-            for k in 0..frames {
-                std::hint::black_box(render_yuv(&fresh[k % 3], &[(&one, [16u8, 128, 128])]).unwrap());
+            // One view and four views alternate in rounds, each keeping its best round: on a
+            // shared machine, load that comes and goes then falls on both alike.
+            let mut best = [f64::MAX; 4];
+            let per_round = (frames / 5).max(1);
+            for _ in 0..5 {
+                let cases: [(&[(&YuvLuts, [u8; 3])], bool); 4] =
+                    [(&one, false), (&args, false), (&one, true), (&args, true)];
+                for (slot, (views, new_frame)) in cases.into_iter().enumerate() {
+                    // One frame untimed first, so each case starts with its own tables warm.
+                    std::hint::black_box(render_yuv(&f, views).unwrap());
+                    let t = Instant::now();
+                    for k in 0..per_round {
+                        let fr = if new_frame { &fresh[k % 3] } else { &f };
+                        std::hint::black_box(render_yuv(fr, views).unwrap());
+                    }
+                    best[slot] = best[slot].min(t.elapsed().as_secs_f64() * 1e3 / per_round as f64);
+                }
             }
-            println!("remap_fresh_1view_bilinear_t{threads} {:.3} ms", t.elapsed().as_secs_f64() * 1e3 / frames as f64);
-            let t = Instant::now();
-            for k in 0..frames {
-                std::hint::black_box(render_yuv(&fresh[k % 3], &args).unwrap());
-            }
-            println!(
-                "remap_fresh_4views_bilinear_t{threads} {:.3} ms",
-                t.elapsed().as_secs_f64() * 1e3 / frames as f64
-            );
+            println!("remap_same_1view_bilinear_t{threads} {:.3} ms", best[0]);
+            println!("remap_4views_bilinear_t{threads} {:.3} ms", best[1]);
+            println!("remap_fresh_1view_bilinear_t{threads} {:.3} ms", best[2]);
+            println!("remap_fresh_4views_bilinear_t{threads} {:.3} ms", best[3]);
         });
     }
 }
