@@ -11,6 +11,9 @@ use flat360::pipeline::video::{render_yuv, yuv_luts, YuvLuts};
 use flat360::remap::{Antialias, Interp, Lut, LutCache, Plane};
 use std::time::Instant;
 
+/// One view to render: its tables and background.
+type Job<'a> = (&'a YuvLuts, [u8; 3]);
+
 fn frame() -> VideoFrame {
     frame_k(0)
 }
@@ -91,8 +94,7 @@ fn main() {
             let mut best = [f64::MAX; 4];
             let per_round = (frames / 5).max(1);
             for _ in 0..5 {
-                let cases: [(&[(&YuvLuts, [u8; 3])], bool); 4] =
-                    [(&one, false), (&args, false), (&one, true), (&args, true)];
+                let cases: [(&[Job<'_>], bool); 4] = [(&one, false), (&args, false), (&one, true), (&args, true)];
                 for (slot, (views, new_frame)) in cases.into_iter().enumerate() {
                     // One frame untimed first, so each case starts with its own tables warm.
                     std::hint::black_box(render_yuv(&f, views).unwrap());
