@@ -342,14 +342,15 @@ fn run_together<const N: usize, const P: usize>(
     let w = luts[0].width as usize;
     let weights = WeightTable::of(luts[0].interp);
     let pairs = super::simd::PairTable::of(luts[0].interp);
-    // Row j of every output plane, table by table and source by source.
-    let mut rows: Vec<Vec<&mut [u8]>> = (0..luts[0].height).map(|_| Vec::with_capacity(luts.len() * P)).collect();
-    for plane in outs.iter_mut().flatten() {
-        for (j, r) in plane.data.chunks_mut(w).enumerate() {
-            rows[j].push(r);
-        }
+    // Row j of every output plane, table by table and source by source, rows one after the
+    // other in one list (one allocation per call, not one per row).
+    let mut planes: Vec<_> = outs.iter_mut().flatten().map(|p| p.data.chunks_mut(w)).collect();
+    let per_row = planes.len();
+    let mut rows: Vec<&mut [u8]> = Vec::with_capacity(per_row * luts[0].height as usize);
+    for _ in 0..luts[0].height {
+        rows.extend(planes.iter_mut().filter_map(|p| p.next()));
     }
-    rows.into_par_iter().enumerate().for_each(|(j, mut row)| {
+    rows.par_chunks_mut(per_row.max(1)).enumerate().for_each(|(j, row)| {
         for ((lut, bgs), planes) in luts.iter().zip(backgrounds).zip(row.chunks_exact_mut(P)) {
             let Ok(planes) = <&mut [&mut [u8]; P]>::try_from(planes) else { continue };
             let mut fallbacks: [Vec<usize>; P] = std::array::from_fn(|_| Vec::new());
