@@ -61,9 +61,9 @@ pub fn render_yuv(frame: &VideoFrame, views: &[(&YuvLuts, [u8; 3])]) -> Result<V
     // window data, see `remap_together`); all planes of all views are one parallel job, so a
     // worker that finishes its rows goes on to others instead of waiting.
     use rayon::prelude::*;
+    let shape = |l: &YuvLuts| (l.luma.width, l.luma.height, l.luma.interp);
     let mut groups: Vec<Vec<usize>> = Vec::new();
     for (k, (l, _)) in views.iter().enumerate() {
-        let shape = |l: &YuvLuts| (l.luma.width, l.luma.height, l.luma.interp);
         match groups.iter_mut().find(|g| shape(views[g[0]].0) == shape(l)) {
             Some(g) => g.push(k),
             None => groups.push(vec![k]),

@@ -136,7 +136,7 @@ impl WeightTable {
     /// The table for `interp`, made once per process (every remap call needs one).
     pub fn of(interp: Interp) -> &'static WeightTable {
         static TABLES: [std::sync::OnceLock<WeightTable>; 4] = [const { std::sync::OnceLock::new() }; 4];
-        TABLES[Interp::ALL.iter().position(|&i| i == interp).unwrap_or(0)].get_or_init(|| WeightTable::new(interp))
+        TABLES[interp as usize].get_or_init(|| WeightTable::new(interp))
     }
 
     /// The table for `interp`.

@@ -24,8 +24,7 @@ impl PairTable {
     /// The table for `interp`, made once per process.
     pub(crate) fn of(interp: super::kernel::Interp) -> &'static PairTable {
         static TABLES: [std::sync::OnceLock<PairTable>; 4] = [const { std::sync::OnceLock::new() }; 4];
-        let k = super::kernel::Interp::ALL.iter().position(|&i| i == interp).unwrap_or(0);
-        TABLES[k].get_or_init(|| PairTable::new(WeightTable::of(interp)))
+        TABLES[interp as usize].get_or_init(|| PairTable::new(WeightTable::of(interp)))
     }
 
     pub(crate) fn new(w: &WeightTable) -> Self {
@@ -359,7 +358,7 @@ macro_rules! weights16 {
             };
             (wxp[0], wxp[1]) = both(wxi);
             (wyp[0], wyp[1]) = both(wyi);
-            if table.per_phase > 2 {
+            if $n > 4 {
                 let two = _mm512_set1_epi32(2);
                 wxp[2] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wxi, two), pairs);
                 wyp[2] = _mm512_i32gather_epi32::<4>(_mm512_add_epi32(wyi, two), pairs);
