@@ -213,8 +213,7 @@ fn a_live_stream_that_drops_and_comes_back_is_reconnected_and_recorded() {
         kinds(&ledger, "connect") >= 2 && kinds(&ledger, "output") >= 5
     });
     let _ = server.wait();
-    // Metrics on the loopback endpoint, and the same in `flat360 status`.
-    std::thread::sleep(Duration::from_millis(1200));
+    // Metrics on the loopback endpoint (rendered at each request), and the same in `flat360 status`.
     let mut sock = std::net::TcpStream::connect(("127.0.0.1", mport)).unwrap();
     sock.write_all(b"GET /metrics HTTP/1.0\r\n\r\n").unwrap();
     let mut body = String::new();

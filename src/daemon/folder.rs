@@ -1,27 +1,37 @@
 //! Watched recorder folders: which files are complete (unchanged for a settling time), which
 //! were done before (from the ledger), and the processing of one file into its views.
 
+use super::clock::Clock;
 use super::{CameraRun, Shared};
 use crate::error::{Error, Result};
 use crate::media::video;
 use crate::pipeline::video::run;
 use serde_json::json;
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime};
 
-/// `*` and `?` matching of a file name.
-pub fn glob_match(pattern: &str, name: &str) -> bool {
-    fn go(p: &[u8], n: &[u8]) -> bool {
-        match (p.first(), n.first()) {
-            (None, None) => true,
-            (Some(b'*'), _) => go(&p[1..], n) || (!n.is_empty() && go(p, &n[1..])),
-            (Some(b'?'), Some(_)) => go(&p[1..], &n[1..]),
-            (Some(a), Some(b)) if a == b => go(&p[1..], &n[1..]),
-            _ => false,
-        }
+/// A watch folder's file-name pattern (`*`, `?`, `[abc]`, `{mp4,mkv}` as in `globset`),
+/// matched without regard to case: recorders export `.MP4` as often as `.mp4`.
+#[derive(Debug, Clone)]
+pub struct Pattern(globset::GlobMatcher);
+
+impl Pattern {
+    /// Compiles `pattern`; an invalid one is an error naming it.
+    pub fn new(pattern: &str) -> Result<Pattern> {
+        globset::GlobBuilder::new(pattern)
+            .case_insensitive(true)
+            .literal_separator(true)
+            .backslash_escape(true)
+            .build()
+            .map(|g| Pattern(g.compile_matcher()))
+            .map_err(|e| Error::param("source.pattern", format!("\"{pattern}\""), e.kind().to_string()))
     }
-    go(pattern.as_bytes(), name.as_bytes())
+
+    /// Whether a file name matches.
+    pub fn matches(&self, name: &std::ffi::OsStr) -> bool {
+        self.0.is_match(name)
+    }
 }
 
 /// What the folder scan knows of a file that is not yet taken.
@@ -32,39 +42,91 @@ pub(super) struct Seen {
     stable_since: Instant,
 }
 
-/// Files of `dir` matching `pattern` that have not changed for `settle`.
+/// Files of `dir` matching `pattern` that have not changed for `settle` as of `now`.
 pub(super) fn complete_files(
     dir: &Path,
-    pattern: &str,
+    pattern: &Pattern,
     seen: &mut HashMap<PathBuf, Seen>,
     settle: Duration,
+    now: Instant,
 ) -> Vec<PathBuf> {
     let Ok(rd) = std::fs::read_dir(dir) else { return Vec::new() };
-    let now = Instant::now();
     let mut ready = Vec::new();
-    let mut present = Vec::new();
+    let mut present = HashSet::new();
     for e in rd.flatten() {
-        let path = e.path();
-        let name = e.file_name().to_string_lossy().to_string();
-        if name.starts_with('.') || !glob_match(pattern, &name) {
+        let name = e.file_name();
+        if name.as_encoded_bytes().starts_with(b".") || !pattern.matches(&name) {
             continue;
         }
+        let path = e.path();
         let Ok(meta) = e.metadata() else { continue };
         if !meta.is_file() {
             continue;
         }
-        present.push(path.clone());
         let (size, modified) = (meta.len(), meta.modified().ok());
         let entry = seen.entry(path.clone()).or_insert(Seen { size, modified, stable_since: now });
         if entry.size != size || entry.modified != modified {
             *entry = Seen { size, modified, stable_since: now };
-        } else if now.duration_since(entry.stable_since) >= settle && size > 0 {
-            ready.push(path);
+        } else if now.saturating_duration_since(entry.stable_since) >= settle && size > 0 {
+            ready.push(path.clone());
         }
+        present.insert(path);
     }
     seen.retain(|p, _| present.contains(p));
     ready.sort();
     ready
+}
+
+/// A watched folder's loop: scan on file-system events and every `poll`, process each
+/// complete file once; with `once`, return when every file present was taken.
+pub(super) struct Watch {
+    pub(super) dir: PathBuf,
+    pub(super) pattern: Pattern,
+    pub(super) settle: Duration,
+    pub(super) poll: Duration,
+    pub(super) once: bool,
+}
+
+impl Watch {
+    pub(super) fn run(&self, shared: &Shared, cam: &CameraRun, clock: &dyn Clock) {
+        use notify::Watcher;
+        // File-system events only wake the scan early; the scan itself decides what is complete.
+        let (tx, rx) = crossbeam_channel::bounded::<()>(1);
+        cam.stop.wake_on_stop(tx.clone());
+        let mut watcher = notify::recommended_watcher(move |_res: notify::Result<notify::Event>| {
+            let _ = tx.try_send(());
+        })
+        .ok();
+        if let Some(w) = watcher.as_mut() {
+            if let Err(e) = w.watch(&self.dir, notify::RecursiveMode::NonRecursive) {
+                tracing::warn!(camera = %cam.name, dir = %self.dir.display(), error = %e, "cannot watch the folder; scanning only");
+            }
+        }
+        let mut seen = HashMap::new();
+        // Files looked at in this run, by (path, size, time): each complete version is taken once.
+        let mut attempted: HashSet<(PathBuf, u64, Option<SystemTime>)> = HashSet::new();
+        let stamp = |p: &Path| std::fs::metadata(p).map(|m| (p.to_path_buf(), m.len(), m.modified().ok())).ok();
+        while !cam.stop.is_stopped() {
+            for path in complete_files(&self.dir, &self.pattern, &mut seen, self.settle, clock.now()) {
+                if cam.stop.is_stopped() {
+                    return;
+                }
+                let Some(id) = stamp(&path) else { continue };
+                if !attempted.insert(id) {
+                    continue;
+                }
+                if let Err(e) = process_file(shared, cam, &path) {
+                    cam.stats.errors.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    tracing::error!(camera = %cam.name, file = %path.display(), error = %e, "cannot process");
+                }
+            }
+            // With --once: done when every file present was taken in its present form.
+            if self.once && seen.keys().all(|p| stamp(p).is_none_or(|id| attempted.contains(&id))) {
+                return;
+            }
+            let _ = rx.recv_timeout(self.poll);
+        }
+    }
 }
 
 fn file_sha256(path: &Path) -> Result<(String, u64)> {
@@ -106,7 +168,7 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
     let job =
         super::camera_job(shared, cam, key.clone(), &camera_fn, &make_views, video::OpenOptions::default(), false);
     let result = run(job);
-    let stopped = cam.stop.load(std::sync::atomic::Ordering::Relaxed);
+    let stopped = cam.stop.is_stopped();
     match result {
         Ok(s) if s.damage.is_empty() && !stopped => {
             shared.ledger.append(
@@ -148,4 +210,57 @@ fn fail(shared: &Shared, cam: &CameraRun, key: &str, sha: &str, reason: &str) ->
     shared.ledger.append("failed", json!({ "camera": cam.name, "path": key, "sha256": sha, "reason": reason }))?;
     shared.remember(key, sha, "failed");
     Ok(false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn patterns_have_classes_alternatives_and_ignore_case() {
+        let p = Pattern::new("*.[mM][pP]4").unwrap();
+        assert!(p.matches("a.mp4".as_ref()) && p.matches("b.MP4".as_ref()));
+        let p = Pattern::new("*.mp4").unwrap();
+        assert!(p.matches("CAM 50%.MP4".as_ref()) && !p.matches("a.mkv".as_ref()) && !p.matches("a.mp4.part".as_ref()));
+        let p = Pattern::new("cam?_*.{mp4,mkv}").unwrap();
+        assert!(p.matches("cam1_x.mkv".as_ref()) && !p.matches("cam12_x.mkv".as_ref()));
+        let err = Pattern::new("*.[mp4").unwrap_err().to_string();
+        assert!(err.contains("source.pattern") && err.contains("[mp4"), "{err}");
+    }
+
+    #[test]
+    fn a_long_pattern_does_not_backtrack_exponentially() {
+        let p = Pattern::new(&"*a".repeat(30)).unwrap();
+        let name = "a".repeat(29) + "b";
+        let t = Instant::now();
+        assert!(!p.matches(name.as_ref()));
+        assert!(t.elapsed() < Duration::from_secs(1));
+    }
+
+    #[test]
+    fn files_settle_on_simulated_time() {
+        use crate::daemon::clock::{Clock, SimClock};
+        let dir = tempfile::tempdir().unwrap();
+        let clock = SimClock::new();
+        let pattern = Pattern::new("*.mp4").unwrap();
+        let settle = Duration::from_secs(5);
+        let mut seen = HashMap::new();
+        let file = dir.path().join("a.mp4");
+        std::fs::write(&file, b"part").unwrap();
+        std::fs::write(dir.path().join(".hidden.mp4"), b"x").unwrap();
+        std::fs::write(dir.path().join("empty.mp4"), b"").unwrap();
+        assert!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()).is_empty());
+        clock.advance(Duration::from_secs(4));
+        assert!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()).is_empty());
+        // The recorder writes more: the settling time starts again.
+        std::fs::write(&file, b"part and more").unwrap();
+        clock.advance(Duration::from_secs(2));
+        assert!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()).is_empty());
+        clock.advance(Duration::from_secs(5));
+        assert_eq!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()), vec![file.clone()]);
+        // A file that disappears is forgotten.
+        std::fs::remove_file(&file).unwrap();
+        assert!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()).is_empty());
+        assert!(!seen.contains_key(&file));
+    }
 }

@@ -2,7 +2,10 @@
 //! step per view: fetch the view's remap table from the cache, build the antialiasing pyramid
 //! the table needs, remap. Video adds decode and encode stages around the same step.
 
+pub mod stop;
 pub mod video;
+
+pub use stop::Stop;
 
 use crate::config::ViewPlan;
 use crate::error::Result;

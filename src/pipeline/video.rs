@@ -13,7 +13,7 @@ use crate::remap::{remap_together, Lut, LutCache, Plane, Pyramid};
 use crossbeam_channel::{bounded, Receiver, Sender};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -171,7 +171,7 @@ pub struct VideoJob<'a> {
     /// How the source is opened (network timeouts).
     pub open: OpenOptions,
     /// Set from outside to stop after the frame in flight (shutdown, reload).
-    pub stop: Option<Arc<AtomicBool>>,
+    pub stop: Option<super::Stop>,
     /// A live source: when the remap or a writer falls behind, frames are dropped and
     /// counted (and recorded) rather than queued without bound or slowing the camera.
     pub live: bool,
@@ -355,7 +355,7 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
                 rate: decoder.frame_rate,
             });
             let mut size = None;
-            while max_frames.is_none_or(|m| decoder.frames_decoded() < m) && !stop.load(Ordering::Relaxed) {
+            while max_frames.is_none_or(|m| decoder.frames_decoded() < m) && !stop.is_stopped() {
                 let Some(f) = decoder.next_frame()? else { break };
                 if let Some(s) = &stats_in_decoder {
                     s.frames_in.fetch_add(1, Ordering::Relaxed);

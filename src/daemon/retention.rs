@@ -1,0 +1,43 @@
+//! Retention: outputs older than `retention_days` are deleted, and each deletion is recorded
+//! (before it happens) so that `verify` knows the file was retired, not lost.
+
+use super::Shared;
+use serde_json::json;
+use std::path::Path;
+use std::time::Duration;
+
+/// Deletes outputs older than `days` under `root` (never the status file or temporary files of
+/// writes in progress) and records each deletion.
+pub(super) fn apply(shared: &Shared, root: &Path, days: f64) {
+    let cutoff = std::time::SystemTime::now() - Duration::from_secs_f64(days * 86_400.0);
+    let mut stack = vec![root.to_path_buf()];
+    let mut retired = Vec::new();
+    while let Some(dir) = stack.pop() {
+        let Ok(rd) = std::fs::read_dir(&dir) else { continue };
+        for e in rd.flatten() {
+            let p = e.path();
+            let Ok(m) = e.metadata() else { continue };
+            if m.is_dir() {
+                stack.push(p);
+            } else if !e.file_name().as_encoded_bytes().starts_with(b".") && m.modified().is_ok_and(|t| t < cutoff) {
+                retired.push(p);
+            }
+        }
+    }
+    retired.sort();
+    for chunk in retired.chunks(500) {
+        let paths: Vec<String> =
+            chunk.iter().map(|p| crate::provenance::absolute(p).to_string_lossy().to_string()).collect();
+        // Recorded first: a crash between record and deletion leaves a file verify no longer needs.
+        if shared
+            .ledger
+            .append("retired", json!({ "paths": paths, "reason": format!("retention of {days} days") }))
+            .is_ok()
+        {
+            for p in chunk {
+                let _ = std::fs::remove_file(p);
+            }
+            tracing::info!(files = chunk.len(), "outputs past retention deleted");
+        }
+    }
+}
