@@ -99,6 +99,13 @@ fn watched_folders_reload_sigterm_and_restart() {
     for d in [&lobby, &annex, &src] {
         std::fs::create_dir_all(d).unwrap();
     }
+    // The clips needed later are made while the daemon works on the first ones.
+    let later = {
+        let src = src.clone();
+        std::thread::spawn(move || {
+            [clip(&src, "b.mp4", 30, "145"), clip(&src, "c.mp4", 30, "135"), clip(&src, "long.mp4", 600, "130")]
+        })
+    };
     let a = clip(&src, "a.mp4", 40, "150");
     let slow = clip(&src, "slow.mp4", 40, "140");
     let ledger = r.join("ledger.jsonl");
@@ -126,14 +133,12 @@ fn watched_folders_reload_sigterm_and_restart() {
     // Reload: a second camera appears; the first keeps running.
     config(r, &format!("{}{}", camera("lobby", &lobby), camera("annex", &annex)));
     wait_for("the reload", Duration::from_secs(10), || kinds(&ledger, "reload") == 1);
-    let b = clip(&src, "b.mp4", 30, "145");
-    let c = clip(&src, "c.mp4", 30, "135");
+    let [b, c, long] = later.join().unwrap();
     std::fs::copy(&b, annex.join("b.mp4")).unwrap();
     std::fs::copy(&c, lobby.join("c.mp4")).unwrap();
     wait_for("files of both cameras", Duration::from_secs(60), || kinds(&ledger, "processed") == 4);
 
     // SIGTERM in the middle of a long recording.
-    let long = clip(&src, "long.mp4", 600, "130");
     std::fs::copy(&long, annex.join("long.mp4")).unwrap();
     wait_for("the long file to start", Duration::from_secs(30), || kinds(&ledger, "input") >= 6);
     assert_eq!(kinds(&ledger, "duplicate"), 1);
@@ -261,7 +266,6 @@ fn outputs_past_retention_are_deleted_and_recorded() {
     let a = clip(r, "a.mp4", 20, "150");
     std::fs::copy(&a, lobby.join("a.mp4")).unwrap();
     let cfg = config(r, &camera("lobby", &lobby));
-    std::thread::sleep(Duration::from_millis(700));
     run_ok(&["run", "--config", cfg.to_str().unwrap(), "--once"]);
     let ledger = r.join("ledger.jsonl");
     assert_eq!(kinds(&ledger, "processed"), 1);

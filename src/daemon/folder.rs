@@ -64,7 +64,11 @@ pub(super) fn complete_files(
             continue;
         }
         let (size, modified) = (meta.len(), meta.modified().ok());
-        let entry = seen.entry(path.clone()).or_insert(Seen { size, modified, stable_since: now });
+        // A file last changed longer than the settling time ago (an archive, a restart) is
+        // complete when first seen; otherwise its size and time must hold for `settle`.
+        let age = modified.and_then(|m| SystemTime::now().duration_since(m).ok()).unwrap_or_default();
+        let first_seen = if age >= settle { now.checked_sub(settle).unwrap_or(now) } else { now };
+        let entry = seen.entry(path.clone()).or_insert(Seen { size, modified, stable_since: first_seen });
         if entry.size != size || entry.modified != modified {
             *entry = Seen { size, modified, stable_since: now };
         } else if now.saturating_duration_since(entry.stable_since) >= settle && size > 0 {
@@ -258,9 +262,19 @@ mod tests {
         assert!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()).is_empty());
         clock.advance(Duration::from_secs(5));
         assert_eq!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()), vec![file.clone()]);
+        // A file that was last written long ago is complete when first seen.
+        let old = dir.path().join("old.mp4");
+        std::fs::write(&old, b"archive").unwrap();
+        let f = std::fs::File::options().write(true).open(&old).unwrap();
+        f.set_modified(SystemTime::now() - Duration::from_secs(3600)).unwrap();
+        drop(f);
+        assert_eq!(
+            complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()),
+            vec![file.clone(), old.clone()]
+        );
         // A file that disappears is forgotten.
         std::fs::remove_file(&file).unwrap();
-        assert!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()).is_empty());
+        assert_eq!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()), vec![old]);
         assert!(!seen.contains_key(&file));
     }
 }
