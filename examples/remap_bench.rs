@@ -43,8 +43,8 @@ fn main() {
             azimuth: Some(az),
             hfov: Some(90.0),
             size: Some([1920, 1080]),
-            interp: Some(interp.into()),
-            antialias: Some("off".into()),
+            interp: Some(interp.parse().unwrap()),
+            antialias: Some(flat360::remap::Antialias::Off),
             ..Default::default()
         }
         .build(&input, "v")

@@ -16,6 +16,148 @@ pub const MAX_VIEW_SIDE: u32 = 16_384;
 /// Largest output a view may ask for, in pixels.
 pub const MAX_VIEW_PIXELS: u64 = 1 << 27;
 
+/// A closed set of names, as the configuration and the command line spell them: a serde enum
+/// (an unknown name is a parse error naming the line and the names expected), `FromStr` for
+/// the command line, `Display` giving the name back.
+macro_rules! names {
+    ($(#[$m:meta])* $ty:ident { $($(#[$vm:meta])* $variant:ident = $text:literal $(| $alias:literal)*),+ $(,)? }) => {
+        $(#[$m])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+        pub enum $ty {
+            $($(#[$vm])* #[serde(rename = $text $(, alias = $alias)*)] $variant),+
+        }
+
+        impl $ty {
+            /// Every value, in the order of [`Self::NAMES`].
+            pub const ALL: &'static [$ty] = &[$($ty::$variant),+];
+            /// The names, for messages.
+            pub const NAMES: &'static str = names!(@list $($text),+);
+
+            /// The name as written in the configuration.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $($ty::$variant => $text),+
+                }
+            }
+        }
+
+        impl std::str::FromStr for $ty {
+            type Err = String;
+            fn from_str(s: &str) -> std::result::Result<Self, String> {
+                match s {
+                    $($text $(| $alias)* => Ok($ty::$variant),)+
+                    _ => Err(format!("expected {}", Self::NAMES)),
+                }
+            }
+        }
+
+        impl std::fmt::Display for $ty {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+    };
+    (@list $first:literal $(, $rest:literal)*) => { concat!($first $(, ", ", $rest)*) };
+}
+
+names! {
+    /// The projection of an input camera.
+    ProjectionKind {
+        /// Equirectangular panorama.
+        Equirect = "equirect",
+        /// One fisheye lens.
+        Fisheye = "fisheye",
+        /// Two fisheye lenses in one frame (Theta-style).
+        DualFisheye = "dual-fisheye",
+        /// Rectilinear (a flattened view used as an input).
+        Flat = "flat",
+        /// Cylindrical panorama.
+        Cylindrical = "cylindrical",
+    }
+}
+
+names! {
+    /// A fisheye lens model r(θ) (SPEC §2).
+    LensKind {
+        /// r = f θ.
+        Equidistant = "equidistant",
+        /// r = 2 f sin(θ/2).
+        Equisolid = "equisolid",
+        /// r = 2 f tan(θ/2).
+        Stereographic = "stereographic",
+        /// r = f sin θ.
+        Orthographic = "orthographic",
+        /// OpenCV's fisheye model with k1..k4.
+        KannalaBrandt = "kannala-brandt",
+    }
+}
+
+names! {
+    /// How a camera is installed: an orientation preset.
+    Mount {
+        /// Optical axis straight down.
+        Ceiling = "ceiling",
+        /// Optical axis straight up.
+        Floor = "floor",
+        /// Optical axis horizontal.
+        Wall = "wall",
+    }
+}
+
+names! {
+    /// The kinds of output view.
+    ViewKind {
+        /// Rectilinear.
+        Flat = "flat",
+        /// Cylindrical panorama.
+        Cylindrical = "cylindrical",
+        /// The thesis's cylinder-to-flat view.
+        CylinderFlat = "cylinder-flat",
+        /// Equirectangular panorama (full or partial).
+        Equirect = "equirect",
+        /// Equidistant fisheye.
+        Fisheye = "fisheye",
+    }
+}
+
+names! {
+    /// Still-image and video output formats of a view.
+    OutputFormat {
+        /// Lossless PNG.
+        Png = "png",
+        /// JPEG.
+        Jpeg = "jpeg" | "jpg",
+        /// TIFF.
+        Tiff = "tiff" | "tif",
+        /// H.264 in MP4.
+        Mp4 = "mp4",
+        /// FFV1 in Matroska.
+        Mkv = "mkv",
+    }
+}
+
+/// Serde for an optional value written by its name (`FromStr` and `Display`), for the
+/// closed sets that the remapper defines (kernels, antialiasing).
+mod by_name {
+    use serde::{de::Error as _, Deserialize, Deserializer, Serializer};
+    use std::fmt::Display;
+    use std::str::FromStr;
+
+    pub(super) fn serialize<S: Serializer, T: Display>(v: &Option<T>, s: S) -> Result<S::Ok, S::Error> {
+        match v {
+            Some(v) => s.serialize_str(&v.to_string()),
+            None => s.serialize_none(),
+        }
+    }
+
+    pub(super) fn deserialize<'de, D: Deserializer<'de>, T: FromStr<Err = String>>(
+        d: D,
+    ) -> Result<Option<T>, D::Error> {
+        let text: Option<String> = Option::deserialize(d)?;
+        text.map(|t| t.parse().map_err(|e: String| D::Error::custom(format!("\"{t}\": {e}")))).transpose()
+    }
+}
+
 /// A whole configuration file.
 #[derive(Debug, Clone, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -84,7 +226,7 @@ pub struct SourceSpec {
 #[serde(untagged)]
 pub enum LensField {
     /// `lens = "equidistant"`.
-    Model(String),
+    Model(LensKind),
     /// `[[camera.lens]]` tables.
     Lenses(Vec<LensSpec>),
 }
@@ -100,7 +242,7 @@ pub struct LensSpec {
     /// Field of view in degrees (default 190).
     pub fov: Option<f64>,
     /// Lens model (default equidistant).
-    pub lens: Option<String>,
+    pub lens: Option<LensKind>,
     /// Focal scale in pixels (instead of deriving it from radius and fov).
     pub focal: Option<f64>,
     /// Vertical focal scale for an anamorphic Kannala–Brandt calibration.
@@ -125,7 +267,7 @@ pub struct CameraSpec {
     /// Where the footage comes from (configuration only).
     pub source: Option<SourceSpec>,
     /// equirect | fisheye | dual-fisheye | flat | cylindrical.
-    pub projection: Option<String>,
+    pub projection: Option<ProjectionKind>,
     /// Lens model (single fisheye) or lens list (dual fisheye).
     pub lens: Option<LensField>,
     /// Field of view in degrees.
@@ -141,7 +283,7 @@ pub struct CameraSpec {
     /// Kannala–Brandt k1..k4.
     pub k: Option<[f64; 4]>,
     /// ceiling | floor | wall.
-    pub mount: Option<String>,
+    pub mount: Option<Mount>,
     /// Extra yaw of the installation, degrees.
     #[serde(alias = "yaw")]
     pub camera_yaw: Option<f64>,
@@ -164,7 +306,7 @@ pub struct ViewSpec {
     pub name: Option<String>,
     /// flat | cylindrical | cylinder-flat | equirect | fisheye.
     #[serde(rename = "type")]
-    pub kind: Option<String>,
+    pub kind: Option<ViewKind>,
     /// Centre azimuth, degrees.
     pub azimuth: Option<f64>,
     /// Centre elevation, degrees.
@@ -176,11 +318,13 @@ pub struct ViewSpec {
     /// Width and height in pixels.
     pub size: Option<[u32; 2]>,
     /// nearest | bilinear | bicubic | lanczos3.
-    pub interp: Option<String>,
+    #[serde(default, with = "by_name")]
+    pub interp: Option<Interp>,
     /// auto | off.
-    pub antialias: Option<String>,
+    #[serde(default, with = "by_name")]
+    pub antialias: Option<Antialias>,
     /// png | jpeg | tiff (stills); mp4 | mkv (video).
-    pub output: Option<String>,
+    pub output: Option<OutputFormat>,
     /// JPEG quality 1–100.
     pub quality: Option<u8>,
     /// Every Nth frame.
@@ -189,66 +333,10 @@ pub struct ViewSpec {
     pub background: Option<[u8; 3]>,
 }
 
-/// The kinds of output view.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ViewKind {
-    /// Rectilinear.
-    Flat,
-    /// Cylindrical panorama.
-    Cylindrical,
-    /// The thesis's cylinder-to-flat view.
-    CylinderFlat,
-    /// Equirectangular panorama (full or partial).
-    Equirect,
-    /// Equidistant fisheye.
-    Fisheye,
-}
-
-impl ViewKind {
-    /// The names on the command line and in the configuration.
-    pub const NAMES: &'static str = "flat, cylindrical, cylinder-flat, equirect or fisheye";
-
-    /// Parses a view type name.
-    pub fn parse(s: &str) -> Option<ViewKind> {
-        Some(match s {
-            "flat" => ViewKind::Flat,
-            "cylindrical" => ViewKind::Cylindrical,
-            "cylinder-flat" => ViewKind::CylinderFlat,
-            "equirect" => ViewKind::Equirect,
-            "fisheye" => ViewKind::Fisheye,
-            _ => return None,
-        })
-    }
-}
-
-/// Still-image and video output formats of a view.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum OutputFormat {
-    /// Lossless PNG.
-    Png,
-    /// JPEG.
-    Jpeg,
-    /// TIFF.
-    Tiff,
-    /// H.264 in MP4.
-    Mp4,
-    /// FFV1 in Matroska.
-    Mkv,
-}
-
 impl OutputFormat {
-    /// Parses a format name or file extension.
+    /// Parses a format name or file extension, in any case.
     pub fn parse(s: &str) -> Option<OutputFormat> {
-        Some(match s.to_ascii_lowercase().as_str() {
-            "png" => OutputFormat::Png,
-            "jpg" | "jpeg" => OutputFormat::Jpeg,
-            "tif" | "tiff" => OutputFormat::Tiff,
-            "mp4" => OutputFormat::Mp4,
-            "mkv" => OutputFormat::Mkv,
-            _ => return None,
-        })
+        s.to_ascii_lowercase().parse().ok()
     }
 
     /// The file extension.
@@ -308,21 +396,13 @@ fn positive(field: &str, v: Option<f64>, default: f64) -> Result<f64> {
     }
 }
 
-fn lens_model(field: &str, name: Option<&str>, k: Option<[f64; 4]>) -> Result<LensModel> {
-    let name = name.unwrap_or("equidistant");
-    let model = match name {
-        "equidistant" => LensModel::Equidistant,
-        "equisolid" => LensModel::Equisolid,
-        "stereographic" => LensModel::Stereographic,
-        "orthographic" => LensModel::Orthographic,
-        "kannala-brandt" => LensModel::KannalaBrandt { k: k.unwrap_or([0.0; 4]) },
-        other => {
-            return Err(Error::param(
-                field,
-                format!("\"{other}\""),
-                "expected equidistant, equisolid, stereographic, orthographic or kannala-brandt",
-            ))
-        }
+fn lens_model(kind: Option<LensKind>, k: Option<[f64; 4]>) -> Result<LensModel> {
+    let model = match kind.unwrap_or(LensKind::Equidistant) {
+        LensKind::Equidistant => LensModel::Equidistant,
+        LensKind::Equisolid => LensModel::Equisolid,
+        LensKind::Stereographic => LensModel::Stereographic,
+        LensKind::Orthographic => LensModel::Orthographic,
+        LensKind::KannalaBrandt => LensModel::KannalaBrandt { k: k.unwrap_or([0.0; 4]) },
     };
     if let Some(k) = k {
         if !matches!(model, LensModel::KannalaBrandt { .. }) {
@@ -335,8 +415,8 @@ fn lens_model(field: &str, name: Option<&str>, k: Option<[f64; 4]>) -> Result<Le
     Ok(model)
 }
 
-struct LensParams<'a> {
-    lens: Option<&'a str>,
+struct LensParams {
+    lens: Option<LensKind>,
     k: Option<[f64; 4]>,
     fov: Option<f64>,
     center: Option<[f64; 2]>,
@@ -346,14 +426,14 @@ struct LensParams<'a> {
 }
 
 fn fisheye_lens(
-    p: &LensParams<'_>,
+    p: &LensParams,
     default_fov: f64,
     default_center: [f64; 2],
     default_radius: f64,
     w: u32,
     h: u32,
 ) -> Result<FisheyeLens> {
-    let model = lens_model("lens", p.lens, p.k)?;
+    let model = lens_model(p.lens, p.k)?;
     let fov = positive("fov", p.fov, default_fov)?;
     let max_fov = 2.0 * crate::geometry::deg(model.max_half_fov());
     if fov > max_fov + 1e-9 {
@@ -375,9 +455,9 @@ fn fisheye_lens(
 }
 
 impl CameraSpec {
-    /// The projection name, defaulting to equirect.
-    pub fn projection_name(&self) -> &str {
-        self.projection.as_deref().unwrap_or("equirect")
+    /// The projection, defaulting to equirect.
+    pub fn projection_kind(&self) -> ProjectionKind {
+        self.projection.unwrap_or(ProjectionKind::Equirect)
     }
 
     /// Resolves the camera for an image of `w` × `h` pixels.
@@ -389,12 +469,11 @@ impl CameraSpec {
                 format!("each side must be 1..={MAX_SOURCE_SIDE} pixels"),
             ));
         }
-        let (wf, hf) = (w as f64, h as f64);
-        let projection_name = self.projection_name();
-        let lens_name = match &self.lens {
+        let kind = self.projection_kind();
+        let single_lens = match &self.lens {
             None => None,
-            Some(LensField::Model(m)) => Some(m.as_str()),
-            Some(LensField::Lenses(_)) if projection_name == "dual-fisheye" => None,
+            Some(LensField::Model(m)) => Some(*m),
+            Some(LensField::Lenses(_)) if kind == ProjectionKind::DualFisheye => None,
             Some(LensField::Lenses(_)) => {
                 return Err(Error::param(
                     "lens",
@@ -403,90 +482,40 @@ impl CameraSpec {
                 ))
             }
         };
-        let single = LensParams {
-            lens: lens_name,
-            k: self.k,
-            fov: self.fov,
-            center: self.center,
-            radius: self.radius,
-            focal: self.focal,
-            focal_y: self.focal_y,
-        };
-        let default_mount = if projection_name == "fisheye" { "ceiling" } else { "wall" };
-        let mount_pitch = match self.mount.as_deref().unwrap_or(default_mount) {
-            "ceiling" => -90.0,
-            "floor" => 90.0,
-            "wall" => 0.0,
-            other => return Err(Error::param("mount", format!("\"{other}\""), "expected ceiling, floor or wall")),
-        };
-        let orientation = Orientation {
-            yaw: rad(finite("camera_yaw", self.camera_yaw, 0.0)?),
-            pitch: rad(mount_pitch + finite("camera_pitch", self.camera_pitch, 0.0)?),
-            roll: rad(finite("camera_roll", self.camera_roll, 0.0)?),
-        };
+        let (wf, hf) = (w as f64, h as f64);
         let only_for = |field: &str, present: bool| -> Result<()> {
             if present {
-                Err(Error::param(field, "given", format!("does not apply to projection = \"{projection_name}\"")))
+                Err(Error::param(field, "given", format!("does not apply to projection = \"{kind}\"")))
             } else {
                 Ok(())
             }
         };
-        let projection = match projection_name {
-            "equirect" => {
+        let projection = match kind {
+            ProjectionKind::Equirect => {
                 only_for("fov", self.fov.is_some())?;
                 only_for("lens", self.lens.is_some())?;
                 only_for("center", self.center.is_some())?;
                 only_for("radius", self.radius.is_some())?;
                 Projection::Equirect { hfov: 2.0 * PI, vfov: PI }
             }
-            "fisheye" => {
+            ProjectionKind::Fisheye => {
+                let single = LensParams {
+                    lens: single_lens,
+                    k: self.k,
+                    fov: self.fov,
+                    center: self.center,
+                    radius: self.radius,
+                    focal: self.focal,
+                    focal_y: self.focal_y,
+                };
                 Projection::Fisheye(fisheye_lens(&single, 180.0, [wf / 2.0, hf / 2.0], wf.min(hf) / 2.0, w, h)?)
             }
-            "dual-fisheye" => {
+            ProjectionKind::DualFisheye => {
                 only_for("center", self.center.is_some())?;
                 only_for("radius", self.radius.is_some())?;
-                let specs: Vec<LensSpec> = match &self.lens {
-                    Some(LensField::Lenses(l)) => l.clone(),
-                    // Default layout: two circles side by side, the second facing backwards.
-                    _ => vec![
-                        LensSpec { yaw: Some(0.0), ..LensSpec::default() },
-                        LensSpec { yaw: Some(180.0), ..LensSpec::default() },
-                    ],
-                };
-                if specs.len() != 2 {
-                    return Err(Error::param(
-                        "lens",
-                        format!("{} lenses", specs.len()),
-                        "a dual-fisheye camera has exactly 2 lenses",
-                    ));
-                }
-                let mut lenses = Vec::with_capacity(2);
-                for (i, s) in specs.iter().enumerate() {
-                    let ctx = format!("lens[{i}].");
-                    let default_center = [wf / 4.0 * (1 + 2 * i) as f64, hf / 2.0];
-                    let params = LensParams {
-                        lens: s.lens.as_deref().or(lens_name),
-                        k: s.k,
-                        fov: s.fov.or(self.fov),
-                        center: s.center,
-                        radius: s.radius,
-                        focal: s.focal,
-                        focal_y: s.focal_y,
-                    };
-                    let lens = fisheye_lens(&params, 190.0, default_center, (wf / 4.0).min(hf / 2.0), w, h)
-                        .map_err(|e| e.in_context(&ctx))?;
-                    let o = Orientation {
-                        yaw: rad(
-                            finite("yaw", s.yaw, if i == 0 { 0.0 } else { 180.0 }).map_err(|e| e.in_context(&ctx))?
-                        ),
-                        pitch: rad(finite("pitch", s.pitch, 0.0).map_err(|e| e.in_context(&ctx))?),
-                        roll: rad(finite("roll", s.roll, 0.0).map_err(|e| e.in_context(&ctx))?),
-                    };
-                    lenses.push(DualLens { lens, rotation: o.matrix() });
-                }
-                Projection::DualFisheye([lenses[0], lenses[1]])
+                self.dual_fisheye(single_lens, w, h)?
             }
-            "flat" => {
+            ProjectionKind::Flat => {
                 only_for("lens", self.lens.is_some())?;
                 let fov = positive("fov", self.fov, 90.0)?;
                 if fov >= 180.0 {
@@ -498,7 +527,7 @@ impl CameraSpec {
                 }
                 Projection::Flat { hfov: rad(fov) }
             }
-            "cylindrical" => {
+            ProjectionKind::Cylindrical => {
                 only_for("lens", self.lens.is_some())?;
                 let fov = positive("fov", self.fov, 360.0)?;
                 if fov > 360.0 {
@@ -506,15 +535,66 @@ impl CameraSpec {
                 }
                 Projection::Cylindrical { hfov: rad(fov), elevation: 0.0 }
             }
-            other => {
-                return Err(Error::param(
-                    "projection",
-                    format!("\"{other}\""),
-                    "expected equirect, fisheye, dual-fisheye, flat or cylindrical",
-                ))
-            }
         };
-        Ok(Camera::new(projection, orientation, w, h))
+        Ok(Camera::new(projection, self.orientation()?, w, h))
+    }
+
+    /// The mount preset turned by the installation's yaw, pitch and roll.
+    fn orientation(&self) -> Result<Orientation> {
+        let default_mount =
+            if self.projection_kind() == ProjectionKind::Fisheye { Mount::Ceiling } else { Mount::Wall };
+        let mount_pitch = match self.mount.unwrap_or(default_mount) {
+            Mount::Ceiling => -90.0,
+            Mount::Floor => 90.0,
+            Mount::Wall => 0.0,
+        };
+        Ok(Orientation {
+            yaw: rad(finite("camera_yaw", self.camera_yaw, 0.0)?),
+            pitch: rad(mount_pitch + finite("camera_pitch", self.camera_pitch, 0.0)?),
+            roll: rad(finite("camera_roll", self.camera_roll, 0.0)?),
+        })
+    }
+
+    /// The two lenses of a dual-fisheye camera (default: two circles side by side, the second
+    /// facing backwards).
+    fn dual_fisheye(&self, camera_lens: Option<LensKind>, w: u32, h: u32) -> Result<Projection> {
+        let (wf, hf) = (w as f64, h as f64);
+        let specs: Vec<LensSpec> = match &self.lens {
+            Some(LensField::Lenses(l)) => l.clone(),
+            _ => vec![
+                LensSpec { yaw: Some(0.0), ..LensSpec::default() },
+                LensSpec { yaw: Some(180.0), ..LensSpec::default() },
+            ],
+        };
+        let [first, second] = specs.as_slice() else {
+            return Err(Error::param(
+                "lens",
+                format!("{} lenses", specs.len()),
+                "a dual-fisheye camera has exactly 2 lenses",
+            ));
+        };
+        let lens = |i: usize, s: &LensSpec| -> Result<DualLens> {
+            let params = LensParams {
+                lens: s.lens.or(camera_lens),
+                k: s.k,
+                fov: s.fov.or(self.fov),
+                center: s.center,
+                radius: s.radius,
+                focal: s.focal,
+                focal_y: s.focal_y,
+            };
+            let default_center = [wf / 4.0 * (1 + 2 * i) as f64, hf / 2.0];
+            let lens = fisheye_lens(&params, 190.0, default_center, (wf / 4.0).min(hf / 2.0), w, h)?;
+            let o = Orientation {
+                yaw: rad(finite("yaw", s.yaw, if i == 0 { 0.0 } else { 180.0 })?),
+                pitch: rad(finite("pitch", s.pitch, 0.0)?),
+                roll: rad(finite("roll", s.roll, 0.0)?),
+            };
+            Ok(DualLens { lens, rotation: o.matrix() })
+        };
+        let a = lens(0, first).map_err(|e| e.in_context("lens[0]."))?;
+        let b = lens(1, second).map_err(|e| e.in_context("lens[1]."))?;
+        Ok(Projection::DualFisheye([a, b]))
     }
 
     /// Checks everything that does not depend on the image size (for configuration files).
@@ -546,15 +626,13 @@ fn even(x: f64) -> u32 {
 
 impl ViewSpec {
     /// The view type, defaulting to flat.
-    pub fn kind(&self) -> Result<ViewKind> {
-        let s = self.kind.as_deref().unwrap_or("flat");
-        ViewKind::parse(s)
-            .ok_or_else(|| Error::param("type", format!("\"{s}\""), format!("expected {}", ViewKind::NAMES)))
+    pub fn kind(&self) -> ViewKind {
+        self.kind.unwrap_or(ViewKind::Flat)
     }
 
     /// Resolves the view against its input camera.
     pub fn build(&self, input: &Camera, default_name: &str) -> Result<ViewPlan> {
-        let kind = self.kind()?;
+        let kind = self.kind();
         let default_hfov = match kind {
             ViewKind::Flat | ViewKind::CylinderFlat => 90.0,
             ViewKind::Cylindrical | ViewKind::Equirect => 360.0,
@@ -633,15 +711,9 @@ impl ViewSpec {
                 ));
             }
         }
-        let interp_name = self.interp.as_deref().unwrap_or("bicubic");
-        let interp: Interp =
-            interp_name.parse().map_err(|e: String| Error::param("interp", format!("\"{interp_name}\""), e))?;
-        let aa_name = self.antialias.as_deref().unwrap_or("auto");
-        let antialias: Antialias =
-            aa_name.parse().map_err(|e: String| Error::param("antialias", format!("\"{aa_name}\""), e))?;
-        let out_name = self.output.as_deref().unwrap_or("png");
-        let output = OutputFormat::parse(out_name)
-            .ok_or_else(|| Error::param("output", format!("\"{out_name}\""), "expected png, jpeg, tiff, mp4 or mkv"))?;
+        let interp = self.interp.unwrap_or(Interp::Bicubic);
+        let antialias = self.antialias.unwrap_or(Antialias::Auto);
+        let output = self.output.unwrap_or(OutputFormat::Png);
         let quality = self.quality.unwrap_or(95);
         if !(1..=100).contains(&quality) {
             return Err(Error::param("quality", quality, "must be 1..=100"));

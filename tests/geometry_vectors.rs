@@ -1,7 +1,7 @@
 //! SPEC §2 reference points (computed by an implementation independent of this project):
 //! world direction → source pixel for a dozen cameras, output pixel → direction for each view.
 
-use flat360::config::{CameraSpec, LensField, LensSpec, ViewSpec};
+use flat360::config::{CameraSpec, LensField, LensKind, LensSpec, Mount, ProjectionKind, ViewSpec};
 use flat360::geometry::{rad, Hit, Vec3};
 use serde_json::Value;
 
@@ -20,12 +20,12 @@ fn spec_of(params: &Value) -> CameraSpec {
     // The Theta S lens cases are single lenses facing `yaw` with the circle rolled by `roll`.
     let single_lens = projection.starts_with("fisheye (");
     CameraSpec {
-        projection: Some(if single_lens { "fisheye".into() } else { projection.into() }),
-        lens: params["lens"].as_str().map(|s| LensField::Model(s.into())),
+        projection: Some(if single_lens { ProjectionKind::Fisheye } else { projection.parse().unwrap() }),
+        lens: params["lens"].as_str().map(|s| LensField::Model(s.parse().unwrap())),
         fov: num(params, "fov"),
         center: params["center"].as_array().map(|a| [a[0].as_f64().unwrap(), a[1].as_f64().unwrap()]),
         radius: num(params, "radius"),
-        mount: if single_lens { Some("wall".into()) } else { params["mount"].as_str().map(Into::into) },
+        mount: if single_lens { Some(Mount::Wall) } else { params["mount"].as_str().map(|m| m.parse().unwrap()) },
         camera_yaw: num(params, "camera_yaw").or(num(params, "yaw")),
         camera_pitch: num(params, "camera_pitch"),
         camera_roll: num(params, "camera_roll").or(num(params, "roll")),
@@ -88,13 +88,13 @@ fn the_theta_s_pair_as_one_dual_fisheye_camera_reproduces_both_lenses() {
         center: Some([c["params"]["center"][0].as_f64().unwrap(), c["params"]["center"][1].as_f64().unwrap()]),
         radius: num(&c["params"], "radius"),
         fov: num(&c["params"], "fov"),
-        lens: Some("equidistant".into()),
+        lens: Some(LensKind::Equidistant),
         yaw: num(&c["params"], "yaw"),
         roll: num(&c["params"], "roll"),
         ..LensSpec::default()
     };
     let spec = CameraSpec {
-        projection: Some("dual-fisheye".into()),
+        projection: Some(ProjectionKind::DualFisheye),
         lens: Some(LensField::Lenses(vec![lens(cases[0]), lens(cases[1])])),
         ..CameraSpec::default()
     };
@@ -126,7 +126,7 @@ fn output_pixels_look_along_the_reference_directions() {
     for case in v["view"].as_array().unwrap() {
         let name = case["name"].as_str().unwrap();
         let spec = ViewSpec {
-            kind: case["type"].as_str().map(Into::into),
+            kind: case["type"].as_str().map(|k| k.parse().unwrap()),
             azimuth: num(case, "azimuth"),
             elevation: num(case, "elevation"),
             roll: num(case, "roll"),

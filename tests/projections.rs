@@ -1,7 +1,7 @@
 //! First-principles properties of every camera model: known directions land on known pixels,
 //! and pixel → direction → pixel and direction → pixel → direction return where they started.
 
-use flat360::config::{CameraSpec, LensField, LensSpec, ViewSpec};
+use flat360::config::{CameraSpec, LensField, LensKind, LensSpec, ProjectionKind, ViewSpec};
 use flat360::geometry::{rad, Camera, Hit, Vec3};
 use proptest::prelude::*;
 
@@ -11,8 +11,8 @@ fn cam(spec: CameraSpec, w: u32, h: u32) -> Camera {
 
 fn fisheye(lens: &str, fov: f64) -> CameraSpec {
     CameraSpec {
-        projection: Some("fisheye".into()),
-        lens: Some(LensField::Model(lens.into())),
+        projection: Some(ProjectionKind::Fisheye),
+        lens: Some(LensField::Model(lens.parse().unwrap())),
         fov: Some(fov),
         ..CameraSpec::default()
     }
@@ -21,7 +21,7 @@ fn fisheye(lens: &str, fov: f64) -> CameraSpec {
 fn view(kind: &str, hfov: f64, az: f64, el: f64, roll: f64, w: u32, h: u32) -> Camera {
     let input = cam(CameraSpec::default(), 2048, 1024);
     ViewSpec {
-        kind: Some(kind.into()),
+        kind: Some(kind.parse().unwrap()),
         hfov: Some(hfov),
         azimuth: Some(az),
         elevation: Some(el),
@@ -44,7 +44,7 @@ fn theta() -> CameraSpec {
         ..LensSpec::default()
     };
     CameraSpec {
-        projection: Some("dual-fisheye".into()),
+        projection: Some(ProjectionKind::DualFisheye),
         lens: Some(LensField::Lenses(vec![
             lens([462.0, 480.0], 462.0, 0.0, -90.0),
             lens([1460.0, 474.0], 460.0, 180.0, 90.0),
@@ -56,8 +56,8 @@ fn theta() -> CameraSpec {
 /// Every camera model, as input and as view, with a name for messages.
 fn cameras() -> Vec<(&'static str, Camera)> {
     let kb = CameraSpec {
-        projection: Some("fisheye".into()),
-        lens: Some(LensField::Model("kannala-brandt".into())),
+        projection: Some(ProjectionKind::Fisheye),
+        lens: Some(LensField::Model(LensKind::KannalaBrandt)),
         k: Some([0.03, -0.004, 0.0006, -0.00004]),
         fov: Some(190.0),
         center: Some([1300.0, 960.0]),
@@ -89,11 +89,15 @@ fn cameras() -> Vec<(&'static str, Camera)> {
         ("dual fisheye", cam(theta(), 1920, 1080)),
         (
             "flat input",
-            cam(CameraSpec { projection: Some("flat".into()), fov: Some(100.0), ..Default::default() }, 1280, 720),
+            cam(
+                CameraSpec { projection: Some(ProjectionKind::Flat), fov: Some(100.0), ..Default::default() },
+                1280,
+                720,
+            ),
         ),
         (
             "cylindrical input",
-            cam(CameraSpec { projection: Some("cylindrical".into()), ..Default::default() }, 2048, 1024),
+            cam(CameraSpec { projection: Some(ProjectionKind::Cylindrical), ..Default::default() }, 2048, 1024),
         ),
         ("flat view", view("flat", 75.0, 135.0, -30.0, 10.0, 1280, 960)),
         ("cylindrical view", view("cylindrical", 360.0, 40.0, -35.0, 0.0, 3000, 600)),

@@ -3,7 +3,7 @@
 
 mod common;
 
-use flat360::config::{CameraSpec, ViewSpec};
+use flat360::config::{CameraSpec, ProjectionKind, ViewSpec};
 use flat360::geometry::Camera;
 use flat360::remap::{remap, Antialias, Interp, Kind, Lut, LutCache, Origin, Plane, Pyramid};
 use flat360::synth::Scene;
@@ -115,8 +115,9 @@ fn sampling_a_linear_ramp_is_exact_for_every_kernel() {
     let (w, h) = (256u32, 64u32);
     let data: Vec<u8> = (0..h).flat_map(|_| (0..w).map(|i| i as u8)).collect();
     let src = Plane::from_raw(w, h, 1, data).unwrap();
-    let input =
-        CameraSpec { projection: Some("flat".into()), fov: Some(90.0), ..Default::default() }.build(w, h).unwrap();
+    let input = CameraSpec { projection: Some(ProjectionKind::Flat), fov: Some(90.0), ..Default::default() }
+        .build(w, h)
+        .unwrap();
     // A view that shifts by a quarter pixel: a flat view of the same flat camera, slightly turned.
     let view = ViewSpec { hfov: Some(90.0), size: Some([w, h]), azimuth: Some(0.05), ..ViewSpec::default() }
         .build(&input, "v")
@@ -166,7 +167,7 @@ fn antialiasing_suppresses_aliasing_when_the_view_shrinks_the_source() {
 
 #[test]
 fn background_fills_what_the_lens_does_not_see() {
-    let fe = CameraSpec { projection: Some("fisheye".into()), fov: Some(180.0), ..Default::default() }
+    let fe = CameraSpec { projection: Some(ProjectionKind::Fisheye), fov: Some(180.0), ..Default::default() }
         .build(256, 256)
         .unwrap();
     let src = Plane::filled(256, 256, &[200, 200, 200]);
@@ -312,12 +313,12 @@ fn every_output_pixel_is_written_whatever_the_reused_buffer_held() {
     };
     let cameras = [
         // Looking at the horizon from a ceiling lens: the top of the view is background.
-        CameraSpec { projection: Some("fisheye".into()), fov: Some(180.0), ..Default::default() }
+        CameraSpec { projection: Some(ProjectionKind::Fisheye), fov: Some(180.0), ..Default::default() }
             .build(512, 512)
             .unwrap(),
         // Looking sideways at a dual-fisheye pair: the lenses' overlap is blended.
         CameraSpec {
-            projection: Some("dual-fisheye".into()),
+            projection: Some(ProjectionKind::DualFisheye),
             lens: Some(LensField::Lenses(vec![lens(240.0, 0.0, -90.0), lens(720.0, 180.0, 90.0)])),
             ..CameraSpec::default()
         }
@@ -470,7 +471,7 @@ fn packed_tables_give_back_every_entry_and_survive_serialisation() {
 fn interpolated_cells_stay_within_their_tolerance_of_the_exact_positions() {
     use flat360::geometry::Hit;
     let eq = equirect(3840, 1920);
-    let fisheye = CameraSpec { projection: Some("fisheye".into()), fov: Some(190.0), ..Default::default() }
+    let fisheye = CameraSpec { projection: Some(ProjectionKind::Fisheye), fov: Some(190.0), ..Default::default() }
         .build(2048, 2048)
         .unwrap();
     let view = |input: &Camera, elevation: f64, hfov: f64, w: u32, h: u32| {

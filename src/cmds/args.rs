@@ -1,7 +1,8 @@
 //! Camera and view options shared by the verbs, and their parsers. They fill the same
 //! [`CameraSpec`] and [`ViewSpec`] as the configuration file, so one validation covers both.
 
-use crate::config::{CameraSpec, LensField, ViewSpec};
+use crate::config::{CameraSpec, LensField, LensKind, Mount, ProjectionKind, ViewKind, ViewSpec};
+use crate::remap::{Antialias, Interp};
 use clap::Args;
 
 /// Parses `X,Y` into two numbers.
@@ -38,11 +39,11 @@ pub fn parse_size(s: &str) -> Result<[u32; 2], String> {
 #[derive(Debug, Clone, Default, Args)]
 pub struct CameraArgs {
     /// equirect | fisheye | dual-fisheye | flat | cylindrical [default: equirect]
-    #[arg(long, value_name = "KIND")]
-    pub projection: Option<String>,
+    #[arg(long, value_name = "KIND", value_parser = str::parse::<ProjectionKind>)]
+    pub projection: Option<ProjectionKind>,
     /// equidistant | equisolid | stereographic | orthographic | kannala-brandt [default: equidistant]
-    #[arg(long, value_name = "MODEL")]
-    pub lens: Option<String>,
+    #[arg(long, value_name = "MODEL", value_parser = str::parse::<LensKind>)]
+    pub lens: Option<LensKind>,
     /// Field of view in degrees (fisheye default 180, dual fisheye 190).
     #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
     pub fov: Option<f64>,
@@ -59,8 +60,8 @@ pub struct CameraArgs {
     #[arg(long, value_name = "K1,K2,K3,K4", value_parser = parse_array::<4>, allow_negative_numbers = true)]
     pub kb: Option<[f64; 4]>,
     /// ceiling | floor | wall [default: ceiling for fisheye, wall otherwise]
-    #[arg(long, value_name = "MOUNT")]
-    pub mount: Option<String>,
+    #[arg(long, value_name = "MOUNT", value_parser = str::parse::<Mount>)]
+    pub mount: Option<Mount>,
     /// Extra yaw of the installation, degrees.
     #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
     pub camera_yaw: Option<f64>,
@@ -76,14 +77,14 @@ impl CameraArgs {
     /// The options as a camera specification.
     pub fn spec(&self) -> CameraSpec {
         CameraSpec {
-            projection: self.projection.clone(),
-            lens: self.lens.clone().map(LensField::Model),
+            projection: self.projection,
+            lens: self.lens.map(LensField::Model),
             fov: self.fov,
             center: self.center,
             radius: self.radius,
             focal: self.focal,
             k: self.kb,
-            mount: self.mount.clone(),
+            mount: self.mount,
             camera_yaw: self.camera_yaw,
             camera_pitch: self.camera_pitch,
             camera_roll: self.camera_roll,
@@ -101,8 +102,8 @@ impl CameraArgs {
 #[derive(Debug, Clone, Default, Args)]
 pub struct ViewArgs {
     /// flat | cylindrical | cylinder-flat | equirect | fisheye [default: flat]
-    #[arg(long = "view", value_name = "KIND")]
-    pub kind: Option<String>,
+    #[arg(long = "view", value_name = "KIND", value_parser = str::parse::<ViewKind>)]
+    pub kind: Option<ViewKind>,
     /// Centre azimuth of the view, degrees (0 = forward, positive = right).
     #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
     pub azimuth: Option<f64>,
@@ -119,11 +120,11 @@ pub struct ViewArgs {
     #[arg(long, value_name = "WxH", value_parser = parse_size)]
     pub size: Option<[u32; 2]>,
     /// nearest | bilinear | bicubic | lanczos3 [default: bicubic]
-    #[arg(long, value_name = "KERNEL")]
-    pub interp: Option<String>,
+    #[arg(long, value_name = "KERNEL", value_parser = str::parse::<Interp>)]
+    pub interp: Option<Interp>,
     /// auto | off: filter where the view shrinks the source [default: auto]
-    #[arg(long, value_name = "MODE")]
-    pub antialias: Option<String>,
+    #[arg(long, value_name = "MODE", value_parser = str::parse::<Antialias>)]
+    pub antialias: Option<Antialias>,
     /// Colour outside the lens [default: 0,0,0].
     #[arg(long, value_name = "R,G,B", value_parser = parse_rgb)]
     pub background: Option<[u8; 3]>,
@@ -142,14 +143,14 @@ impl ViewArgs {
     /// The options as a view specification.
     pub fn spec(&self) -> ViewSpec {
         ViewSpec {
-            kind: self.kind.clone(),
+            kind: self.kind,
             azimuth: self.azimuth,
             elevation: self.elevation,
             roll: self.roll,
             hfov: self.hfov,
             size: self.size,
-            interp: self.interp.clone(),
-            antialias: self.antialias.clone(),
+            interp: self.interp,
+            antialias: self.antialias,
             background: self.background,
             ..ViewSpec::default()
         }

@@ -86,7 +86,7 @@ fn image_camera(a: &MeasureArgs, w: u32, h: u32) -> Result<Camera> {
     if a.cam.any() {
         return Err(Error::param(
             "--view",
-            a.view.kind.as_deref().unwrap_or(""),
+            a.view.kind.map(|k| k.name()).unwrap_or_default(),
             "give either camera options or view options, not both",
         ));
     }

@@ -2,6 +2,7 @@
 //! of its known points (pole feet and tops, tripod feet) and where they appear in the image.
 
 use super::args::{parse_array, parse_list, parse_size, CameraArgs};
+use crate::config::ProjectionKind;
 use crate::error::{Error, Result};
 use crate::geometry::Vec3;
 use crate::media::still;
@@ -65,12 +66,12 @@ pub fn run(a: SynthArgs) -> Result<()> {
         return Err(Error::param("--supersample", a.supersample, "must be 1..=8"));
     }
     let spec = a.cam.spec();
-    let [w, h] = a.size.unwrap_or(match spec.projection_name() {
-        "fisheye" => [1024, 1024],
-        "dual-fisheye" => [1920, 960],
-        "flat" => [1280, 720],
-        "cylindrical" => [2048, 800],
-        _ => [2048, 1024],
+    let [w, h] = a.size.unwrap_or(match spec.projection_kind() {
+        ProjectionKind::Fisheye => [1024, 1024],
+        ProjectionKind::DualFisheye => [1920, 960],
+        ProjectionKind::Flat => [1280, 720],
+        ProjectionKind::Cylindrical => [2048, 800],
+        ProjectionKind::Equirect => [2048, 1024],
     });
     let camera = spec.build(w, h)?;
     let mut scene = Scene::default();

@@ -1,7 +1,7 @@
 //! Measurement scenes with known geometry: the thesis's grid (equirect 5376×2688, a 180 cm
 //! pole, a tripod) and ceiling fisheye rooms; exact, whole-pixel and jittered clicks.
 
-use flat360::config::{CameraSpec, LensField};
+use flat360::config::{CameraSpec, LensField, LensKind, ProjectionKind};
 use flat360::geometry::{Camera, Vec3};
 use flat360::measure::{Click, Reference, Request};
 use flat360::synth::{Pole, Scene};
@@ -54,8 +54,8 @@ pub fn ceiling(camera_height: f64, distance: f64, azimuth: f64, height: f64) -> 
     let subject = Pole { x: distance * a.sin(), z: distance * a.cos(), height, radius: 3.0 };
     let scene = Scene { camera: Vec3::new(0.0, camera_height, 0.0), poles: vec![subject], ..Scene::default() };
     let spec = CameraSpec {
-        projection: Some("fisheye".into()),
-        lens: Some(LensField::Model("equidistant".into())),
+        projection: Some(ProjectionKind::Fisheye),
+        lens: Some(LensField::Model(LensKind::Equidistant)),
         fov: Some(180.0),
         ..CameraSpec::default()
     };
