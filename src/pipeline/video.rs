@@ -329,144 +329,157 @@ struct StreamInfo {
     rate: Option<(i32, i32)>,
 }
 
+/// What the decode thread needs, moved into it.
+struct DecodeStage {
+    source: String,
+    open: OpenOptions,
+    max_frames: Option<u64>,
+    stop: super::Stop,
+    live: bool,
+    dropped: Arc<AtomicU64>,
+    stats: Option<Arc<Stats>>,
+}
+
+impl DecodeStage {
+    /// Decodes frames into `frames` (dropping them when a live source runs ahead) after
+    /// sending what the container declares to `info`; returns the damage seen.
+    fn run(self, info: Sender<StreamInfo>, frames: Sender<(VideoFrame, Instant)>) -> Result<Vec<(u64, String)>> {
+        let mut decoder = Decoder::open(&self.source, &self.open)?;
+        let _ = info.send(StreamInfo {
+            declared: decoder.declared_frames,
+            size: decoder.declared_size(),
+            time_base: decoder.time_base(),
+            rate: decoder.frame_rate,
+        });
+        let mut size = None;
+        while self.max_frames.is_none_or(|m| decoder.frames_decoded() < m) && !self.stop.is_stopped() {
+            let Some(f) = decoder.next_frame()? else { break };
+            if let Some(s) = &self.stats {
+                s.frames_in.fetch_add(1, Ordering::Relaxed);
+            }
+            let fs = (f.width(), f.height());
+            if *size.get_or_insert(fs) != fs {
+                decoder.damage.push(crate::media::video::Damage {
+                    at_frame: f.index,
+                    reason: format!("frame size changed to {}x{}; the rest is not processed", fs.0, fs.1),
+                });
+                break;
+            }
+            if self.live && f.index > 0 {
+                match frames.try_send((f, Instant::now())) {
+                    Ok(()) => {}
+                    Err(crossbeam_channel::TrySendError::Full(_)) => {
+                        self.dropped.fetch_add(1, Ordering::Relaxed);
+                        if let Some(s) = &self.stats {
+                            s.dropped.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                    Err(crossbeam_channel::TrySendError::Disconnected(_)) => break,
+                }
+            } else if frames.send((f, Instant::now())).is_err() {
+                break;
+            }
+        }
+        Ok(decoder.damage.iter().map(|d| (d.at_frame, d.reason.clone())).collect())
+    }
+}
+
+/// The input camera, the views and their tables for frames of `w` × `h`.
+fn resolve(job: &VideoJob<'_>, w: u32, h: u32) -> Result<(Camera, Vec<VideoView>, Vec<YuvLuts>)> {
+    let camera = (job.camera)(w, h)?;
+    let views = (job.views)(&camera)?;
+    use rayon::prelude::*;
+    let luts = views.par_iter().map(|v| yuv_luts(job.cache, &camera, &v.plan)).collect::<Result<Vec<_>>>()?;
+    Ok((camera, views, luts))
+}
+
+/// The body every output record of view `v` shares: the resolved camera and view, the
+/// tables' digests and the recipe that reproduces a still.
+fn record_base(job: &VideoJob<'_>, camera: &Camera, v: &VideoView, luts: &YuvLuts) -> Value {
+    json!({
+        "view": v.plan.name,
+        "camera": camera,
+        "plan": v.plan,
+        // The tables' digests are for the records; without a ledger they are not needed.
+        "lut_sha256": job.ledger.as_ref().map(|_| luts.luma.sha256()),
+        "chroma_lut_sha256": job.ledger.as_ref().map(|_| luts.chroma.sha256()),
+        "recipe": {
+            "op": "flatten-video-frame",
+            "input": { "path": crate::provenance::absolute(Path::new(&job.source)).to_string_lossy() },
+            "camera": job.camera_spec,
+            "view": v.spec,
+            "format": match &v.sink { Sink::Images { format, .. } => json!(format), _ => Value::Null },
+            "quality": match &v.sink { Sink::Images { quality, .. } => json!(quality), _ => Value::Null },
+        },
+    })
+}
+
+fn progress_bar(declared: u64) -> indicatif::ProgressBar {
+    let b = indicatif::ProgressBar::new(declared);
+    b.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {pos}/{len} frames {per_sec} {elapsed_precise} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    b
+}
+
+fn joined<T>(h: std::thread::ScopedJoinHandle<'_, Result<T>>, stage: &str) -> Result<T> {
+    h.join().unwrap_or_else(|_| Err(Error::Unsupported(format!("the {stage} thread failed"))))
+}
+
 /// Runs a video job to the end of the source.
 pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
-    let source = job.source.clone();
-    let max_frames = job.max_frames;
-    let open = job.open.clone();
-    let stop = job.stop.clone().unwrap_or_default();
-    let live = job.live;
     let dropped = Arc::new(AtomicU64::new(0));
-    let dropped_in_decoder = dropped.clone();
-    let stats_in_decoder = job.stats.clone();
-    let (itx, irx) = bounded::<StreamInfo>(1);
-    let (ftx, frx) = bounded::<(VideoFrame, Instant)>(QUEUE);
+    let stage = DecodeStage {
+        source: job.source.clone(),
+        open: job.open.clone(),
+        max_frames: job.max_frames,
+        stop: job.stop.clone().unwrap_or_default(),
+        live: job.live,
+        dropped: dropped.clone(),
+        stats: job.stats.clone(),
+    };
     let mut summary = VideoSummary::default();
     // The views live outside the thread scope so the writer threads can borrow them.
     let views_cell: std::sync::OnceLock<Vec<VideoView>> = std::sync::OnceLock::new();
-    let result = std::thread::scope(|s| -> Result<()> {
+    std::thread::scope(|s| -> Result<()> {
+        let (itx, irx) = bounded::<StreamInfo>(1);
+        let (ftx, frx) = bounded::<(VideoFrame, Instant)>(QUEUE);
         // Decode stage: the decoder lives on its own thread (FFmpeg's scaler is not Send).
-        let decode = s.spawn(move || -> Result<Vec<(u64, String)>> {
-            let mut decoder = Decoder::open(&source, &open)?;
-            let _ = itx.send(StreamInfo {
-                declared: decoder.declared_frames,
-                size: decoder.declared_size(),
-                time_base: decoder.time_base(),
-                rate: decoder.frame_rate,
-            });
-            let mut size = None;
-            while max_frames.is_none_or(|m| decoder.frames_decoded() < m) && !stop.is_stopped() {
-                let Some(f) = decoder.next_frame()? else { break };
-                if let Some(s) = &stats_in_decoder {
-                    s.frames_in.fetch_add(1, Ordering::Relaxed);
-                }
-                let fs = (f.width(), f.height());
-                if *size.get_or_insert(fs) != fs {
-                    decoder.damage.push(crate::media::video::Damage {
-                        at_frame: f.index,
-                        reason: format!("frame size changed to {}x{}; the rest is not processed", fs.0, fs.1),
-                    });
-                    break;
-                }
-                if live && f.index > 0 {
-                    match ftx.try_send((f, Instant::now())) {
-                        Ok(()) => {}
-                        Err(crossbeam_channel::TrySendError::Full(_)) => {
-                            dropped_in_decoder.fetch_add(1, Ordering::Relaxed);
-                            if let Some(s) = &stats_in_decoder {
-                                s.dropped.fetch_add(1, Ordering::Relaxed);
-                            }
-                        }
-                        Err(crossbeam_channel::TrySendError::Disconnected(_)) => break,
-                    }
-                } else if ftx.send((f, Instant::now())).is_err() {
-                    break;
-                }
-            }
-            Ok(decoder.damage.iter().map(|d| (d.at_frame, d.reason.clone())).collect())
-        });
-        let joined_decode = |d: std::thread::ScopedJoinHandle<'_, Result<Vec<(u64, String)>>>| match d.join() {
-            Ok(r) => r,
-            Err(_) => Err(Error::Unsupported("the decoder thread failed".into())),
-        };
+        let decode = s.spawn(move || stage.run(itx, ftx));
         // The tables are fetched for the size the stream declares while the decoder works on
         // its first frames; the first frame confirms the size (or they are fetched again).
-        let resolve = |w: u32, h: u32| -> Result<(Camera, Vec<VideoView>, Vec<YuvLuts>)> {
-            let camera = (job.camera)(w, h)?;
-            let views = (job.views)(&camera)?;
-            use rayon::prelude::*;
-            let luts = views.par_iter().map(|v| yuv_luts(job.cache, &camera, &v.plan)).collect::<Result<Vec<_>>>()?;
-            Ok((camera, views, luts))
-        };
         let info = irx.recv().ok();
         let early = match info.as_ref().map(|i| i.size) {
-            Some((w, h)) if w > 0 && h > 0 => resolve(w, h).ok().map(|r| ((w, h), r)),
+            Some((w, h)) if w > 0 && h > 0 => resolve(&job, w, h).ok().map(|r| ((w, h), r)),
             _ => None,
         };
         let (Some(info), Ok((first, first_at))) = (info, frx.recv()) else {
             drop(frx);
-            joined_decode(decode)?;
+            joined(decode, "decoder")?;
             return Err(Error::Decode { path: PathBuf::from(&job.source), reason: "no frame could be decoded".into() });
         };
         summary.declared_frames = info.declared;
         let (camera, resolved, luts) = match early {
             Some((size, r)) if size == (first.width(), first.height()) => r,
-            _ => resolve(first.width(), first.height())?,
+            _ => resolve(&job, first.width(), first.height())?,
         };
         let views: &Vec<VideoView> = views_cell.get_or_init(|| resolved);
         let bgs: Vec<[u8; 3]> = views.iter().map(|v| background_yuv(v.plan.background, first.full_range)).collect();
-        let bar = job.progress.then(|| {
-            let b = indicatif::ProgressBar::new(info.declared);
-            b.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{spinner} {pos}/{len} frames {per_sec} {elapsed_precise} {msg}",
-                )
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-            );
-            b
-        });
+        let bar = job.progress.then(|| progress_bar(info.declared));
 
         // Encode stages, one per view.
         let mut senders = Vec::new();
         let mut sinks = Vec::new();
-        for (k, v) in views.iter().enumerate() {
+        for (v, l) in views.iter().zip(&luts) {
             let (tx, rx) = bounded::<Rendered>(QUEUE);
             senders.push(tx);
-            let base = json!({
-                "view": v.plan.name,
-                "camera": camera,
-                "plan": v.plan,
-                // The tables' digests are for the records; without a ledger they are not needed.
-                "lut_sha256": job.ledger.as_ref().map(|_| luts[k].luma.sha256()),
-                "chroma_lut_sha256": job.ledger.as_ref().map(|_| luts[k].chroma.sha256()),
-                "recipe": {
-                    "op": "flatten-video-frame",
-                    "input": { "path": crate::provenance::absolute(Path::new(&job.source)).to_string_lossy() },
-                    "camera": job.camera_spec,
-                    "view": v.spec,
-                    "format": match &v.sink { Sink::Images { format, .. } => json!(format), _ => Value::Null },
-                    "quality": match &v.sink { Sink::Images { quality, .. } => json!(quality), _ => Value::Null },
-                },
-            });
-            let ledger = job.ledger.clone();
-            let stats = job.stats.clone();
+            let (base, ledger, stats) = (record_base(&job, &camera, v, l), job.ledger.clone(), job.stats.clone());
             sinks.push(s.spawn(move || sink_thread(v, rx, ledger, (base, info.time_base, info.rate), stats)));
         }
         // Remap stage (this thread; each remap runs on rayon).
-        let mut first_err = None;
-        for (f, decoded_at) in std::iter::once((first, first_at)).chain(frx.iter()) {
-            summary.frames += 1;
-            if let Some(s) = &job.stats {
-                s.lag_ms.store(decoded_at.elapsed().as_millis() as u64, Ordering::Relaxed);
-            }
-            if let Some(b) = &bar {
-                b.inc(1);
-            }
-            if let Err(e) = process_frame(&job, views, &luts, &bgs, &senders, &f, &mut summary) {
-                first_err = Some(e);
-                break;
-            }
-        }
+        let frames = std::iter::once((first, first_at)).chain(frx.iter());
+        let remapped = remap_frames(&job, views, (&luts, &bgs), &senders, frames, bar.as_ref(), &mut summary);
         drop(frx);
         drop(senders);
         if let Some(b) = bar {
@@ -474,21 +487,19 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
         }
         let mut sink_err = None;
         for h in sinks {
-            match h.join() {
-                Ok(Ok(n)) => summary.outputs += n,
-                Ok(Err(e)) => sink_err = sink_err.or(Some(e)),
-                Err(_) => sink_err = sink_err.or(Some(Error::Unsupported("a writer thread failed".into()))),
+            match joined(h, "writer") {
+                Ok(n) => summary.outputs += n,
+                Err(e) => sink_err = sink_err.or(Some(e)),
             }
         }
         // A writer's own error explains a remap stage's "writer stopped".
-        let mut first_err = sink_err.or(first_err);
-        match joined_decode(decode) {
+        let mut first_err = sink_err.or(remapped.err());
+        match joined(decode, "decoder") {
             Ok(damage) => summary.damage = damage,
             Err(e) => first_err = first_err.or(Some(e)),
         }
         first_err.map_or(Ok(()), Err)
-    });
-    result?;
+    })?;
     summary.dropped = dropped.load(Ordering::Relaxed);
     let declared = summary.declared_frames;
     if declared > 0 && summary.frames < declared && job.max_frames.is_none() {
@@ -498,6 +509,29 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
         ));
     }
     Ok(summary)
+}
+
+/// Remaps every frame into its views and hands them to the writers; stops at the first error.
+fn remap_frames(
+    job: &VideoJob<'_>,
+    views: &[VideoView],
+    (luts, bgs): (&[YuvLuts], &[[u8; 3]]),
+    senders: &[Sender<Rendered>],
+    frames: impl Iterator<Item = (VideoFrame, Instant)>,
+    bar: Option<&indicatif::ProgressBar>,
+    summary: &mut VideoSummary,
+) -> Result<()> {
+    for (f, decoded_at) in frames {
+        summary.frames += 1;
+        if let Some(s) = &job.stats {
+            s.lag_ms.store(decoded_at.elapsed().as_millis() as u64, Ordering::Relaxed);
+        }
+        if let Some(b) = bar {
+            b.inc(1);
+        }
+        process_frame(job, views, luts, bgs, senders, &f, summary)?;
+    }
+    Ok(())
 }
 
 fn process_frame(
