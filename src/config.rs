@@ -633,32 +633,80 @@ impl ViewSpec {
     /// Resolves the view against its input camera.
     pub fn build(&self, input: &Camera, default_name: &str) -> Result<ViewPlan> {
         let kind = self.kind();
-        let default_hfov = match kind {
-            ViewKind::Flat | ViewKind::CylinderFlat => 90.0,
-            ViewKind::Cylindrical | ViewKind::Equirect => 360.0,
-            ViewKind::Fisheye => 180.0,
-        };
-        let hfov = positive("hfov", self.hfov, default_hfov)?;
-        let limit_ok = match kind {
-            ViewKind::Flat | ViewKind::CylinderFlat => hfov < 180.0,
-            ViewKind::Cylindrical | ViewKind::Equirect | ViewKind::Fisheye => hfov <= 360.0,
-        };
-        if !limit_ok {
-            let bound = if matches!(kind, ViewKind::Flat | ViewKind::CylinderFlat) {
-                "must be < 180 degrees for a flat or cylinder-flat view"
-            } else {
-                "must be at most 360 degrees"
-            };
-            return Err(Error::param("hfov", hfov, bound));
-        }
+        let hfov = self.hfov(kind)?;
         let azimuth = rad(finite("azimuth", self.azimuth, 0.0)?);
         let elevation = finite("elevation", self.elevation, 0.0)?;
         if elevation.abs() >= 90.0 && matches!(kind, ViewKind::Cylindrical | ViewKind::CylinderFlat) {
             return Err(Error::param("elevation", elevation, "a cylinder's centre elevation must be within (-90, 90)"));
         }
-        let elevation = rad(elevation);
-        let roll = rad(finite("roll", self.roll, 0.0)?);
-        let ppr = pixels_per_radian(input);
+        let (elevation, roll) = (rad(elevation), rad(finite("roll", self.roll, 0.0)?));
+        let [w, h] = self.size(kind, hfov, pixels_per_radian(input))?;
+        let hf = rad(hfov);
+        let look = Orientation { yaw: azimuth, pitch: elevation, roll };
+        let level = Orientation { yaw: azimuth, pitch: 0.0, roll };
+        let (projection, orientation) = match kind {
+            ViewKind::Flat => (Projection::Flat { hfov: hf }, look),
+            ViewKind::Cylindrical => (Projection::Cylindrical { hfov: hf, elevation }, level),
+            ViewKind::CylinderFlat => (Projection::CylinderFlat { hfov: hf, elevation }, level),
+            ViewKind::Equirect => {
+                let vfov = hf * h as f64 / w as f64;
+                if vfov > PI + 1e-9 {
+                    return Err(Error::param(
+                        "size",
+                        format!("{w}x{h}"),
+                        "an equirect view taller than 180 degrees; lower the height",
+                    ));
+                }
+                (Projection::Equirect { hfov: hf, vfov }, look)
+            }
+            ViewKind::Fisheye => {
+                let (cx, cy, r) = (w as f64 / 2.0, h as f64 / 2.0, w.min(h) as f64 / 2.0);
+                (Projection::Fisheye(FisheyeLens::from_radius(LensModel::Equidistant, cx, cy, r, hf)), look)
+            }
+        };
+        let quality = self.quality.unwrap_or(95);
+        if !(1..=100).contains(&quality) {
+            return Err(Error::param("quality", quality, "must be 1..=100"));
+        }
+        let every = self.every.unwrap_or(1);
+        if every == 0 {
+            return Err(Error::param("every", every, "must be at least 1"));
+        }
+        let name = self.name.clone().unwrap_or_else(|| default_name.to_string());
+        check_name("name", &name)?;
+        Ok(ViewPlan {
+            name,
+            kind,
+            camera: Camera::new(projection, orientation, w, h),
+            interp: self.interp.unwrap_or(Interp::Bicubic),
+            antialias: self.antialias.unwrap_or(Antialias::Auto),
+            background: self.background.unwrap_or([0, 0, 0]),
+            output: self.output.unwrap_or(OutputFormat::Png),
+            quality,
+            every,
+        })
+    }
+
+    /// The horizontal field of view in degrees, checked against what the kind can show.
+    fn hfov(&self, kind: ViewKind) -> Result<f64> {
+        let default = match kind {
+            ViewKind::Flat | ViewKind::CylinderFlat => 90.0,
+            ViewKind::Cylindrical | ViewKind::Equirect => 360.0,
+            ViewKind::Fisheye => 180.0,
+        };
+        let hfov = positive("hfov", self.hfov, default)?;
+        match kind {
+            ViewKind::Flat | ViewKind::CylinderFlat if hfov >= 180.0 => {
+                Err(Error::param("hfov", hfov, "must be < 180 degrees for a flat or cylinder-flat view"))
+            }
+            _ if hfov > 360.0 => Err(Error::param("hfov", hfov, "must be at most 360 degrees")),
+            _ => Ok(hfov),
+        }
+    }
+
+    /// The output size: as given, or one that keeps the input's resolution for panoramas.
+    fn size(&self, kind: ViewKind, hfov: f64, pixels_per_radian: f64) -> Result<[u32; 2]> {
+        let ppr = pixels_per_radian;
         let [w, h] = match self.size {
             Some(s) => s,
             None => match kind {
@@ -678,63 +726,7 @@ impl ViewSpec {
                 format!("each side must be 1..={MAX_VIEW_SIDE} and the area at most {MAX_VIEW_PIXELS} pixels"),
             ));
         }
-        let hf = rad(hfov);
-        let (projection, orientation) = match kind {
-            ViewKind::Flat => (Projection::Flat { hfov: hf }, Orientation { yaw: azimuth, pitch: elevation, roll }),
-            ViewKind::Cylindrical => {
-                (Projection::Cylindrical { hfov: hf, elevation }, Orientation { yaw: azimuth, pitch: 0.0, roll })
-            }
-            ViewKind::CylinderFlat => {
-                (Projection::CylinderFlat { hfov: hf, elevation }, Orientation { yaw: azimuth, pitch: 0.0, roll })
-            }
-            ViewKind::Equirect => (
-                Projection::Equirect { hfov: hf, vfov: hf * h as f64 / w as f64 },
-                Orientation { yaw: azimuth, pitch: elevation, roll },
-            ),
-            ViewKind::Fisheye => (
-                Projection::Fisheye(FisheyeLens::from_radius(
-                    LensModel::Equidistant,
-                    w as f64 / 2.0,
-                    h as f64 / 2.0,
-                    w.min(h) as f64 / 2.0,
-                    hf,
-                )),
-                Orientation { yaw: azimuth, pitch: elevation, roll },
-            ),
-        };
-        if let Projection::Equirect { vfov, .. } = projection {
-            if vfov > PI + 1e-9 {
-                return Err(Error::param(
-                    "size",
-                    format!("{w}x{h}"),
-                    "an equirect view taller than 180 degrees; lower the height",
-                ));
-            }
-        }
-        let interp = self.interp.unwrap_or(Interp::Bicubic);
-        let antialias = self.antialias.unwrap_or(Antialias::Auto);
-        let output = self.output.unwrap_or(OutputFormat::Png);
-        let quality = self.quality.unwrap_or(95);
-        if !(1..=100).contains(&quality) {
-            return Err(Error::param("quality", quality, "must be 1..=100"));
-        }
-        let every = self.every.unwrap_or(1);
-        if every == 0 {
-            return Err(Error::param("every", every, "must be at least 1"));
-        }
-        let name = self.name.clone().unwrap_or_else(|| default_name.to_string());
-        check_name("name", &name)?;
-        Ok(ViewPlan {
-            name,
-            kind,
-            camera: Camera::new(projection, orientation, w, h),
-            interp,
-            antialias,
-            background: self.background.unwrap_or([0, 0, 0]),
-            output,
-            quality,
-            every,
-        })
+        Ok([w, h])
     }
 }
 
