@@ -10,7 +10,7 @@ use crate::media::video::{self, VideoCodec};
 use crate::pipeline::render_views;
 use crate::pipeline::{
     self,
-    video::{Sink, VideoJob, VideoView},
+    video::{Sink, VideoJob, VideoSummary, VideoView},
 };
 use crate::provenance::record::sha256_hex;
 use crate::provenance::reproduce::still_recipe;
@@ -366,20 +366,7 @@ fn run_video(a: FlattenArgs) -> Result<()> {
             })
             .collect()
     };
-    let writer = match &a.ledger {
-        Some(path) => {
-            let key = a.signing_key.as_deref().map(keys::read_signing).transpose()?;
-            let (mut l, _) = Ledger::open(path, key)?;
-            if video::is_url(&source) {
-                l.append("input", json!({ "url": source, "command": "flatten" }))?;
-            } else {
-                l.record_input(&a.input, json!({ "command": "flatten" }))?;
-            }
-            l.commit()?;
-            Some(LedgerWriter::spawn(l))
-        }
-        None => None,
-    };
+    let writer = video_ledger(&a, &source)?;
     let job = VideoJob {
         source: source.clone(),
         camera: &first_frame_camera,
@@ -397,40 +384,67 @@ fn run_video(a: FlattenArgs) -> Result<()> {
     };
     let result = pipeline::video::run(job);
     let outcome = match &result {
-        Ok(summary) if !summary.damage.is_empty() => {
-            let list: Vec<String> = summary.damage.iter().take(10).map(|(f, r)| format!("frame {f}: {r}")).collect();
-            Err(Error::Incomplete {
-                path: a.input.clone(),
-                reason: format!(
-                    "{} frames decoded, damage at {}{}",
-                    summary.frames,
-                    list.join("; "),
-                    if summary.damage.len() > 10 { "; …" } else { "" }
-                ),
-            })
-        }
-        Ok(summary) => {
-            tracing::info!(frames = summary.frames, outputs = summary.outputs, "flattened");
-            Ok(())
-        }
+        Ok(summary) => judge(&a.input, summary),
         Err(e) => Err(Error::Unsupported(e.to_string())),
     };
     if let Some(w) = writer {
-        let client = w.client();
-        if let Ok(summary) = &result {
-            client.append(
-                "summary",
-                json!({ "input": source, "frames": summary.frames, "processed": summary.processed, "outputs": summary.outputs,
-                        "damage": summary.damage.iter().map(|(f, r)| json!({"frame": f, "reason": r})).collect::<Vec<_>>() }),
-            )?;
-        }
-        if let Err(e) = &outcome {
-            client.append("error", json!({ "command": "flatten", "input": source, "error": e.to_string() }))?;
-        }
-        w.close()?;
+        close_video_ledger(w, &source, &result, &outcome)?;
     }
     match result {
         Err(e) => Err(e),
         Ok(_) => outcome,
     }
+}
+
+/// With `--ledger`, the ledger's writer, the input already recorded.
+fn video_ledger(a: &FlattenArgs, source: &str) -> Result<Option<LedgerWriter>> {
+    let Some(path) = &a.ledger else { return Ok(None) };
+    let key = a.signing_key.as_deref().map(keys::read_signing).transpose()?;
+    let (mut l, _) = Ledger::open(path, key)?;
+    if video::is_url(source) {
+        l.append("input", json!({ "url": source, "command": "flatten" }))?;
+    } else {
+        l.record_input(&a.input, json!({ "command": "flatten" }))?;
+    }
+    l.commit()?;
+    Ok(Some(LedgerWriter::spawn(l)))
+}
+
+/// A recording with damage is done only in part.
+fn judge(input: &Path, summary: &VideoSummary) -> Result<()> {
+    if summary.damage.is_empty() {
+        tracing::info!(frames = summary.frames, outputs = summary.outputs, "flattened");
+        return Ok(());
+    }
+    let list: Vec<String> = summary.damage.iter().take(10).map(|(f, r)| format!("frame {f}: {r}")).collect();
+    Err(Error::Incomplete {
+        path: input.to_path_buf(),
+        reason: format!(
+            "{} frames decoded, damage at {}{}",
+            summary.frames,
+            list.join("; "),
+            if summary.damage.len() > 10 { "; …" } else { "" }
+        ),
+    })
+}
+
+/// Records what the job did and any error, then closes the ledger.
+fn close_video_ledger(
+    w: LedgerWriter,
+    source: &str,
+    result: &Result<VideoSummary>,
+    outcome: &Result<()>,
+) -> Result<()> {
+    let client = w.client();
+    if let Ok(summary) = result {
+        client.append(
+            "summary",
+            json!({ "input": source, "frames": summary.frames, "processed": summary.processed, "outputs": summary.outputs,
+                    "damage": summary.damage.iter().map(|(f, r)| json!({"frame": f, "reason": r})).collect::<Vec<_>>() }),
+        )?;
+    }
+    if let Err(e) = outcome {
+        client.append("error", json!({ "command": "flatten", "input": source, "error": e.to_string() }))?;
+    }
+    w.close()
 }

@@ -5,9 +5,10 @@ use super::args::{parse_array, parse_pair, CameraArgs, ViewArgs};
 use crate::config::CameraSpec;
 use crate::error::{Error, Result};
 use crate::geometry::Camera;
-use crate::measure::{annotate, measure, Click, Reference, Request};
+use crate::measure::{annotate, measure, Click, Measurement, Reference, Request};
 use crate::media::still;
 use crate::provenance::{absolute, keys, Ledger};
+use crate::remap::Plane;
 use clap::Args;
 use serde_json::json;
 use std::path::PathBuf;
@@ -101,33 +102,36 @@ fn image_camera(a: &MeasureArgs, w: u32, h: u32) -> Result<Camera> {
     Ok(spec.build(&dummy, "image")?.camera)
 }
 
-/// Runs `measure`.
-pub fn run(a: MeasureArgs) -> Result<()> {
-    let reference = match (a.camera_height, a.tripod_spacing, a.reference_height) {
-        (Some(h), None, None) => Reference::CameraHeight { height: h, sigma: a.reference_sigma },
-        (None, Some(s), None) => Reference::Tripod {
+/// The reference given on the command line (exactly one).
+fn reference(a: &MeasureArgs) -> Result<Reference> {
+    if !(a.reference_sigma.is_finite() && a.reference_sigma >= 0.0) {
+        return Err(Error::param("--reference-sigma", a.reference_sigma, "must be zero or positive"));
+    }
+    match (a.camera_height, a.tripod_spacing, a.reference_height) {
+        (Some(h), None, None) => Ok(Reference::CameraHeight { height: h, sigma: a.reference_sigma }),
+        (None, Some(s), None) => Ok(Reference::Tripod {
             spacing: s,
             sigma: a.reference_sigma,
             foot: click(a.tripod_foot.unwrap_or([f64::NAN; 2])),
-        },
-        (None, None, Some(h)) => Reference::Object {
+        }),
+        (None, None, Some(h)) => Ok(Reference::Object {
             base: click(a.reference_base.unwrap_or([f64::NAN; 2])),
             top: click(a.reference_top.unwrap_or([f64::NAN; 2])),
             height: h,
             sigma: a.reference_sigma,
-        },
-        (None, None, None) => {
-            return Err(Error::param(
-                "reference",
-                "missing",
-                "give --camera-height, --tripod-spacing with --tripod-foot, or --reference-base/--reference-top/--reference-height",
-            ))
-        }
-        _ => return Err(Error::param("reference", "several", "give exactly one reference")),
-    };
-    if !(a.reference_sigma.is_finite() && a.reference_sigma >= 0.0) {
-        return Err(Error::param("--reference-sigma", a.reference_sigma, "must be zero or positive"));
+        }),
+        (None, None, None) => Err(Error::param(
+            "reference",
+            "missing",
+            "give --camera-height, --tripod-spacing with --tripod-foot, or --reference-base/--reference-top/--reference-height",
+        )),
+        _ => Err(Error::param("reference", "several", "give exactly one reference")),
     }
+}
+
+/// Runs `measure`.
+pub fn run(a: MeasureArgs) -> Result<()> {
+    let reference = reference(&a)?;
     if let Some(out) = &a.annotate {
         if still::format_of(out).is_none() {
             return Err(Error::param("--annotate", out.display(), "unknown image extension: use .png, .jpg or .tif"));
@@ -143,6 +147,18 @@ pub fn run(a: MeasureArgs) -> Result<()> {
         click_sigma: a.click_sigma,
     };
     let m = measure(&camera, &req)?;
+    record(&a, &img, &camera, &req, &m)?;
+    if a.json {
+        println!("{}", json_report(&a, &req, &m));
+    } else {
+        print_report(&req, &m);
+    }
+    Ok(())
+}
+
+/// Writes the annotated picture, and with `--ledger` records the input, the picture and the
+/// measurement.
+fn record(a: &MeasureArgs, img: &Plane, camera: &Camera, req: &Request, m: &Measurement) -> Result<()> {
     let mut ledger = match &a.ledger {
         Some(p) => Some(Ledger::open(p, a.signing_key.as_deref().map(keys::read_signing).transpose()?)?.0),
         None => None,
@@ -151,7 +167,7 @@ pub fn run(a: MeasureArgs) -> Result<()> {
         l.record_input(&a.image, json!({ "command": "measure" }))?;
     }
     if let Some(out) = &a.annotate {
-        let pic = annotate(&img, &camera, &req, &m)?;
+        let pic = annotate(img, camera, req, m)?;
         let bytes = still::encode(&pic, still::format_of(out).unwrap_or(crate::config::OutputFormat::Png), 92)?;
         match ledger.as_mut() {
             Some(l) => {
@@ -176,36 +192,39 @@ pub fn run(a: MeasureArgs) -> Result<()> {
         )?;
         l.close()?;
     }
-    if a.json {
-        let doc = json!({
-            "image": a.image,
-            "height": m.height,
-            "height_sigma": m.height_sigma,
-            "camera_height": m.camera_height,
-            "camera_height_sigma": m.camera_height_sigma,
-            "ground_distance": m.ground_distance,
-            "ground_distance_sigma": m.ground_distance_sigma,
-            "feet_depression_deg": m.feet_depression,
-            "head_elevation_deg": m.head_elevation,
-            "azimuth_deg": m.azimuth,
-            "tilt_deg": m.tilt,
-            "click_sigma_px": req.click_sigma,
-            "reference": req.reference,
-        });
-        println!("{doc}");
-    } else {
-        println!("height          {:.1} ± {:.1} (one sigma)", m.height, m.height_sigma);
-        println!("camera height   {:.1} ± {:.1}", m.camera_height, m.camera_height_sigma);
-        println!("ground distance {:.1} ± {:.1}", m.ground_distance, m.ground_distance_sigma);
-        println!(
-            "feet {:.2}° below the horizon, head {:.2}° {}, azimuth {:.2}°, camera tilt {:.2}°",
-            m.feet_depression,
-            m.head_elevation.abs(),
-            if m.head_elevation >= 0.0 { "above" } else { "below" },
-            m.azimuth,
-            m.tilt
-        );
-        println!("(units are the reference's; clicks assumed ±{} px)", req.click_sigma);
-    }
     Ok(())
+}
+
+/// The `--json` document.
+fn json_report(a: &MeasureArgs, req: &Request, m: &Measurement) -> serde_json::Value {
+    json!({
+        "image": a.image,
+        "height": m.height,
+        "height_sigma": m.height_sigma,
+        "camera_height": m.camera_height,
+        "camera_height_sigma": m.camera_height_sigma,
+        "ground_distance": m.ground_distance,
+        "ground_distance_sigma": m.ground_distance_sigma,
+        "feet_depression_deg": m.feet_depression,
+        "head_elevation_deg": m.head_elevation,
+        "azimuth_deg": m.azimuth,
+        "tilt_deg": m.tilt,
+        "click_sigma_px": req.click_sigma,
+        "reference": req.reference,
+    })
+}
+
+fn print_report(req: &Request, m: &Measurement) {
+    println!("height          {:.1} ± {:.1} (one sigma)", m.height, m.height_sigma);
+    println!("camera height   {:.1} ± {:.1}", m.camera_height, m.camera_height_sigma);
+    println!("ground distance {:.1} ± {:.1}", m.ground_distance, m.ground_distance_sigma);
+    println!(
+        "feet {:.2}° below the horizon, head {:.2}° {}, azimuth {:.2}°, camera tilt {:.2}°",
+        m.feet_depression,
+        m.head_elevation.abs(),
+        if m.head_elevation >= 0.0 { "above" } else { "below" },
+        m.azimuth,
+        m.tilt
+    );
+    println!("(units are the reference's; clicks assumed ±{} px)", req.click_sigma);
 }
