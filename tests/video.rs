@@ -459,3 +459,56 @@ fn decoded_planes_equal_ffmpegs_decode_whether_shared_or_copied() {
         }
     }
 }
+
+/// A time or index outside the recording, or an ambiguous time, is an error naming the
+/// recording's duration and frame count — never the last frame returned without a word.
+#[test]
+fn extract_refuses_frames_that_are_not_there_and_ambiguous_times() {
+    let dir = tempdir();
+    let clip = &fixtures(dir.path())[0].1; // 30 frames at 30 fps: 1 s
+    let src = clip.to_str().unwrap();
+    let cfg = dir.path().join("cameras.toml");
+    std::fs::write(&cfg, "[[camera]]\nname = \"room\"\n[[camera.view]]\nname = \"front\"\nsize = [64, 36]\n").unwrap();
+    let out = dir.path().join("case");
+    let extract = |at: &str| {
+        run(&[
+            "extract",
+            src,
+            "--at",
+            at,
+            "--config",
+            cfg.to_str().unwrap(),
+            "--camera",
+            "room",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    for (at, wanted) in [
+        ("00:00:20.000", "past the end: the recording lasts 00:00:01.000 (1.000 s, 30 frames)"),
+        ("1.0", "past the end"),
+        ("frame:30", "past the end: the recording lasts 00:00:01.000 (1.000 s, 30 frames)"),
+        ("4:00", "ambiguous"),
+        ("00:61:00", "expected HH:MM:SS.mmm"),
+    ] {
+        let o = extract(at);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "--at {at} succeeded");
+        assert!(err.contains(wanted), "--at {at}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    }
+    assert!(!out.join("frame_000029_original.png").exists(), "nothing written for a frame that is not there");
+    let o = extract("00:00:00.999");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.join("frame_000029_original.png").exists());
+    // The stream's own timestamps name frames too.
+    let f13 = frame_at(src, FrameTarget::Index(13)).unwrap();
+    let pts = f13.pts.unwrap();
+    let by_pts = frame_at(src, FrameTarget::Pts(pts)).unwrap();
+    assert_eq!((by_pts.index, by_pts.sha256()), (13, f13.sha256()));
+    let err = frame_at(src, FrameTarget::Pts(pts + 1)).unwrap_err().to_string();
+    assert!(err.contains("no frame has this timestamp") && err.contains(&format!("pts:{pts}")), "{err}");
+    assert_eq!("pts:512".parse::<FrameTarget>().unwrap().to_string(), "pts:512");
+    assert_eq!("4.5".parse::<FrameTarget>().unwrap().to_string(), "00:00:04.500");
+    assert_eq!("01:02:03.250".parse::<FrameTarget>().unwrap(), FrameTarget::Seconds(3723.25));
+}

@@ -17,8 +17,9 @@ use std::path::PathBuf;
 pub struct ExtractArgs {
     /// The recording.
     pub video: PathBuf,
-    /// Which frame: HH:MM:SS.mmm or seconds (the frame shown at that time) or frame:N.
-    #[arg(long, value_name = "TIME|frame:N")]
+    /// Which frame: HH:MM:SS.mmm or seconds after the first frame (the frame shown at that
+    /// time), frame:N (0-based), or pts:N (the stream's own timestamp).
+    #[arg(long, value_name = "TIME|frame:N|pts:N")]
     pub at: FrameTarget,
     /// The configuration file.
     #[arg(long, value_name = "FILE")]
@@ -98,7 +99,7 @@ pub fn run(a: ExtractArgs) -> Result<()> {
         Some(l) => {
             let (_, input_sha) = l.record_input(&a.video, json!({ "command": "extract" }))?;
             l.append("frame", frame_body.clone())?;
-            l.append("extract", json!({ "at": format!("{:?}", a.at), "frame": frame.index, "camera": a.camera, "config": absolute(&a.config).to_string_lossy() }))?;
+            l.append("extract", json!({ "at": a.at, "frame": frame.index, "camera": a.camera, "config": absolute(&a.config).to_string_lossy() }))?;
             let recipe = |view: serde_json::Value| {
                 json!({ "op": "extract-frame", "input": { "path": input_abs.to_string_lossy(), "sha256": input_sha }, "frame": frame.index,
                         "camera": cam_spec_json(&cam), "view": view, "format": "png", "quality": 95 })
@@ -125,7 +126,8 @@ pub fn run(a: ExtractArgs) -> Result<()> {
     if let Some(l) = ledger {
         l.close()?;
     }
-    println!("frame {} (pts {:?}, {:.3} s): {}", frame.index, frame.pts, frame.time, original.display());
+    let pts = frame.pts.map(|p| format!("pts {p}, ")).unwrap_or_default();
+    println!("frame {} ({pts}{}): {}", frame.index, FrameTarget::Seconds(frame.time), original.display());
     for p in &plans {
         println!("view {}: {}", p.name, a.out.join(format!("frame_{nnnnnn}_{}.png", p.name)).display());
     }

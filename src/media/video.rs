@@ -424,35 +424,13 @@ pub fn frame_at(src: &str, target: FrameTarget) -> Result<VideoFrame> {
     let mut sorted: Vec<i64> = packets.iter().map(|p| p.pts).collect();
     sorted.sort_unstable();
     sorted.dedup();
-    let distinct = sorted.len() == packets.len();
+    let timed = !untimed && sorted.len() == packets.len() && !sorted.is_empty();
     let tb = dec.time_base;
-    let secs = |pts: i64| {
-        (pts - sorted.first().copied().unwrap_or(0)) as f64 * tb.numerator() as f64 / tb.denominator().max(1) as f64
-    };
-    let wanted_index = match target {
-        FrameTarget::Index(n) => n,
-        FrameTarget::Seconds(t) => {
-            if !(t.is_finite() && t >= 0.0) {
-                return Err(Error::param("--at", t, "must be a time at or after the start"));
-            }
-            if untimed || !distinct || sorted.is_empty() {
-                // Without timestamps: by the nominal frame rate.
-                let (n, d) =
-                    dec.frame_rate.ok_or_else(|| derr(src, "no timestamps and no frame rate: use --at frame:N"))?;
-                (t * n as f64 / d as f64 + 1e-9).floor() as u64
-            } else {
-                let k = sorted.partition_point(|&p| secs(p) <= t + 1e-9);
-                if k == 0 {
-                    0
-                } else {
-                    (k - 1) as u64
-                }
-            }
-        }
-    };
-    if !untimed && distinct && !sorted.is_empty() {
+    let timeline = Timeline::new(if timed { &sorted } else { &[] }, tb, dec.frame_rate, dec.declared_frames);
+    let wanted_index = timeline.index_of(target, src)?;
+    if timed {
         let Some(&target_pts) = sorted.get(wanted_index as usize) else {
-            return Err(Error::param("--at", describe(target), format!("past the end ({} frames)", sorted.len())));
+            return Err(timeline.past_end(target));
         };
         // The last keyframe at or before the target in presentation time.
         let key_pts = packets.iter().filter(|p| p.key && p.pts <= target_pts).map(|p| p.pts).max();
@@ -484,7 +462,108 @@ pub fn frame_at(src: &str, target: FrameTarget) -> Result<VideoFrame> {
             return Ok(f);
         }
     }
-    Err(Error::param("--at", describe(target), format!("past the end ({} frames)", d.frames_decoded())))
+    Err(Timeline { frames: d.frames_decoded(), ..timeline }.past_end(target))
+}
+
+/// A recording's frames in time, from a demux-only scan: what `--at` is resolved against.
+#[derive(Debug, Clone)]
+struct Timeline {
+    /// Presentation timestamps in order, distinct (empty when the container has none).
+    pts: Vec<i64>,
+    time_base: (i32, i32),
+    /// The nominal frame rate.
+    rate: Option<(i32, i32)>,
+    /// Frames: counted, or declared when untimed (0 = unknown).
+    frames: u64,
+}
+
+impl Timeline {
+    fn new(pts: &[i64], tb: ff::Rational, rate: Option<(i32, i32)>, declared: u64) -> Timeline {
+        let frames = if pts.is_empty() { declared } else { pts.len() as u64 };
+        Timeline { pts: pts.to_vec(), time_base: (tb.numerator(), tb.denominator().max(1)), rate, frames }
+    }
+
+    fn seconds(&self, ticks: i64) -> f64 {
+        ticks as f64 * self.time_base.0 as f64 / self.time_base.1 as f64
+    }
+
+    /// Seconds from the first frame's presentation time to the end of the last frame.
+    fn duration(&self) -> Option<f64> {
+        let frame = self.rate.filter(|r| r.0 > 0).map(|(n, d)| d as f64 / n as f64);
+        match (self.pts.first(), self.pts.last()) {
+            (Some(&a), Some(&b)) => {
+                let last = match self.pts.len() {
+                    n if n >= 2 => self.seconds(b - self.pts[n - 2]),
+                    _ => frame.unwrap_or(0.0),
+                };
+                Some(self.seconds(b - a) + frame.unwrap_or(last))
+            }
+            _ => frame.filter(|_| self.frames > 0).map(|f| f * self.frames as f64),
+        }
+    }
+
+    fn extent(&self) -> String {
+        let frames = if self.frames > 0 { format!("{} frames", self.frames) } else { "frames unknown".into() };
+        match self.duration() {
+            Some(d) => format!("the recording lasts {} ({d:.3} s, {frames})", FrameTarget::Seconds(d)),
+            None => format!("the recording's duration is unknown ({frames})"),
+        }
+    }
+
+    fn past_end(&self, target: FrameTarget) -> Error {
+        Error::param("--at", target, format!("past the end: {}", self.extent()))
+    }
+
+    /// The 0-based index of the frame `target` names, or an error naming the recording's
+    /// extent when there is none.
+    fn index_of(&self, target: FrameTarget, src: &str) -> Result<u64> {
+        let index = match target {
+            FrameTarget::Index(n) => n,
+            FrameTarget::Pts(p) => match self.pts.binary_search(&p) {
+                Ok(k) => k as u64,
+                Err(_) if self.pts.is_empty() => {
+                    return Err(Error::param("--at", target, "the recording has no timestamps: use frame:N"))
+                }
+                Err(k) => {
+                    let near: Vec<String> = [k.checked_sub(1), Some(k)]
+                        .iter()
+                        .flatten()
+                        .filter_map(|&i| self.pts.get(i))
+                        .map(|p| format!("pts:{p}"))
+                        .collect();
+                    return Err(Error::param(
+                        "--at",
+                        target,
+                        format!("no frame has this timestamp (nearest: {}); {}", near.join(", "), self.extent()),
+                    ));
+                }
+            },
+            FrameTarget::Seconds(t) => {
+                if !(t.is_finite() && t >= 0.0) {
+                    return Err(Error::param("--at", target, "must be a time at or after the start"));
+                }
+                if self.duration().is_some_and(|d| t >= d - 1e-9) {
+                    return Err(self.past_end(target));
+                }
+                match self.pts.first() {
+                    Some(&first) => {
+                        let k = self.pts.partition_point(|&p| self.seconds(p - first) <= t + 1e-9);
+                        k.saturating_sub(1) as u64
+                    }
+                    None => {
+                        // Without timestamps: by the nominal frame rate.
+                        let (n, d) =
+                            self.rate.ok_or_else(|| derr(src, "no timestamps and no frame rate: use --at frame:N"))?;
+                        (t * n as f64 / d as f64 + 1e-9).floor() as u64
+                    }
+                }
+            }
+        };
+        if self.frames > 0 && index >= self.frames {
+            return Err(self.past_end(target));
+        }
+        Ok(index)
+    }
 }
 
 fn rescale(v: i64, from: ff::Rational, to: ff::Rational) -> i64 {
@@ -499,22 +578,39 @@ fn rescale(v: i64, from: ff::Rational, to: ff::Rational) -> i64 {
 /// Which frame to extract.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum FrameTarget {
-    /// 0-based index in presentation order.
+    /// 0-based index in presentation order (`frame:N`).
     Index(u64),
-    /// Seconds after the first frame's presentation time.
+    /// Seconds after the first frame's presentation time (`HH:MM:SS.mmm` or seconds).
     Seconds(f64),
+    /// A presentation timestamp in the stream's own time base (`pts:N`).
+    Pts(i64),
 }
 
-fn describe(t: FrameTarget) -> String {
-    match t {
-        FrameTarget::Index(n) => format!("frame:{n}"),
-        FrameTarget::Seconds(s) => format!("{s}"),
+impl std::fmt::Display for FrameTarget {
+    /// The form `--at` takes back: `frame:N`, `pts:N` or `HH:MM:SS.mmm`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            FrameTarget::Index(n) => write!(f, "frame:{n}"),
+            FrameTarget::Pts(p) => write!(f, "pts:{p}"),
+            FrameTarget::Seconds(s) if s.is_finite() && s >= 0.0 => {
+                let ms = (s * 1000.0).round() as u64;
+                write!(f, "{:02}:{:02}:{:02}.{:03}", ms / 3_600_000, ms / 60_000 % 60, ms / 1000 % 60, ms % 1000)
+            }
+            FrameTarget::Seconds(s) => write!(f, "{s}"),
+        }
+    }
+}
+
+impl serde::Serialize for FrameTarget {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(&self.to_string())
     }
 }
 
 impl std::str::FromStr for FrameTarget {
     type Err = String;
-    /// `frame:N`, `HH:MM:SS.mmm`, `MM:SS.mmm` or seconds.
+    /// `frame:N`, `pts:N`, `HH:MM:SS.mmm` or seconds. `MM:SS` is refused: `4:00` could be four
+    /// minutes or four hours, and an examiner must not get the wrong frame without a word.
     fn from_str(s: &str) -> std::result::Result<Self, String> {
         if let Some(n) = s.strip_prefix("frame:") {
             return n
@@ -523,15 +619,31 @@ impl std::str::FromStr for FrameTarget {
                 .map(FrameTarget::Index)
                 .map_err(|_| format!("\"{s}\": frame:N needs a whole number"));
         }
+        if let Some(n) = s.strip_prefix("pts:") {
+            return n
+                .trim()
+                .parse::<i64>()
+                .map(FrameTarget::Pts)
+                .map_err(|_| format!("\"{s}\": pts:N needs a whole number in the stream's time base"));
+        }
         let parts: Vec<&str> = s.split(':').collect();
         let num = |p: &str| p.parse::<f64>().ok().filter(|v| v.is_finite() && *v >= 0.0);
+        let whole = |p: &str, max: f64| p.parse::<u32>().ok().map(f64::from).filter(|v| *v < max);
         let secs = match parts.as_slice() {
             [sec] => num(sec),
-            [m, sec] => num(m).zip(num(sec)).map(|(m, s)| m * 60.0 + s),
-            [h, m, sec] => num(h).zip(num(m)).zip(num(sec)).map(|((h, m), s)| h * 3600.0 + m * 60.0 + s),
+            [_, _] => {
+                return Err(format!(
+                    "\"{s}\" is ambiguous (minutes or hours?): write HH:MM:SS.mmm (e.g. 00:{s}) or seconds"
+                ))
+            }
+            [h, m, sec] => whole(h, f64::INFINITY)
+                .zip(whole(m, 60.0))
+                .zip(num(sec).filter(|v| *v < 60.0))
+                .map(|((h, m), s)| h * 3600.0 + m * 60.0 + s),
             _ => None,
         };
-        secs.map(FrameTarget::Seconds).ok_or_else(|| format!("\"{s}\": expected HH:MM:SS.mmm, seconds or frame:N"))
+        secs.map(FrameTarget::Seconds)
+            .ok_or_else(|| format!("\"{s}\": expected HH:MM:SS.mmm, seconds, frame:N or pts:N"))
     }
 }
 
