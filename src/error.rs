@@ -29,19 +29,25 @@ pub enum Error {
     Decode {
         /// The input file.
         path: PathBuf,
-        /// What the decoder reported.
+        /// What is wrong with it, in words.
         reason: String,
+        /// The decoder's own error, where there is one.
+        #[source]
+        source: Option<BoxError>,
     },
     /// An output that cannot be encoded or written.
     #[error("{path}: cannot write: {reason}")]
     Encode {
         /// The output file.
         path: PathBuf,
-        /// What went wrong.
+        /// What went wrong, in words.
         reason: String,
+        /// The encoder's or the system's own error, where there is one.
+        #[source]
+        source: Option<BoxError>,
     },
-    /// A file system operation failed.
-    #[error("{path}: {source}")]
+    /// A file system operation failed (a missing file says "not found").
+    #[error("{path}: {}", io_words(source))]
     Io {
         /// The file concerned.
         path: PathBuf,
@@ -57,9 +63,31 @@ pub enum Error {
         /// What was missed, with frame numbers.
         reason: String,
     },
-    /// A request beyond what flat360 supports (sizes, formats).
+    /// The operating system refused something the program needs (threads, signals, randomness).
+    #[error("{what}: {source}")]
+    System {
+        /// What was asked for.
+        what: String,
+        /// The system's error.
+        source: std::io::Error,
+    },
+    /// A stage of flat360 itself failed (a worker thread stopped, a lock was poisoned): a bug,
+    /// not a problem with the input; what was recorded before it stays valid.
+    #[error("internal error: {0}")]
+    Internal(String),
+    /// A request beyond what flat360 supports (formats, channel counts, codecs).
     #[error("{0}")]
     Unsupported(String),
+}
+
+/// The underlying error of a decoder, encoder or library.
+pub type BoxError = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+fn io_words(e: &std::io::Error) -> String {
+    match e.kind() {
+        std::io::ErrorKind::NotFound => "not found".into(),
+        _ => e.to_string(),
+    }
 }
 
 /// Shorthand for results with [`Error`].
@@ -74,6 +102,41 @@ impl Error {
     /// An [`Error::Io`] for `path`.
     pub fn io(path: &Path, source: std::io::Error) -> Self {
         Error::Io { path: path.to_path_buf(), source }
+    }
+
+    /// An [`Error::Decode`] without an underlying error.
+    pub fn decode(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
+        Error::Decode { path: path.into(), reason: reason.into(), source: None }
+    }
+
+    /// An [`Error::Decode`] that keeps the decoder's error as its source.
+    pub fn decode_from(
+        path: impl Into<PathBuf>,
+        reason: impl Into<String>,
+        source: impl std::error::Error + Send + Sync + 'static,
+    ) -> Self {
+        let reason = format!("{}: {source}", reason.into());
+        Error::Decode { path: path.into(), reason, source: Some(Box::new(source)) }
+    }
+
+    /// An [`Error::Encode`] without an underlying error.
+    pub fn encode(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
+        Error::Encode { path: path.into(), reason: reason.into(), source: None }
+    }
+
+    /// An [`Error::Encode`] that keeps the encoder's or the system's error as its source.
+    pub fn encode_from(
+        path: impl Into<PathBuf>,
+        reason: impl Into<String>,
+        source: impl std::error::Error + Send + Sync + 'static,
+    ) -> Self {
+        let reason = format!("{}: {source}", reason.into());
+        Error::Encode { path: path.into(), reason, source: Some(Box::new(source)) }
+    }
+
+    /// An [`Error::System`].
+    pub fn system(what: impl Into<String>, source: std::io::Error) -> Self {
+        Error::System { what: what.into(), source }
     }
 
     /// Prefixes a parameter's field name with its context (for example the camera's name).

@@ -383,16 +383,13 @@ fn run_video(a: FlattenArgs) -> Result<()> {
         stats: None,
     };
     let result = pipeline::video::run(job);
-    let outcome = match &result {
-        Ok(summary) => judge(&a.input, summary),
-        Err(e) => Err(Error::Unsupported(e.to_string())),
-    };
+    let damage = result.as_ref().ok().and_then(|s| judge(&a.input, s).err());
     if let Some(w) = writer {
-        close_video_ledger(w, &source, &result, &outcome)?;
+        close_video_ledger(w, &source, result.as_ref().ok(), damage.as_ref().or(result.as_ref().err()))?;
     }
-    match result {
-        Err(e) => Err(e),
-        Ok(_) => outcome,
+    match (result, damage) {
+        (Err(e), _) | (Ok(_), Some(e)) => Err(e),
+        (Ok(_), None) => Ok(()),
     }
 }
 
@@ -432,18 +429,18 @@ fn judge(input: &Path, summary: &VideoSummary) -> Result<()> {
 fn close_video_ledger(
     w: LedgerWriter,
     source: &str,
-    result: &Result<VideoSummary>,
-    outcome: &Result<()>,
+    summary: Option<&VideoSummary>,
+    error: Option<&Error>,
 ) -> Result<()> {
     let client = w.client();
-    if let Ok(summary) = result {
+    if let Some(summary) = summary {
         client.append(
             "summary",
             json!({ "input": source, "frames": summary.frames, "processed": summary.processed, "outputs": summary.outputs,
                     "damage": summary.damage.iter().map(|(f, r)| json!({"frame": f, "reason": r})).collect::<Vec<_>>() }),
         )?;
     }
-    if let Err(e) = outcome {
+    if let Some(e) = error {
         client.append("error", json!({ "command": "flatten", "input": source, "error": e.to_string() }))?;
     }
     w.close()

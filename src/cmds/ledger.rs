@@ -159,9 +159,9 @@ pub fn run_ledger(a: LedgerArgs) -> Result<()> {
         }
         LedgerOp::CheckProof { proof, public_key } => {
             let text = std::fs::read_to_string(&proof).map_err(|e| Error::io(&proof, e))?;
-            let p: serde_json::Value = serde_json::from_str(&text)
-                .map_err(|e| Error::Decode { path: proof.clone(), reason: e.to_string() })?;
-            let fail = |why: &str| Error::Decode { path: proof.clone(), reason: why.to_string() };
+            let p: serde_json::Value =
+                serde_json::from_str(&text).map_err(|e| Error::decode(proof.clone(), e.to_string()))?;
+            let fail = |why: &str| Error::decode(proof.clone(), why.to_string());
             let rec = record::parse(p["record"].as_str().unwrap_or("")).map_err(|e| fail(&format!("record: {e}")))?;
             let cp =
                 record::parse(p["checkpoint"].as_str().unwrap_or("")).map_err(|e| fail(&format!("checkpoint: {e}")))?;

@@ -71,8 +71,7 @@ pub fn status(a: StatusArgs) -> Result<()> {
     let cfg = Config::load(&a.config)?;
     let path = daemon::status_path(&cfg);
     let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-    let doc: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| Error::Decode { path: path.clone(), reason: e.to_string() })?;
+    let doc: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::decode(path.clone(), e.to_string()))?;
     let pid = doc["pid"].as_u64().unwrap_or(0);
     let alive = std::path::Path::new(&format!("/proc/{pid}")).exists();
     println!(

@@ -127,7 +127,8 @@ pub fn run(a: SynthArgs) -> Result<()> {
             "tripod_foot_distance": scene.tripod_foot_distance(),
             "landmarks": scene.landmarks(&camera),
         });
-        let text = serde_json::to_string_pretty(&doc).map_err(|e| Error::Unsupported(e.to_string()))?;
+        let text =
+            serde_json::to_string_pretty(&doc).map_err(|e| Error::Internal(format!("landmarks as JSON: {e}")))?;
         still::write_atomic(path, text.as_bytes())?;
     }
     Ok(())

@@ -144,7 +144,8 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
     let abs = crate::provenance::absolute(path);
     let key = abs.to_string_lossy().to_string();
     let known = {
-        let done = shared.done.lock().map_err(|_| Error::Unsupported("state lock".into()))?;
+        let done =
+            shared.done.lock().map_err(|_| Error::Internal("the processed-files state lock was poisoned".into()))?;
         done.get(&sha).cloned().map(|prev| (prev, done.contains_key(&format!("{key}\0{sha}"))))
     };
     if let Some(((prev_path, status), recorded_duplicate)) = known {

@@ -304,7 +304,7 @@ pub fn run(opts: RunOptions) -> Result<()> {
         .worker_threads(2)
         .enable_all()
         .build()
-        .map_err(|e| Error::Unsupported(format!("runtime: {e}")))?;
+        .map_err(|e| Error::system("the async runtime", e))?;
     let result = rt.block_on(supervise::supervise(opts, cfg, shared.clone()));
     drop(shared);
     writer.close()?;

@@ -60,7 +60,7 @@ async fn join(r: Running) {
 }
 
 fn signal_of(kind: SignalKind, name: &str) -> Result<Signal> {
-    signal(kind).map_err(|e| Error::io(&PathBuf::from(format!("signal {name}")), e))
+    signal(kind).map_err(|e| Error::system(format!("a handler for {name}"), e))
 }
 
 /// Runs the cameras until a stop signal (or, with `--once`, until the folders are done).

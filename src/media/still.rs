@@ -32,7 +32,7 @@ pub fn read(path: &Path) -> Result<Plane> {
 
 /// Decodes image bytes (any format the image crate recognises) into an RGB plane.
 pub fn decode(bytes: &[u8], path: &Path) -> Result<Plane> {
-    let derr = |reason: String| Error::Decode { path: path.to_path_buf(), reason };
+    let derr = |reason: String| Error::decode(path.to_path_buf(), reason);
     if bytes.is_empty() {
         return Err(derr("empty file".into()));
     }
@@ -97,9 +97,9 @@ pub fn encode(plane: &Plane, format: OutputFormat, quality: u8) -> Result<Vec<u8
             let mut cur = std::io::Cursor::new(&mut out);
             TiffEncoder::new(&mut cur).write_image(&plane.data, plane.width, plane.height, color)
         }
-        other => return Err(Error::Unsupported(format!("{other:?} is not a still-image format"))),
+        other => return Err(Error::Unsupported(format!("{other} is not a still-image format"))),
     };
-    res.map_err(|e| Error::Unsupported(format!("encoding failed: {e}")))?;
+    res.map_err(|e| Error::Internal(format!("the image encoder failed: {e}")))?;
     Ok(out)
 }
 
@@ -117,7 +117,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     };
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
     let tmp = dir.join(format!(".{name}.tmp.{}", std::process::id()));
-    let werr = |e: std::io::Error| Error::Encode { path: path.to_path_buf(), reason: e.to_string() };
+    let werr = |e: std::io::Error| Error::encode(path.to_path_buf(), e.to_string());
     let file = std::fs::File::create(&tmp).map_err(werr)?;
     let mut w = BufWriter::new(file);
     let done = w.write_all(bytes).and_then(|_| w.flush());

@@ -108,8 +108,41 @@ pub struct OpenOptions {
     pub timeout_s: Option<u32>,
 }
 
+/// A decoding error that keeps FFmpeg's own error as its source.
+fn ff_err(src: &str, what: &str, e: ff::Error) -> Error {
+    Error::decode_from(redacted(src), what, e)
+}
+
 fn derr(src: &str, reason: impl std::fmt::Display) -> Error {
-    Error::Decode { path: PathBuf::from(src), reason: reason.to_string() }
+    Error::decode(redacted(src), reason.to_string().replace(src, &redacted(src)))
+}
+
+/// A source as it may be shown (logs, errors, the ledger): a URL's password replaced by
+/// `***` (`rtsp://user:***@host/…`); a file path unchanged.
+pub fn redacted(src: &str) -> String {
+    let Some((scheme, rest)) = src.split_once("://") else { return src.to_string() };
+    let authority_end = rest.find(['/', '?', '#']).unwrap_or(rest.len());
+    let (authority, tail) = rest.split_at(authority_end);
+    match authority.rsplit_once('@') {
+        Some((userinfo, host)) => {
+            let user = userinfo.split_once(':').map_or(userinfo, |(u, _)| u);
+            format!("{scheme}://{user}:***@{host}{tail}")
+        }
+        None => src.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod redaction_tests {
+    use super::redacted;
+
+    #[test]
+    fn passwords_in_urls_are_redacted() {
+        assert_eq!(redacted("rtsp://admin:s3cr%40t@10.0.0.5:554/live?x=1"), "rtsp://admin:***@10.0.0.5:554/live?x=1");
+        assert_eq!(redacted("http://user@cam/x.ts"), "http://user:***@cam/x.ts");
+        assert_eq!(redacted("rtsp://cam/a@b"), "rtsp://cam/a@b");
+        assert_eq!(redacted("/srv/rec/cam 50%.mp4"), "/srv/rec/cam 50%.mp4");
+    }
 }
 
 /// A damaged stretch found while decoding.
@@ -163,8 +196,7 @@ impl Decoder {
                 return Err(derr(src, "empty file"));
             }
         }
-        let mut ictx =
-            ff::format::input_with_dictionary(&src, dict).map_err(|e| derr(src, format!("cannot open: {e}")))?;
+        let mut ictx = ff::format::input_with_dictionary(&src, dict).map_err(|e| ff_err(src, "cannot open", e))?;
         let errors = super::ffmpeg_log::Watch::new();
         errors.tag_input(&mut ictx);
         let st = ictx.streams().best(ff::media::Type::Video).ok_or_else(|| derr(src, "no video stream"))?;
@@ -174,7 +206,8 @@ impl Decoder {
         let rate = st.avg_frame_rate();
         let frame_rate =
             (rate.numerator() > 0 && rate.denominator() > 0).then(|| (rate.numerator(), rate.denominator()));
-        let mut ctx = ff::codec::context::Context::from_parameters(st.parameters()).map_err(|e| derr(src, e))?;
+        let mut ctx = ff::codec::context::Context::from_parameters(st.parameters())
+            .map_err(|e| ff_err(src, "codec parameters", e))?;
         // FFmpeg's decoders are bit-exact whatever the thread count, so decode on every core.
         ctx.set_threading(ff::codec::threading::Config {
             kind: ff::codec::threading::Type::Frame,
@@ -182,7 +215,7 @@ impl Decoder {
             safe: false,
         });
         errors.tag_codec(&mut ctx);
-        let decoder = ctx.decoder().video().map_err(|e| derr(src, format!("no decoder: {e}")))?;
+        let decoder = ctx.decoder().video().map_err(|e| ff_err(src, "no decoder", e))?;
         Ok(Decoder {
             src: src.to_string(),
             ictx,
@@ -319,12 +352,12 @@ impl Decoder {
                     h,
                     scaling::Flags::BICUBIC | scaling::Flags::ACCURATE_RND | scaling::Flags::BITEXACT,
                 )
-                .map_err(|e| derr(&self.src, format!("pixel format {fmt:?}: {e}")))?;
+                .map_err(|e| ff_err(&self.src, &format!("pixel format {fmt:?}"), e))?;
                 self.scaler = Some((fmt, w, h, ctx));
             }
             let mut out = ff::frame::Video::empty();
             if let Some((_, _, _, ctx)) = self.scaler.as_mut() {
-                ctx.run(&frame, &mut out).map_err(|e| derr(&self.src, e))?;
+                ctx.run(&frame, &mut out).map_err(|e| ff_err(&self.src, "pixel conversion", e))?;
             }
             out
         };
@@ -382,9 +415,9 @@ pub fn to_rgb(frame_planes: &[Plane; 3], full_range: bool) -> Result<Plane> {
         }
     }
     let mut ctx = scaling::Context::get(fmt, w, h, Pixel::RGB24, w, h, scaling::Flags::BICUBIC)
-        .map_err(|e| Error::Unsupported(format!("YUV to RGB: {e}")))?;
+        .map_err(|e| Error::Internal(format!("YUV to RGB: {e}")))?;
     let mut out = ff::frame::Video::empty();
-    ctx.run(&src, &mut out).map_err(|e| Error::Unsupported(format!("YUV to RGB: {e}")))?;
+    ctx.run(&src, &mut out).map_err(|e| Error::Internal(format!("YUV to RGB: {e}")))?;
     let stride = out.stride(0);
     let data = out.data(0);
     let mut rgb = Vec::with_capacity((w * h * 3) as usize);
@@ -682,7 +715,7 @@ impl VideoWriter {
         full_range: bool,
     ) -> Result<VideoWriter> {
         init();
-        let werr = |e: ff::Error| Error::Encode { path: path.to_path_buf(), reason: e.to_string() };
+        let werr = |e: ff::Error| Error::encode_from(path, "FFmpeg", e);
         let mut octx = ff::format::output(&path).map_err(werr)?;
         let global = octx.format().flags().contains(ff::format::Flags::GLOBAL_HEADER);
         let (codec_id, name) = match codec {
@@ -744,8 +777,7 @@ impl VideoWriter {
         while self.encoder.receive_packet(&mut pkt).is_ok() {
             pkt.set_stream(0);
             pkt.rescale_ts(self.in_tb, self.ost_tb);
-            pkt.write_interleaved(&mut self.octx)
-                .map_err(|e| Error::Encode { path: self.path.clone(), reason: e.to_string() })?;
+            pkt.write_interleaved(&mut self.octx).map_err(|e| Error::encode_from(&self.path, "FFmpeg", e))?;
         }
         Ok(())
     }
@@ -771,14 +803,14 @@ impl VideoWriter {
         };
         self.last_pts = Some(pts);
         f.set_pts(Some(pts));
-        self.encoder.send_frame(&f).map_err(|e| Error::Encode { path: self.path.clone(), reason: e.to_string() })?;
+        self.encoder.send_frame(&f).map_err(|e| Error::encode_from(&self.path, "FFmpeg", e))?;
         self.drain()
     }
 
     /// Flushes the encoder and writes the trailer.
     pub fn finish(mut self) -> Result<()> {
-        self.encoder.send_eof().map_err(|e| Error::Encode { path: self.path.clone(), reason: e.to_string() })?;
+        self.encoder.send_eof().map_err(|e| Error::encode_from(&self.path, "FFmpeg", e))?;
         self.drain()?;
-        self.octx.write_trailer().map_err(|e| Error::Encode { path: self.path.clone(), reason: e.to_string() })
+        self.octx.write_trailer().map_err(|e| Error::encode_from(&self.path, "FFmpeg", e))
     }
 }

@@ -83,7 +83,7 @@ pub fn render_yuv(frame: &VideoFrame, views: &[(&YuvLuts, [u8; 3])]) -> Result<V
                 .zip(ys?.into_iter().zip(uvs?))
                 .map(|(&k, (y, uv))| match (<[Plane; 1]>::try_from(y), <[Plane; 2]>::try_from(uv)) {
                     (Ok([y]), Ok([u, v])) => Ok((k, [y, u, v])),
-                    _ => Err(Error::Unsupported("a view's planes are missing".into())),
+                    _ => Err(Error::Internal("a view's planes are missing".into())),
                 })
                 .collect::<Result<Vec<_>>>()
         })
@@ -95,7 +95,7 @@ pub fn render_yuv(frame: &VideoFrame, views: &[(&YuvLuts, [u8; 3])]) -> Result<V
     for (k, planes) in rendered {
         out[k] = Some(planes);
     }
-    out.into_iter().map(|p| p.ok_or_else(|| Error::Unsupported("a view was not rendered".into()))).collect()
+    out.into_iter().map(|p| p.ok_or_else(|| Error::Internal("a view was not rendered".into()))).collect()
 }
 
 /// Where one view's frames go.
@@ -315,9 +315,7 @@ fn publish_video(ledger: &Option<LedgerClient>, base_body: &Value, abs: &Path, t
         Some(l) => {
             l.publish_file(abs, tmp, b)?;
         }
-        None => {
-            std::fs::rename(tmp, abs).map_err(|e| Error::Encode { path: abs.to_path_buf(), reason: e.to_string() })?
-        }
+        None => std::fs::rename(tmp, abs).map_err(|e| Error::encode(abs.to_path_buf(), e.to_string()))?,
     }
     Ok(())
 }
@@ -424,7 +422,7 @@ fn progress_bar(declared: u64) -> indicatif::ProgressBar {
 }
 
 fn joined<T>(h: std::thread::ScopedJoinHandle<'_, Result<T>>, stage: &str) -> Result<T> {
-    h.join().unwrap_or_else(|_| Err(Error::Unsupported(format!("the {stage} thread failed"))))
+    h.join().unwrap_or_else(|_| Err(Error::Internal(format!("the {stage} thread failed"))))
 }
 
 /// Runs a video job to the end of the source.
@@ -457,7 +455,7 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
         let (Some(info), Ok((first, first_at))) = (info, frx.recv()) else {
             drop(frx);
             joined(decode, "decoder")?;
-            return Err(Error::Decode { path: PathBuf::from(&job.source), reason: "no frame could be decoded".into() });
+            return Err(Error::decode(PathBuf::from(&job.source), "no frame could be decoded"));
         };
         summary.declared_frames = info.declared;
         let (camera, resolved, luts) = match early {
@@ -567,7 +565,7 @@ fn process_frame(
         let r = Rendered { index: f.index, pts: f.pts.unwrap_or(f.index as i64), planes: p, full_range: f.full_range };
         senders[k]
             .send(r)
-            .map_err(|_| Error::Unsupported(format!("view '{}': its writer stopped", views[k].plan.name)))?;
+            .map_err(|_| Error::Internal(format!("view '{}': its writer stopped", views[k].plan.name)))?;
     }
     Ok(())
 }

@@ -48,14 +48,9 @@ fn write_private(path: &Path, text: &str) -> Result<()> {
 
 fn read_hex32(path: &Path, what: &str) -> Result<[u8; 32]> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let bytes = hex::decode(text.trim()).map_err(|_| Error::Decode {
-        path: path.to_path_buf(),
-        reason: format!("not a flat360 {what} (64 hex digits)"),
-    })?;
-    bytes.try_into().map_err(|_| Error::Decode {
-        path: path.to_path_buf(),
-        reason: format!("not a flat360 {what} (64 hex digits)"),
-    })
+    let bytes = hex::decode(text.trim())
+        .map_err(|_| Error::decode(path.to_path_buf(), format!("not a flat360 {what} (64 hex digits)")))?;
+    bytes.try_into().map_err(|_| Error::decode(path.to_path_buf(), format!("not a flat360 {what} (64 hex digits)")))
 }
 
 /// Reads a secret key written by [`generate`].
@@ -66,7 +61,7 @@ pub fn read_signing(path: &Path) -> Result<SigningKey> {
 /// Reads a public key (FILE.pub).
 pub fn read_verifying(path: &Path) -> Result<VerifyingKey> {
     VerifyingKey::from_bytes(&read_hex32(path, "public key")?)
-        .map_err(|_| Error::Decode { path: path.to_path_buf(), reason: "not a valid Ed25519 public key".into() })
+        .map_err(|_| Error::decode(path.to_path_buf(), "not a valid Ed25519 public key"))
 }
 
 /// SHA-256 of the public key bytes, hex: the fingerprint written in every checkpoint.

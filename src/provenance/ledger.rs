@@ -259,7 +259,7 @@ impl Ledger {
 /// Writes `bytes` to a temporary name beside `abs` and flushes it to disk.
 pub(crate) fn write_temp(abs: &Path, bytes: &[u8]) -> Result<PathBuf> {
     let tmp = temp_name(abs);
-    let werr = |e: std::io::Error| Error::Encode { path: abs.to_path_buf(), reason: e.to_string() };
+    let werr = |e: std::io::Error| Error::encode(abs.to_path_buf(), e.to_string());
     let mut f = File::create(&tmp).map_err(werr)?;
     f.write_all(bytes).and_then(|_| f.sync_all()).map_err(werr)?;
     Ok(tmp)
@@ -284,7 +284,7 @@ pub(crate) fn describe_output(body: &mut Value, abs: &Path, tmp: &Path, bytes: &
 
 /// Renames a recorded output into place and flushes its folder.
 pub(crate) fn rename_into_place(tmp: &Path, abs: &Path) -> Result<()> {
-    std::fs::rename(tmp, abs).map_err(|e| Error::Encode { path: abs.to_path_buf(), reason: e.to_string() })?;
+    std::fs::rename(tmp, abs).map_err(|e| Error::encode(abs.to_path_buf(), e.to_string()))?;
     if let Some(dir) = abs.parent() {
         if let Ok(d) = File::open(dir) {
             let _ = d.sync_all();
@@ -310,5 +310,5 @@ pub fn absolute(path: &Path) -> PathBuf {
 }
 
 fn damaged(path: &Path, seq: u64, why: &str) -> Error {
-    Error::Decode { path: path.to_path_buf(), reason: format!("record {seq}: {why}; the ledger is left untouched") }
+    Error::decode(path.to_path_buf(), format!("record {seq}: {why}; the ledger is left untouched"))
 }

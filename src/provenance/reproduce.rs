@@ -66,10 +66,7 @@ fn recorded_frame(recipe: &Value) -> Result<crate::media::video::VideoFrame> {
     if let Some(sum) = input["sha256"].as_str() {
         let (got, _) = super::record::sha256_file(path).map_err(|e| Error::io(path, e))?;
         if got != sum {
-            return Err(Error::Decode {
-                path: path.to_path_buf(),
-                reason: "input no longer matches its recorded SHA-256".into(),
-            });
+            return Err(Error::decode(path.to_path_buf(), "input no longer matches its recorded SHA-256"));
         }
     }
     let index = recipe["frame"].as_u64().ok_or_else(|| Error::param("recipe.frame", "missing", "needed"))?;
@@ -107,10 +104,7 @@ fn still_output(recipe: &Value) -> Result<Vec<u8>> {
     let path = Path::new(input["path"].as_str().unwrap_or(""));
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     if Some(super::record::sha256_hex(&bytes).as_str()) != input["sha256"].as_str() {
-        return Err(Error::Decode {
-            path: path.to_path_buf(),
-            reason: "input no longer matches its recorded SHA-256".into(),
-        });
+        return Err(Error::decode(path.to_path_buf(), "input no longer matches its recorded SHA-256"));
     }
     let src = still::decode(&bytes, path)?;
     let camera: CameraSpec = serde_json::from_value(field(recipe, "camera")?.clone())

@@ -46,7 +46,7 @@ pub struct Report {
 }
 
 fn bad(path: &Path, seq: u64, why: impl std::fmt::Display) -> Error {
-    Error::Decode { path: path.to_path_buf(), reason: format!("record {seq}: {why}") }
+    Error::decode(path.to_path_buf(), format!("record {seq}: {why}"))
 }
 
 /// Verifies the ledger at `path`.
@@ -142,16 +142,16 @@ pub fn verify(path: &Path, opts: &Options) -> Result<Report> {
 
     if let Some(cp) = &opts.retained_checkpoint {
         let text = std::fs::read_to_string(cp).map_err(|e| Error::io(cp, e))?;
-        let kept = record::parse(text.trim_end()).map_err(|e| Error::Decode { path: cp.clone(), reason: e })?;
+        let kept = record::parse(text.trim_end()).map_err(|e| Error::decode(cp.clone(), e))?;
         match records.get(kept.seq as usize) {
             None => {
-                return Err(Error::Decode {
-                    path: path.to_path_buf(),
-                    reason: format!(
+                return Err(Error::decode(
+                    path.to_path_buf(),
+                    format!(
                         "truncated: the retained checkpoint is record {} but the ledger ends after {} records",
                         kept.seq, seq
                     ),
-                })
+                ))
             }
             Some(r) if r.hash != kept.hash => return Err(bad(path, kept.seq, "differs from the retained checkpoint")),
             Some(_) => {}
