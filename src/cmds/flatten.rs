@@ -10,7 +10,7 @@ use crate::media::video::{self, VideoCodec};
 use crate::pipeline::render_views;
 use crate::pipeline::{
     self,
-    video::{Sink, VideoJob, VideoSummary, VideoView},
+    video::{FrameNames, Sink, VideoJob, VideoSummary, VideoView},
 };
 use crate::provenance::record::sha256_hex;
 use crate::provenance::reproduce::still_recipe;
@@ -301,24 +301,20 @@ fn video_sink(a: &FlattenArgs, plan: &ViewPlan, stem: &str) -> Result<Sink> {
             OutputFormat::Mkv => {
                 Sink::Video { path: vdir.join(format!("{stem}.mkv")), codec: VideoCodec::Ffv1, segment_frames: None }
             }
-            f => Sink::Images { pattern: vdir.join(format!("{stem}_%06d.{}", f.extension())), format: f, quality },
+            f => Sink::Images {
+                names: FrameNames::Numbered { dir: vdir, stem: stem.to_string(), ext: f.extension() },
+                format: f,
+                quality,
+            },
         });
     }
     let o = a.output.as_ref().ok_or_else(|| Error::param("--output", "missing", "give -o OUTPUT (or --discard)"))?;
     check_output_dir(o, "--output")?;
     let ext = o.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-    let name = o.to_string_lossy();
     match OutputFormat::parse(&ext) {
         Some(OutputFormat::Mp4) => Ok(Sink::Video { path: o.clone(), codec: VideoCodec::H264, segment_frames: None }),
         Some(OutputFormat::Mkv) => Ok(Sink::Video { path: o.clone(), codec: VideoCodec::Ffv1, segment_frames: None }),
-        Some(f) if name.contains('%') || name.contains("{index}") => {
-            Ok(Sink::Images { pattern: o.clone(), format: f, quality })
-        }
-        Some(_) => Err(Error::param(
-            "--output",
-            o.display(),
-            "a video gives many frames: use a pattern such as out_%06d.png, or .mp4/.mkv",
-        )),
+        Some(f) => Ok(Sink::Images { names: FrameNames::pattern(o)?, format: f, quality }),
         None => Err(Error::param(
             "--output",
             o.display(),

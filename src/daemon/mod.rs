@@ -19,7 +19,7 @@ pub use folder::Pattern;
 use crate::config::{CameraSpec, Config, OutputFormat};
 use crate::error::{Error, Result};
 use crate::media::video::{self, VideoCodec};
-use crate::pipeline::video::{Sink, Stats, VideoJob, VideoView};
+use crate::pipeline::video::{FrameNames, Sink, Stats, VideoJob, VideoView};
 use crate::pipeline::Stop;
 use crate::provenance::{keys, read_records, Ledger, LedgerClient, LedgerWriter};
 use crate::remap::LutCache;
@@ -103,7 +103,7 @@ fn camera_views(
             OutputFormat::Mp4 => video("mp4", VideoCodec::H264),
             OutputFormat::Mkv => video("mkv", VideoCodec::Ffv1),
             f => Sink::Images {
-                pattern: dir.join(format!("{prefix}_%06d.{}", f.extension())),
+                names: FrameNames::Numbered { dir: dir.clone(), stem: prefix.to_string(), ext: f.extension() },
                 format: f,
                 quality: plan.quality,
             },

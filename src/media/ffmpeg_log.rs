@@ -123,14 +123,18 @@ unsafe fn tag_of(avcl: *mut c_void) -> Option<usize> {
     if avcl.is_null() {
         return None;
     }
-    let class = *(avcl as *const *const ffi::AVClass);
+    // SAFETY: non-null, and by the contract above its first member is an `AVClass` pointer.
+    let class = unsafe { *(avcl as *const *const ffi::AVClass) };
     if class.is_null() {
         return None;
     }
-    let opaque = if class == ffi::avcodec_get_class() {
-        (*(avcl as *const ffi::AVCodecContext)).opaque
-    } else if class == ffi::avformat_get_class() {
-        (*(avcl as *const ffi::AVFormatContext)).opaque
+    // SAFETY: the class identifies the struct: FFmpeg logs with a codec context only under
+    // the codec class and with a format context only under the format class, so the casts
+    // read the `opaque` field of the struct that is really there.
+    let opaque = if class == unsafe { ffi::avcodec_get_class() } {
+        unsafe { (*(avcl as *const ffi::AVCodecContext)).opaque }
+    } else if class == unsafe { ffi::avformat_get_class() } {
+        unsafe { (*(avcl as *const ffi::AVFormatContext)).opaque }
     } else {
         return None;
     };
@@ -141,15 +145,27 @@ extern "C" {
     fn vsnprintf(buf: *mut c_char, size: usize, fmt: *const c_char, ap: *mut ffi::__va_list_tag) -> c_int;
 }
 
+/// FFmpeg's log callback.
+///
+/// # Safety
+/// Called by FFmpeg only, with its own context pointer (or null), a format string and the
+/// matching argument list.
 unsafe extern "C" fn callback(avcl: *mut c_void, level: c_int, fmt: *const c_char, vl: *mut ffi::__va_list_tag) {
     let forward = FORWARD.load(Ordering::Relaxed);
     let counted = level <= ffi::AV_LOG_ERROR;
-    let id = if counted { tag_of(avcl) } else { None };
+    // SAFETY: `avcl` comes from FFmpeg's logger, which passes its context or null.
+    let id = if counted { unsafe { tag_of(avcl) } } else { None };
     let message = match id {
         Some(_) if !forward && !fmt.is_null() => {
             let mut buf = [0 as c_char; 256];
-            vsnprintf(buf.as_mut_ptr(), buf.len(), fmt, vl);
-            Some(CStr::from_ptr(buf.as_ptr()).to_string_lossy().trim().to_string())
+            // SAFETY: `fmt` and `vl` are FFmpeg's matching format and arguments; vsnprintf
+            // writes at most `buf.len()` bytes and always terminates the string, which
+            // `CStr::from_ptr` then reads within the buffer.
+            let text = unsafe {
+                vsnprintf(buf.as_mut_ptr(), buf.len(), fmt, vl);
+                CStr::from_ptr(buf.as_ptr())
+            };
+            Some(text.to_string_lossy().trim().to_string())
         }
         _ => None,
     };
@@ -164,6 +180,7 @@ unsafe extern "C" fn callback(avcl: *mut c_void, level: c_int, fmt: *const c_cha
         }
     }
     if forward {
-        ffi::av_log_default_callback(avcl, level, fmt, vl);
+        // SAFETY: FFmpeg's own arguments, handed to its default logger unchanged.
+        unsafe { ffi::av_log_default_callback(avcl, level, fmt, vl) };
     }
 }

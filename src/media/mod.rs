@@ -1,5 +1,7 @@
-//! Media input and output: still images now (JPEG, PNG, TIFF); video decoding and encoding
-//! through FFmpeg build on the same [`Plane`](crate::remap::Plane) type.
+//! Media input and output: still images (JPEG, PNG, TIFF, in `still`), and video through
+//! FFmpeg (`video`: files, RTSP and HTTP streams, frame-exact positioning, YUV→RGB, H.264 and
+//! FFV1 writing), on the same [`Plane`](crate::remap::Plane) type; `ffmpeg_log` turns
+//! FFmpeg's log into damage reports.
 //!
 //! This module never writes over an input: outputs go to a temporary name in the destination
 //! folder and are renamed into place once complete.

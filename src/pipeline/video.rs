@@ -98,13 +98,83 @@ pub fn render_yuv(frame: &VideoFrame, views: &[(&YuvLuts, [u8; 3])]) -> Result<V
     out.into_iter().map(|p| p.ok_or_else(|| Error::Internal("a view was not rendered".into()))).collect()
 }
 
+/// How the stills of one view are named, one file per frame. Names are text: a `%` in a
+/// recording's or a folder's name is a `%`, never a placeholder.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FrameNames {
+    /// `dir/<stem>_<index:06>.<ext>` (the daemon, `flatten --out DIR`).
+    Numbered {
+        /// The view's folder.
+        dir: PathBuf,
+        /// The name before the frame number, used as it is.
+        stem: String,
+        /// The extension.
+        ext: &'static str,
+    },
+    /// A pattern the user gave for the file name (`-o out_%06d.png`): one `%0Nd`, `%d` or
+    /// `{index}`, `%%` for a literal `%`; the folder is taken as it is.
+    Pattern {
+        /// The folder.
+        dir: PathBuf,
+        /// The file name before the number.
+        before: String,
+        /// Digits, zero-padded to this width (0 = as many as needed).
+        width: usize,
+        /// The file name after the number.
+        after: String,
+    },
+}
+
+impl FrameNames {
+    /// Parses the file name of `path` as a pattern; an error names the path when it has no
+    /// placeholder, more than one, or a `%` that is none.
+    pub fn pattern(path: &Path) -> Result<FrameNames> {
+        let bad = |why: &str| Error::param("--output", path.display(), why.to_string());
+        let name = path.file_name().and_then(|n| n.to_str()).ok_or_else(|| bad("the file name must be text"))?;
+        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        let (mut before, mut after, mut width) = (String::new(), String::new(), None);
+        let mut rest = name;
+        while let Some(c) = rest.chars().next() {
+            let out = if width.is_some() { &mut after } else { &mut before };
+            if let Some(r) = rest.strip_prefix("%%") {
+                out.push('%');
+                rest = r;
+            } else if let Some(r) = rest.strip_prefix('%') {
+                let digits = r.bytes().take_while(u8::is_ascii_digit).count();
+                let (n, r) = r.split_at(digits);
+                let Some(r) = r.strip_prefix('d').filter(|_| width.is_none()) else {
+                    return Err(bad("one %0Nd (or {index}) numbers the frames; write %% for a literal %"));
+                };
+                width = Some(n.parse::<usize>().unwrap_or(0).min(20));
+                rest = r;
+            } else if let Some(r) = rest.strip_prefix("{index}").filter(|_| width.is_none()) {
+                width = Some(6);
+                rest = r;
+            } else {
+                out.push(c);
+                rest = &rest[c.len_utf8()..];
+            }
+        }
+        let width = width.ok_or_else(|| bad("a video gives many frames: use a pattern such as out_%06d.png"))?;
+        Ok(FrameNames::Pattern { dir, before, width, after })
+    }
+
+    /// The file of frame `index`.
+    pub fn path(&self, index: u64) -> PathBuf {
+        match self {
+            FrameNames::Numbered { dir, stem, ext } => dir.join(format!("{stem}_{index:06}.{ext}")),
+            FrameNames::Pattern { dir, before, width, after } => dir.join(format!("{before}{index:0width$}{after}")),
+        }
+    }
+}
+
 /// Where one view's frames go.
 #[derive(Debug, Clone)]
 pub enum Sink {
-    /// Numbered still images: `pattern` with `%0Nd` (or `{index}`) replaced by the frame index.
+    /// Numbered still images.
     Images {
-        /// File name pattern, a full path.
-        pattern: PathBuf,
+        /// How each frame's file is named.
+        names: FrameNames,
         /// Image format.
         format: OutputFormat,
         /// JPEG quality.
@@ -122,20 +192,6 @@ pub enum Sink {
     },
     /// Nothing (benchmarking).
     Discard,
-}
-
-/// Expands `%06d`-style or `{index}` placeholders with the frame index.
-pub fn expand_pattern(pattern: &str, index: u64) -> String {
-    if let Some(at) = pattern.find('%') {
-        let rest = &pattern[at + 1..];
-        let digits: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
-        if rest[digits.len()..].starts_with('d') {
-            let width: usize = digits.trim_start_matches('0').parse().unwrap_or(0);
-            let n = if digits.starts_with('0') { format!("{index:0width$}") } else { format!("{index:width$}") };
-            return format!("{}{}{}", &pattern[..at], n, &rest[digits.len() + 1..]);
-        }
-    }
-    pattern.replace("{index}", &format!("{index:06}"))
 }
 
 /// One view of a video job.
@@ -241,8 +297,8 @@ fn sink_thread(
     for r in rx {
         match &view.sink {
             Sink::Discard => {}
-            Sink::Images { pattern, format, quality } => {
-                let path = PathBuf::from(expand_pattern(&pattern.to_string_lossy(), r.index));
+            Sink::Images { names, format, quality } => {
+                let path = names.path(r.index);
                 let rgb = to_rgb(&r.planes, r.full_range)?;
                 let bytes = still::encode(&rgb, *format, *quality)?;
                 match &ledger {
@@ -589,10 +645,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn patterns_expand() {
-        assert_eq!(expand_pattern("out_%06d.png", 42), "out_000042.png");
-        assert_eq!(expand_pattern("f%d.jpg", 7), "f7.jpg");
-        assert_eq!(expand_pattern("v_{index}.png", 3), "v_000003.png");
+    fn frame_names_are_text_and_patterns_are_parsed() {
+        let p = |s: &str| FrameNames::pattern(Path::new(s));
+        assert_eq!(p("out_%06d.png").unwrap().path(42), PathBuf::from("out_000042.png"));
+        assert_eq!(p("d/f%d.jpg").unwrap().path(7), PathBuf::from("d/f7.jpg"));
+        assert_eq!(p("v_{index}.png").unwrap().path(3), PathBuf::from("v_000003.png"));
+        assert_eq!(p("o%ut/cam 50%%_%04d.png").unwrap().path(5), PathBuf::from("o%ut/cam 50%_0005.png"));
+        for bad in ["out.png", "cam 50%.png", "a_%d_%d.png", "x%s.png"] {
+            assert!(p(bad).is_err(), "{bad}");
+        }
+        let n = FrameNames::Numbered { dir: PathBuf::from("o%ut"), stem: "cam 50%_%06d".into(), ext: "png" };
+        assert_eq!(n.path(1), PathBuf::from("o%ut/cam 50%_%06d_000001.png"));
+        assert_ne!(n.path(1), n.path(2));
     }
 
     #[test]
