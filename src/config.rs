@@ -15,6 +15,8 @@ use std::path::{Path, PathBuf};
 pub const MAX_VIEW_SIDE: u32 = 16_384;
 /// Largest output a view may ask for, in pixels.
 pub const MAX_VIEW_PIXELS: u64 = 1 << 27;
+/// Most worker threads that may be asked for.
+pub const MAX_THREADS: usize = 1024;
 
 /// A closed set of names, as the configuration and the command line spell them: a serde enum
 /// (an unknown name is a parse error naming the line and the names expected), `FromStr` for
@@ -219,6 +221,92 @@ pub struct SourceSpec {
     pub password: Option<String>,
     /// No data for this long ends a connection (s, default 10).
     pub timeout_seconds: Option<u32>,
+}
+
+impl SourceSpec {
+    fn check(&self, ctx: &str) -> Result<()> {
+        if self.watch.is_some() == self.url.is_some() {
+            return Err(Error::param(
+                format!("{ctx}source"),
+                "{ … }",
+                "give exactly one of watch = \"DIR\" or url = \"…\"",
+            ));
+        }
+        if let Some(url) = &self.url {
+            let scheme = url.split_once("://").map(|(s, _)| s.to_ascii_lowercase()).unwrap_or_default();
+            if !["rtsp", "rtsps", "http", "https"].contains(&scheme.as_str()) {
+                return Err(Error::param(
+                    format!("{ctx}source.url"),
+                    format!("\"{}\"", crate::media::video::redacted(url)),
+                    "expected an rtsp://, rtsps://, http:// or https:// stream (a recorded file goes in a watch folder)",
+                ));
+            }
+        }
+        if let Some(p) = &self.pattern {
+            globset::Glob::new(p)
+                .map_err(|e| Error::param(format!("{ctx}source.pattern"), format!("\"{p}\""), e.kind().to_string()))?;
+        }
+        Ok(())
+    }
+}
+
+/// `path` made absolute and, as far as it exists, with symbolic links resolved: two names of
+/// one folder compare equal.
+pub fn resolved(path: &Path) -> PathBuf {
+    let abs = if path.is_absolute() {
+        path.to_path_buf()
+    } else {
+        std::env::current_dir().map(|d| d.join(path)).unwrap_or_else(|_| path.to_path_buf())
+    };
+    let mut existing = abs.as_path();
+    let mut tail = Vec::new();
+    loop {
+        if let Ok(c) = existing.canonicalize() {
+            return tail.iter().rev().fold(c, |acc: PathBuf, t| acc.join(t));
+        }
+        match (existing.parent(), existing.file_name()) {
+            (Some(parent), Some(name)) => {
+                tail.push(name.to_os_string());
+                existing = parent;
+            }
+            _ => return abs,
+        }
+    }
+}
+
+impl DaemonSpec {
+    /// A watch folder must not hold what the daemon writes (outputs, the ledger, the cache)
+    /// nor lie inside the output folder: the daemon would ingest its own outputs, and
+    /// retention would delete recordings.
+    fn check_watch(&self, ctx: &str, watch: &Path) -> Result<()> {
+        let w = resolved(watch);
+        let field = format!("{ctx}source.watch");
+        let value = format!("\"{}\"", watch.display());
+        let inside = |p: &Path| resolved(p).starts_with(&w);
+        if let Some(out) = &self.output_dir {
+            let o = resolved(out);
+            if w.starts_with(&o) {
+                return Err(Error::param(field, value, format!("lies inside daemon.output_dir = \"{}\": retention would delete recordings and outputs would be taken for new recordings", out.display())));
+            }
+            if o.starts_with(&w) {
+                return Err(Error::param(
+                    field,
+                    value,
+                    format!("holds daemon.output_dir = \"{}\": the daemon would ingest its own outputs", out.display()),
+                ));
+            }
+        }
+        for (name, p) in [("daemon.ledger", &self.ledger), ("daemon.cache_dir", &self.cache_dir)] {
+            if let Some(p) = p.as_deref().filter(|p| inside(p)) {
+                return Err(Error::param(
+                    field,
+                    value,
+                    format!("holds {name} = \"{}\": the daemon would ingest what it writes", p.display()),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// `lens` is a model name for a single fisheye and a list of lenses for a dual fisheye.
@@ -784,6 +872,24 @@ impl Config {
                 }
             }
         }
+        if let Some(x) = d.poll_seconds.filter(|x| *x < 0.01) {
+            return Err(Error::param("daemon.poll_seconds", x, "must be at least 0.01 s (a scan is not free)"));
+        }
+        if let (Some(lo), Some(hi)) = (d.reconnect_min_seconds, d.reconnect_max_seconds) {
+            if lo > hi {
+                return Err(Error::param(
+                    "daemon.reconnect_min_seconds",
+                    lo,
+                    format!("must not exceed daemon.reconnect_max_seconds = {hi}"),
+                ));
+            }
+        }
+        if d.checkpoint_every == Some(0) {
+            return Err(Error::param("daemon.checkpoint_every", 0, "must be at least 1 record"));
+        }
+        if let Some(t) = d.threads.filter(|t| *t > MAX_THREADS) {
+            return Err(Error::param("daemon.threads", t, format!("at most {MAX_THREADS} (0 = all cores)")));
+        }
         if let Some(m) = &d.metrics {
             let addr: std::net::SocketAddr = m.parse().map_err(|_| {
                 Error::param("daemon.metrics", format!("\"{m}\""), "expected IP:PORT, e.g. \"127.0.0.1:9360\"")
@@ -809,12 +915,9 @@ impl Config {
             let ctx = format!("camera '{name}': ");
             cam.check().map_err(|e| e.in_context(&ctx))?;
             if let Some(src) = &cam.source {
-                if src.watch.is_some() == src.url.is_some() {
-                    return Err(Error::param(
-                        format!("{ctx}source"),
-                        "{ … }",
-                        "give exactly one of watch = \"DIR\" or url = \"…\"",
-                    ));
+                src.check(&ctx)?;
+                if let Some(w) = &src.watch {
+                    self.daemon.check_watch(&ctx, w)?;
                 }
             }
             let probe =

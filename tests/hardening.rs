@@ -90,3 +90,81 @@ fn a_percent_sign_in_a_name_never_overwrites_a_still() {
     run_ok(&["flatten", src.to_str().unwrap(), "-o", pattern.to_str().unwrap(), "--size", "64x36", "--every", "15"]);
     assert!(r.join("shot 100%_000.png").exists() && r.join("shot 100%_015.png").exists());
 }
+
+/// Issue 14, cases 4, 9 and 14: configurations that made the daemon ingest its own outputs or
+/// its ledger, delete recordings by retention, retry a file URL forever, spin on a tiny poll,
+/// or that `check-config` passed while `run` refused them. Each is refused by both, naming
+/// the field and value.
+#[test]
+fn configurations_that_lose_or_loop_are_refused_by_check_config_and_run() {
+    let root = tempdir();
+    let r = root.path();
+    let rd = r.display();
+    std::fs::create_dir_all(r.join("rec")).unwrap();
+    std::fs::create_dir_all(r.join("a-folder")).unwrap();
+    std::fs::write(r.join("bad.key"), "not a key").unwrap();
+    let daemon =
+        |extra: &str| format!("[daemon]\nledger = \"{rd}/ledger.jsonl\"\noutput_dir = \"{rd}/out\"\n{extra}\n");
+    let cam = |source: &str| format!("[[camera]]\nname = \"c\"\nsource = {source}\n");
+    let cases: Vec<(&str, String, &str)> = vec![
+        (
+            "watch inside output_dir",
+            daemon("") + &cam(&format!("{{ watch = \"{rd}/out/c/front\" }}")),
+            "lies inside daemon.output_dir",
+        ),
+        (
+            "a view's folder as watch",
+            format!("[daemon]\nledger = \"{rd}/l.jsonl\"\noutput_dir = \"{rd}/rec/out\"\n")
+                + &cam(&format!("{{ watch = \"{rd}/rec\" }}")),
+            "would ingest its own outputs",
+        ),
+        (
+            "ledger in the watch folder",
+            format!("[daemon]\nledger = \"{rd}/rec/ledger.jsonl\"\noutput_dir = \"{rd}/out\"\n")
+                + &cam(&format!("{{ watch = \"{rd}/rec\" }}")),
+            "holds daemon.ledger",
+        ),
+        ("file URL", daemon("") + &cam("{ url = \"file:///srv/x.mp4\" }"), "source.url"),
+        ("tiny poll", daemon("poll_seconds = 1e-9"), "daemon.poll_seconds"),
+        ("no checkpoints", daemon("checkpoint_every = 0"), "daemon.checkpoint_every"),
+        (
+            "backoff upside down",
+            daemon("reconnect_min_seconds = 60.0\nreconnect_max_seconds = 5.0"),
+            "daemon.reconnect_min_seconds",
+        ),
+        ("too many threads", daemon("threads = 100000"), "daemon.threads"),
+        (
+            "ledger is a folder",
+            format!("[daemon]\nledger = \"{rd}/a-folder\"\noutput_dir = \"{rd}/out\"\n"),
+            "is a folder",
+        ),
+        ("bad signing key", daemon(&format!("signing_key = \"{rd}/bad.key\"")), "daemon.signing_key"),
+        ("no ledger", format!("[daemon]\noutput_dir = \"{rd}/out\"\n"), "daemon.ledger"),
+        (
+            "a bad glob",
+            daemon("") + &cam(&format!("{{ watch = \"{rd}/rec\", pattern = \"*.[mp4\" }}")),
+            "source.pattern",
+        ),
+    ];
+    for (what, text, wanted) in cases {
+        let cfg = r.join("c.toml");
+        std::fs::write(&cfg, &text).unwrap();
+        for verb in
+            [&["check-config", cfg.to_str().unwrap()][..], &["run", "--config", cfg.to_str().unwrap(), "--once"]]
+        {
+            let o = run(verb);
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(!o.status.success(), "{what}: {verb:?} accepted\n{text}");
+            assert!(err.contains(wanted), "{what}: {verb:?}: {err}");
+        }
+    }
+    assert!(!r.join("out").exists(), "nothing was created by a refused configuration");
+    // check-config names every problem, not only the first.
+    let cfg = r.join("c.toml");
+    std::fs::write(&cfg, format!("[daemon]\nledger = \"{rd}/a-folder\"\nsigning_key = \"{rd}/bad.key\"\n")).unwrap();
+    let o = run(&["check-config", cfg.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    for wanted in ["is a folder", "daemon.output_dir", "daemon.signing_key"] {
+        assert!(err.contains(wanted), "{wanted}: {err}");
+    }
+}

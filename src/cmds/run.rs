@@ -32,7 +32,12 @@ pub struct CheckConfigArgs {
 /// Reports every problem of a configuration file, one per line, with its line and field.
 pub fn check_config(a: CheckConfigArgs) -> Result<()> {
     let text = std::fs::read_to_string(&a.file).map_err(|e| Error::io(&a.file, e))?;
-    let problems = Config::problems(&text, &a.file);
+    let mut problems = Config::problems(&text, &a.file);
+    if problems.is_empty() {
+        if let Ok(cfg) = Config::parse(&text, &a.file) {
+            problems.extend(daemon::preflight(&cfg).into_iter().map(|e| format!("{}: {e}", a.file.display())));
+        }
+    }
     if problems.is_empty() {
         let cfg = Config::parse(&text, &a.file)?;
         println!(

@@ -266,19 +266,60 @@ pub fn status_path(cfg: &Config) -> PathBuf {
     cfg.daemon.output_dir.clone().unwrap_or_else(|| PathBuf::from("flat360-out")).join(".flat360-status.json")
 }
 
+/// What `run` would refuse about a valid configuration, found without changing anything:
+/// the ledger, output and cache folders, the signing key. `check-config` reports all of
+/// them; `run` stops at the first.
+pub fn preflight(cfg: &Config) -> Vec<Error> {
+    let d = &cfg.daemon;
+    let mut problems = Vec::new();
+    match &d.ledger {
+        None => problems.push(Error::param("daemon.ledger", "missing", "the daemon needs a ledger")),
+        Some(l) if l.is_dir() => {
+            problems.push(Error::param("daemon.ledger", l.display(), "is a folder; name the ledger file in it"))
+        }
+        Some(l) => {
+            if let Some(e) = creatable("daemon.ledger", l.parent().unwrap_or(Path::new("."))) {
+                problems.push(e);
+            }
+        }
+    }
+    match &d.output_dir {
+        None => problems.push(Error::param("daemon.output_dir", "missing", "the daemon needs an output folder")),
+        Some(o) => problems.extend(creatable("daemon.output_dir", o)),
+    }
+    if let Some(c) = &d.cache_dir {
+        problems.extend(creatable("daemon.cache_dir", c));
+    }
+    if let Some(k) = &d.signing_key {
+        if let Err(e) = keys::read_signing(k) {
+            problems.push(Error::param("daemon.signing_key", k.display(), e.to_string()));
+        }
+    }
+    problems
+}
+
+/// Whether folder `dir` exists or could be made: its nearest existing ancestor is a folder.
+fn creatable(field: &str, dir: &Path) -> Option<Error> {
+    let mut p = Some(dir);
+    while let Some(d) = p {
+        if let Ok(m) = std::fs::metadata(d) {
+            return (!m.is_dir())
+                .then(|| Error::param(field, dir.display(), format!("{} is a file, not a folder", d.display())));
+        }
+        p = d.parent().filter(|q| !q.as_os_str().is_empty());
+    }
+    None
+}
+
 /// Runs the daemon until a signal (or, with `once`, until the watched folders are done).
 pub fn run(opts: RunOptions) -> Result<()> {
     let cfg = Config::load(&opts.config)?;
-    let ledger_path = cfg
-        .daemon
-        .ledger
-        .clone()
-        .ok_or_else(|| Error::param("daemon.ledger", "missing", "the daemon needs a ledger"))?;
-    let output_dir = cfg
-        .daemon
-        .output_dir
-        .clone()
-        .ok_or_else(|| Error::param("daemon.output_dir", "missing", "the daemon needs an output folder"))?;
+    if let Some(e) = preflight(&cfg).into_iter().next() {
+        return Err(e);
+    }
+    let (Some(ledger_path), Some(output_dir)) = (cfg.daemon.ledger.clone(), cfg.daemon.output_dir.clone()) else {
+        return Err(Error::param("daemon.ledger", "missing", "the daemon needs a ledger and an output folder"));
+    };
     std::fs::create_dir_all(&output_dir).map_err(|e| Error::io(&output_dir, e))?;
     let key = cfg.daemon.signing_key.as_deref().map(keys::read_signing).transpose()?;
     let done = done_from_ledger(&ledger_path)?;
