@@ -159,6 +159,12 @@ fn configurations_that_lose_or_loop_are_refused_by_check_config_and_run() {
         }
     }
     assert!(!r.join("out").exists(), "nothing was created by a refused configuration");
+    let o = run(&["--threads", "100000", "check-config", r.join("c.toml").to_str().unwrap()]);
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--threads = 100000"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     // check-config names every problem, not only the first.
     let cfg = r.join("c.toml");
     std::fs::write(&cfg, format!("[daemon]\nledger = \"{rd}/a-folder\"\nsigning_key = \"{rd}/bad.key\"\n")).unwrap();

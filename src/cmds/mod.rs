@@ -54,6 +54,13 @@ pub enum Command {
 
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
+    if cli.threads > crate::config::MAX_THREADS {
+        return Err(crate::Error::param(
+            "--threads",
+            cli.threads,
+            format!("at most {} (0 = all cores)", crate::config::MAX_THREADS),
+        ));
+    }
     if cli.threads > 0 {
         // Only the first call can set the global pool; later ones (tests) keep it.
         let _ = rayon::ThreadPoolBuilder::new().num_threads(cli.threads).build_global();
