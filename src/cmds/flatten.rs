@@ -7,6 +7,7 @@ use crate::error::{Error, Result};
 use crate::geometry::Camera;
 use crate::media::still;
 use crate::media::video::{self, VideoCodec};
+use crate::pipeline::frames::DEFAULT_SEGMENT_FRAMES;
 use crate::pipeline::render_views;
 use crate::pipeline::{
     self,
@@ -377,6 +378,7 @@ fn run_video(a: FlattenArgs) -> Result<()> {
         stop: None,
         live: false,
         stats: None,
+        frames: a.ledger.as_deref().map(|l| (frames_prefix(l, &a.input), DEFAULT_SEGMENT_FRAMES)),
     };
     let result = pipeline::video::run(job);
     let damage = result.as_ref().ok().and_then(|s| judge(&a.input, s).err());
@@ -387,6 +389,14 @@ fn run_video(a: FlattenArgs) -> Result<()> {
         (Err(e), _) | (Ok(_), Some(e)) => Err(e),
         (Ok(_), None) => Ok(()),
     }
+}
+
+/// Where the frame hashes of `input` go: beside the ledger, in `<ledger>.frames/`.
+fn frames_prefix(ledger: &Path, input: &Path) -> PathBuf {
+    let name = input.file_name().map(|n| n.to_os_string()).unwrap_or_else(|| "stream".into());
+    let mut dir = ledger.as_os_str().to_os_string();
+    dir.push(".frames");
+    PathBuf::from(dir).join(name)
 }
 
 /// With `--ledger`, the ledger's writer, the input already recorded.

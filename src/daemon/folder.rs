@@ -171,7 +171,7 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
     let make_views = |camera: &crate::geometry::Camera| super::camera_views(cam, &out_root, camera, &naming);
     let camera_fn = |w: u32, h: u32| spec.build(w, h);
     let job =
-        super::camera_job(shared, cam, key.clone(), &camera_fn, &make_views, video::OpenOptions::default(), false);
+        super::camera_job(shared, cam, key.clone(), &camera_fn, &make_views, video::OpenOptions::default(), &naming);
     let result = run(job);
     let stopped = cam.stop.is_stopped();
     match result {

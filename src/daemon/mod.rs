@@ -19,6 +19,7 @@ pub use folder::Pattern;
 use crate::config::{CameraSpec, Config, OutputFormat};
 use crate::error::{Error, Result};
 use crate::media::video::{self, VideoCodec};
+use crate::pipeline::frames::DEFAULT_SEGMENT_FRAMES;
 use crate::pipeline::video::{FrameNames, Sink, Stats, VideoJob, VideoView};
 use crate::pipeline::Stop;
 use crate::provenance::{keys, read_records, Ledger, LedgerClient, LedgerWriter};
@@ -121,8 +122,13 @@ fn camera_job<'a>(
     camera: &'a (dyn Fn(u32, u32) -> Result<crate::geometry::Camera> + Sync),
     views: &'a (dyn Fn(&crate::geometry::Camera) -> Result<Vec<VideoView>> + Sync),
     open: video::OpenOptions,
-    live: bool,
+    naming: &Naming<'_>,
 ) -> VideoJob<'a> {
+    let frames_dir = shared.output_dir.join(&cam.name).join("frames");
+    let (live, frames) = match naming {
+        Naming::File { stem } => (false, (frames_dir.join(stem), DEFAULT_SEGMENT_FRAMES)),
+        Naming::Live { stamp, segment_frames } => (true, (frames_dir.join(stamp), *segment_frames)),
+    };
     VideoJob {
         source,
         camera,
@@ -137,6 +143,7 @@ fn camera_job<'a>(
         stop: Some(cam.stop.clone()),
         live,
         stats: Some(cam.stats.clone()),
+        frames: Some(frames),
     }
 }
 

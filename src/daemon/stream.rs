@@ -137,7 +137,7 @@ impl Opener for PipelineOpener<'_> {
         let spec = self.cam.spec.clone();
         let camera_fn = |w: u32, h: u32| spec.build(w, h);
         let open = video::OpenOptions { timeout_s: Some(self.timeout_s) };
-        let job = camera_job(self.shared, self.cam, self.url.clone(), &camera_fn, &make_views, open, true);
+        let job = camera_job(self.shared, self.cam, self.url.clone(), &camera_fn, &make_views, open, &naming);
         match run_video(job) {
             Ok(s) => SessionEnd {
                 frames: s.frames,

@@ -3,6 +3,7 @@
 //! slow. Frames are remapped in planar YUV 4:2:0 — luma at full and chroma at half
 //! resolution, each plane with its own table — straight from the decoder's planes.
 
+use super::frames::FrameLog;
 use crate::config::{OutputFormat, ViewPlan};
 use crate::error::{Error, Result};
 use crate::geometry::Camera;
@@ -233,6 +234,9 @@ pub struct VideoJob<'a> {
     pub live: bool,
     /// Counters for metrics and status.
     pub stats: Option<Arc<Stats>>,
+    /// With a ledger: where the frames' hashes go (sidecar path prefix) and how many frames
+    /// each sidecar holds (see [`super::frames`]).
+    pub frames: Option<(PathBuf, u64)>,
 }
 
 /// Live counters of a camera's pipeline, for metrics and `flat360 status`.
@@ -571,11 +575,12 @@ fn remap_frames(
     views: &[VideoView],
     (luts, bgs): (&[YuvLuts], &[[u8; 3]]),
     senders: &[Sender<Rendered>],
-    frames: impl Iterator<Item = (VideoFrame, Instant)>,
+    decoded: impl Iterator<Item = (VideoFrame, Instant)>,
     bar: Option<&indicatif::ProgressBar>,
     summary: &mut VideoSummary,
 ) -> Result<()> {
-    for (f, decoded_at) in frames {
+    let mut frames = job.frames.as_ref().map(|(prefix, n)| FrameLog::new(prefix.clone(), &job.source, *n));
+    for (f, decoded_at) in decoded {
         summary.frames += 1;
         if let Some(s) = &job.stats {
             s.lag_ms.store(decoded_at.elapsed().as_millis() as u64, Ordering::Relaxed);
@@ -583,29 +588,25 @@ fn remap_frames(
         if let Some(b) = bar {
             b.inc(1);
         }
-        process_frame(job, views, luts, bgs, senders, &f, summary)?;
+        process_frame(job, views, (luts, bgs), senders, &f, frames.as_mut(), summary)?;
     }
-    Ok(())
+    match (&job.ledger, frames.as_mut()) {
+        (Some(l), Some(log)) => log.commit(l),
+        _ => Ok(()),
+    }
 }
 
 fn process_frame(
     job: &VideoJob<'_>,
     views: &[VideoView],
-    luts: &[YuvLuts],
-    bgs: &[[u8; 3]],
+    (luts, bgs): (&[YuvLuts], &[[u8; 3]]),
     senders: &[Sender<Rendered>],
     f: &VideoFrame,
+    frames: Option<&mut FrameLog>,
     summary: &mut VideoSummary,
 ) -> Result<()> {
-    if let Some(l) = &job.ledger {
-        l.append(
-            "frame",
-            json!({
-                "index": f.index, "pts": f.pts, "time_base": format!("{}/{}", f.time_base.0, f.time_base.1), "time": f.time,
-                "width": f.width(), "height": f.height(), "pixel_format": if f.full_range { "yuvj420p" } else { "yuv420p" },
-                "sha256": f.sha256(),
-            }),
-        )?;
+    if let (Some(l), Some(log)) = (&job.ledger, frames) {
+        log.push(f, l)?;
     }
     if !f.index.is_multiple_of(job.every.max(1)) {
         return Ok(());

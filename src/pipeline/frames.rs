@@ -1,0 +1,150 @@
+//! Frame commitments: the SHA-256 of every decoded frame's pixels, committed per recording
+//! (or per segment of a live stream) instead of one ledger record per frame. The hashes go to
+//! a sidecar file, published through the ledger like an output (so its SHA-256 is recorded
+//! and checked by `verify`); the record also carries an RFC 6962 Merkle root over the frames,
+//! so any single frame's hash can be proven from the sidecar without trusting it whole.
+//!
+//! Sidecar format (text, one frame per line after a header line):
+//! `# flat360 frames 1: index pts sha256` then `{index} {pts or -} {sha256 hex}`.
+//! A frame's hash is the SHA-256 of its Y, U and V planes, each packed row after row without
+//! padding — what `ffmpeg -i … -f framehash -hash sha256 -pix_fmt yuv420p` prints for it.
+//! Merkle leaves are the 32 raw bytes of each frame hash, in frame order.
+
+use crate::error::{Error, Result};
+use crate::media::video::VideoFrame;
+use crate::provenance::merkle::{leaf_hash, Frontier, Hash};
+use crate::provenance::LedgerClient;
+use serde_json::json;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+/// The sidecar's first line.
+pub const SIDECAR_HEADER: &str = "# flat360 frames 1: index pts sha256";
+
+/// Frames per sidecar when a recording is longer (one hour at 30 fps).
+pub const DEFAULT_SEGMENT_FRAMES: u64 = 108_000;
+
+/// Frame hashes gathered for one recording, committed in segments.
+pub struct FrameLog {
+    /// Sidecar files are `{prefix}.{first frame:09}.frames`.
+    prefix: PathBuf,
+    /// The recording, as recorded.
+    input: String,
+    segment_frames: u64,
+    text: String,
+    frontier: Frontier,
+    first: Option<u64>,
+    last: u64,
+    format: Option<serde_json::Value>,
+}
+
+impl FrameLog {
+    /// A log for `input` whose sidecars start with `prefix`.
+    pub fn new(prefix: PathBuf, input: &str, segment_frames: u64) -> FrameLog {
+        FrameLog {
+            prefix,
+            input: input.to_string(),
+            segment_frames: segment_frames.max(1),
+            text: String::new(),
+            frontier: Frontier::default(),
+            first: None,
+            last: 0,
+            format: None,
+        }
+    }
+
+    /// Adds a decoded frame; commits a full segment.
+    pub fn push(&mut self, f: &VideoFrame, ledger: &LedgerClient) -> Result<()> {
+        let hex = f.sha256();
+        let mut raw: Hash = [0; 32];
+        hex::decode_to_slice(&hex, &mut raw).map_err(|e| Error::Internal(format!("frame hash: {e}")))?;
+        self.frontier.push(leaf_hash(&raw));
+        let pts = f.pts.map_or("-".to_string(), |p| p.to_string());
+        let _ = writeln!(self.text, "{} {pts} {hex}", f.index);
+        self.first.get_or_insert(f.index);
+        self.last = f.index;
+        self.format.get_or_insert_with(|| {
+            json!({ "width": f.width(), "height": f.height(),
+                    "pixel_format": if f.full_range { "yuvj420p" } else { "yuv420p" },
+                    "time_base": format!("{}/{}", f.time_base.0, f.time_base.1) })
+        });
+        if self.frontier.size() >= self.segment_frames {
+            self.commit(ledger)?;
+        }
+        Ok(())
+    }
+
+    /// Writes the sidecar of the frames gathered so far and records it with their root.
+    pub fn commit(&mut self, ledger: &LedgerClient) -> Result<()> {
+        let Some(first) = self.first.take() else { return Ok(()) };
+        // A recording flattened again (another view, a retry) gets a sidecar of its own.
+        let named = |k: u32| {
+            let mut p = self.prefix.as_os_str().to_os_string();
+            p.push(if k == 1 { format!(".{first:09}.frames") } else { format!(".{first:09}_{k}.frames") });
+            PathBuf::from(p)
+        };
+        let path = (1..).map(named).find(|p| !p.exists()).unwrap_or_else(|| named(1));
+        let body = format!("{SIDECAR_HEADER}\n{}", std::mem::take(&mut self.text));
+        let frontier = std::mem::take(&mut self.frontier);
+        let mut record = json!({
+            "view": "frame hashes",
+            "frames": {
+                "input": self.input, "first": first, "last": self.last, "count": frontier.size(),
+                "merkle_root": hex::encode(frontier.root()), "tree": "rfc6962-sha256",
+                "leaf": "sha256 of the frame's packed Y, U, V planes (32 raw bytes)",
+            },
+        });
+        if let (Some(frames), Some(format)) = (record.get_mut("frames"), self.format.take()) {
+            crate::provenance::merge(frames, format);
+        }
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        }
+        ledger.publish(&path, body.as_bytes(), record)?;
+        Ok(())
+    }
+}
+
+/// One line of a sidecar: (index, pts, sha256 hex).
+pub fn parse_sidecar(text: &str) -> std::result::Result<Vec<(u64, Option<i64>, String)>, String> {
+    let mut lines = text.lines();
+    if lines.next() != Some(SIDECAR_HEADER) {
+        return Err(format!("the first line is not \"{SIDECAR_HEADER}\""));
+    }
+    lines
+        .enumerate()
+        .map(|(k, l)| {
+            let bad = || format!("line {}: expected \"index pts sha256\", got {l:?}", k + 2);
+            let mut parts = l.split(' ');
+            let (Some(i), Some(p), Some(h), None) = (parts.next(), parts.next(), parts.next(), parts.next()) else {
+                return Err(bad());
+            };
+            let index = i.parse::<u64>().map_err(|_| bad())?;
+            let pts = if p == "-" { None } else { Some(p.parse::<i64>().map_err(|_| bad())?) };
+            if h.len() != 64 || !h.bytes().all(|b| b.is_ascii_hexdigit() && !b.is_ascii_uppercase()) {
+                return Err(bad());
+            }
+            Ok((index, pts, h.to_string()))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sidecars_parse_and_reject_damage() {
+        let h = "ab".repeat(32);
+        let text = format!("{SIDECAR_HEADER}\n0 512 {h}\n1 - {h}\n");
+        assert_eq!(parse_sidecar(&text).unwrap(), vec![(0, Some(512), h.clone()), (1, None, h.clone())]);
+        for bad in [
+            format!("0 512 {h}\n"),
+            format!("{SIDECAR_HEADER}\n0 512 {}\n", &h[..63]),
+            format!("{SIDECAR_HEADER}\nx - {h}\n"),
+            format!("{SIDECAR_HEADER}\n0 - {h} extra\n"),
+        ] {
+            assert!(parse_sidecar(&bad).is_err(), "{bad}");
+        }
+    }
+}
