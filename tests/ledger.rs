@@ -326,3 +326,210 @@ fn the_independent_verifier_agrees_on_a_ledger_of_ten_thousand_records() {
     assert!(py.status.success(), "{}", String::from_utf8_lossy(&py.stderr));
     assert!(text.contains(&format!("ok: {n} records")));
 }
+
+fn prove_and_check(ledger: &Path, n: usize, pubkey: &str, dir: &Path) -> Result<String, String> {
+    let out = run(&["ledger", "prove", ledger.to_str().unwrap(), "--record", &n.to_string()]);
+    if !out.status.success() {
+        return Err(format!("prove: {}", String::from_utf8_lossy(&out.stderr)));
+    }
+    let proof = dir.join(format!("proof-{n}.json"));
+    std::fs::write(&proof, &out.stdout).unwrap();
+    let ok = run(&["ledger", "check-proof", proof.to_str().unwrap(), "--public-key", pubkey]);
+    if !ok.status.success() {
+        return Err(format!("check-proof: {}", String::from_utf8_lossy(&ok.stderr)));
+    }
+    let p: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    Ok(p["record"].as_str().unwrap_or("").to_string())
+}
+
+/// serde_json's default float parsing is not exact: a proof rebuilt from parsed values gets
+/// some floats one digit wrong. Proofs are made from the stored bytes, so every record of a
+/// ledger full of floats proves, and the proof carries the stored line byte for byte.
+#[test]
+fn every_record_of_a_ledger_with_many_float_parameters_is_proven() {
+    let dir = tempdir();
+    let p = |n: &str| dir.path().join(n);
+    run_ok(&["keygen", p("key").to_str().unwrap()]);
+    run_ok(&["synth", "-o", p("eq.png").to_str().unwrap(), "--size", "512x256", "--supersample", "1"]);
+    let ledger = p("ledger.jsonl");
+    for (i, az) in
+        ["84", "-46", "-64", "12.5", "33.3333", "-71.2", "123.456789", "151", "-170", "99"].iter().enumerate()
+    {
+        run_ok(&[
+            "flatten",
+            p("eq.png").to_str().unwrap(),
+            "-o",
+            p(&format!("v{i}.png")).to_str().unwrap(),
+            &format!("--azimuth={az}"),
+            "--elevation=-47",
+            "--hfov",
+            "60",
+            "--size",
+            "160x120",
+            "--ledger",
+            ledger.to_str().unwrap(),
+            "--signing-key",
+            p("key").to_str().unwrap(),
+        ]);
+    }
+    let stored = lines(&ledger);
+    assert_eq!(stored.len(), 60);
+    let pubkey = format!("{}.pub", p("key").display());
+    let mut unproven = Vec::new();
+    // Every record but the last checkpoint (which no later checkpoint covers).
+    for (n, line) in stored.iter().enumerate().take(stored.len() - 1) {
+        match prove_and_check(&ledger, n, &pubkey, dir.path()) {
+            Ok(rec) => assert_eq!(&rec, line, "record {n}: the proof does not carry the stored line"),
+            Err(e) => unproven.push(format!("{n}: {e}")),
+        }
+    }
+    assert!(unproven.is_empty(), "{} of {} records cannot be proven: {unproven:#?}", unproven.len(), stored.len() - 1);
+    run_ok(&["verify", ledger.to_str().unwrap(), "--public-key", &pubkey, "--reproduce"]);
+    let py = python_verifier(&ledger, Some(Path::new(&pubkey)));
+    assert!(py.status.success(), "independent verifier: {}", String::from_utf8_lossy(&py.stderr));
+}
+
+fn clip(dir: &Path) -> PathBuf {
+    let eq = dir.join("clip.png");
+    run_ok(&["synth", "-o", eq.to_str().unwrap(), "--size", "320x160", "--supersample", "1"]);
+    let out = dir.join("clip.mp4");
+    let st = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-loop", "1", "-framerate", "30", "-i", eq.to_str().unwrap()])
+        .args(["-vf", "scroll=horizontal=0.01,format=yuv420p", "-frames:v", "12", "-c:v", "libx264", "-g", "6"])
+        .arg(&out)
+        .status()
+        .expect("ffmpeg");
+    assert!(st.success());
+    out
+}
+
+/// The writer's own records (start, input, frame, output, extract, measure, recovery,
+/// rotation, checkpoint, stop) from the real commands, and every other kind through the
+/// library with awkward values: both verifiers agree, and every covered record proves.
+#[test]
+fn the_independent_verifier_agrees_on_ledgers_with_every_record_kind() {
+    let dir = tempdir();
+    let p = |n: &str| dir.path().join(n);
+    run_ok(&["keygen", p("k1").to_str().unwrap()]);
+    run_ok(&["keygen", "--rotate", p("k1").to_str().unwrap(), p("k2").to_str().unwrap()]);
+    let ledger = p("ledger.jsonl");
+    let video = clip(dir.path());
+    let cfg = p("cameras.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nledger = \"{}\"\nsigning_key = \"{}\"\n[[camera]]\nname = \"room\"\n[[camera.view]]\nname = \"front\"\nazimuth = 33.3333\nelevation = -12.5\nsize = [96, 64]\n",
+            ledger.display(),
+            p("k1").display()
+        ),
+    )
+    .unwrap();
+    let case = p("case");
+    run_ok(&[
+        "extract",
+        video.to_str().unwrap(),
+        "--at",
+        "frame:5",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--camera",
+        "room",
+        "--out",
+        case.to_str().unwrap(),
+    ]);
+    let eq = p("clip.png");
+    run_ok(&[
+        "measure",
+        eq.to_str().unwrap(),
+        "--feet",
+        "170.5,120.5",
+        "--head",
+        "170.5,60.5",
+        "--camera-height",
+        "150",
+        "--ledger",
+        ledger.to_str().unwrap(),
+        "--signing-key",
+        p("k1").to_str().unwrap(),
+    ]);
+    // A torn last line, recovered by the next writer, which holds the rotated key.
+    let mut bytes = std::fs::read(&ledger).unwrap();
+    bytes.extend_from_slice(b"{\"seq\":");
+    std::fs::write(&ledger, &bytes).unwrap();
+    run_ok(&[
+        "flatten",
+        eq.to_str().unwrap(),
+        "-o",
+        p("f.jpg").to_str().unwrap(),
+        "--azimuth=-71.2",
+        "--size",
+        "64x48",
+        "--ledger",
+        ledger.to_str().unwrap(),
+        "--signing-key",
+        p("k2").to_str().unwrap(),
+    ]);
+    let text = std::fs::read_to_string(&ledger).unwrap();
+    for k in ["start", "input", "frame", "output", "extract", "measure", "recovery", "rotation", "checkpoint", "stop"] {
+        assert!(text.contains(&format!("\"kind\":\"{k}\"")), "no {k} record");
+    }
+    let k1 = format!("{}.pub", p("k1").display());
+    run_ok(&["verify", ledger.to_str().unwrap(), "--public-key", &k1, "--reproduce"]);
+    let py = python_verifier(&ledger, Some(Path::new(&k1)));
+    assert!(py.status.success(), "independent verifier: {}", String::from_utf8_lossy(&py.stderr));
+    let stored = lines(&ledger);
+    for n in 0..stored.len() - 1 {
+        prove_and_check(&ledger, n, &k1, dir.path()).unwrap_or_else(|e| panic!("record {n}: {e}"));
+    }
+
+    // Every other kind, with values at the edges of the number and string formats.
+    let other = p("other.jsonl");
+    let key = flat360::provenance::keys::read_signing(&p("k2")).unwrap();
+    let (mut l, _) = flat360::provenance::Ledger::open(&other, Some(key)).unwrap();
+    l.set_checkpoint_every(4);
+    let awkward = serde_json::json!({
+        "floats": [0.1, -0.0, 1e-7, 1e-5, 1.5e16, 1e15, 5e-324, 1.7976931348623157e308, -46.0, 123.456789, 33.3333],
+        "ints": [0, -1, u64::MAX, i64::MIN],
+        "strings": ["é", "\u{2028}", "\u{7f}", "\u{1}\u{1f}\t\n\r\u{8}\u{c}", "\"\\/", "😀", ""],
+        "nested": { "b": { "z": 1, "a": [ { "y": null, "x": true } ] }, "a": false },
+    });
+    for k in [
+        "error",
+        "retired",
+        "duplicate",
+        "processed",
+        "failed",
+        "interrupted",
+        "connect",
+        "gap",
+        "disconnect",
+        "reload",
+        "config",
+        "summary",
+        "frame",
+        "input",
+        "extract",
+        "measure",
+    ] {
+        let mut b = awkward.clone();
+        b["kind_is"] = serde_json::json!(k);
+        if k == "input" {
+            b["path"] = serde_json::json!(eq.to_string_lossy());
+            b["sha256"] = serde_json::json!(flat360::provenance::record::sha256_file(&eq).unwrap().0);
+            b["size"] = serde_json::json!(std::fs::metadata(&eq).unwrap().len());
+        }
+        if k == "retired" {
+            b["paths"] = serde_json::json!([]);
+        }
+        l.append(k, b).unwrap();
+    }
+    l.close().unwrap();
+    let k2 = format!("{}.pub", p("k2").display());
+    run_ok(&["verify", other.to_str().unwrap(), "--public-key", &k2]);
+    let py = python_verifier(&other, Some(Path::new(&k2)));
+    assert!(py.status.success(), "independent verifier: {}", String::from_utf8_lossy(&py.stderr));
+    let stored = lines(&other);
+    for n in 0..stored.len() - 1 {
+        prove_and_check(&other, n, &k2, dir.path()).unwrap_or_else(|e| panic!("record {n}: {e}"));
+    }
+}

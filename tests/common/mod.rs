@@ -3,6 +3,7 @@
 
 #![allow(dead_code)]
 
+pub mod forge;
 pub mod reference;
 pub mod scenes;
 
