@@ -8,12 +8,12 @@ use crate::geometry::Camera;
 use crate::media::still;
 use crate::media::video::{self, VideoCodec};
 use crate::pipeline::render_views;
+use crate::pipeline::reproduce::still_recipe;
 use crate::pipeline::{
     self,
     video::{Sink, VideoJob, VideoView},
 };
 use crate::provenance::record::sha256_hex;
-use crate::provenance::reproduce::still_recipe;
 use crate::provenance::LedgerWriter;
 use crate::provenance::{absolute, keys, Ledger};
 use crate::remap::LutCache;

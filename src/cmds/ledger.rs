@@ -47,10 +47,10 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
     let opts = Options {
         public_key: a.public_key.clone(),
         retained_checkpoint: a.checkpoint.clone(),
-        reproduce: a.reproduce,
         skip_files: a.skip_files,
     };
-    let r = verify(&a.ledger, &opts)?;
+    let reproduce = |recipe: &serde_json::Value| crate::pipeline::reproduce::output_bytes(recipe);
+    let r = verify(&a.ledger, &opts, if a.reproduce { Some(&reproduce) } else { None })?;
     println!(
         "ok: {} — {} records, {} checkpoints, {} signatures, {} files re-hashed{}",
         a.ledger.display(),

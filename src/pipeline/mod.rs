@@ -2,6 +2,7 @@
 //! step per view: fetch the view's remap table from the cache, build the antialiasing pyramid
 //! the table needs, remap. Video adds decode and encode stages around the same step.
 
+pub mod reproduce;
 pub mod video;
 
 use crate::config::ViewPlan;

@@ -5,6 +5,9 @@
 //! inclusion proofs. The format is published in `docs/ledger.md` and checked by the
 //! independent verifier `scripts/verify_ledger.py`.
 //!
+//! This module depends on nothing above it (only `crate::error`): re-creating outputs for
+//! `verify --reproduce` is the pipeline's, handed in as a [`Reproducer`].
+//!
 //! This module never rewrites an existing record: a ledger damaged anywhere but in a torn last
 //! line is refused, not repaired.
 
@@ -12,11 +15,10 @@ pub mod keys;
 mod ledger;
 pub mod merkle;
 pub mod record;
-pub mod reproduce;
 pub mod time;
 mod verify;
 mod writer;
 
 pub use ledger::{absolute, merge, program, temp_name, Ledger, Recovery, DEFAULT_CHECKPOINT_EVERY};
-pub use verify::{read_records, verify, Options, Report};
+pub use verify::{read_records, verify, Options, Report, Reproducer};
 pub use writer::{LedgerClient, LedgerWriter};

@@ -18,10 +18,21 @@ pub struct Options {
     pub public_key: Option<PathBuf>,
     /// A checkpoint line kept elsewhere: the ledger must still contain it (catches truncation).
     pub retained_checkpoint: Option<PathBuf>,
-    /// Re-create every output from its recorded input and parameters and compare bytes.
-    pub reproduce: bool,
     /// Skip re-hashing the files the records name.
     pub skip_files: bool,
+}
+
+/// Re-creates an output's bytes from the recipe its record holds (the pipeline's
+/// `reproduce::output_bytes`, handed in by the command: provenance depends on nothing above it).
+pub trait Reproducer {
+    /// The bytes `recipe` produces.
+    fn reproduce(&self, recipe: &serde_json::Value) -> Result<Vec<u8>>;
+}
+
+impl<F: Fn(&serde_json::Value) -> Result<Vec<u8>>> Reproducer for F {
+    fn reproduce(&self, recipe: &serde_json::Value) -> Result<Vec<u8>> {
+        self(recipe)
+    }
 }
 
 /// What a successful verification covered.
@@ -49,8 +60,8 @@ fn bad(path: &Path, seq: u64, why: impl std::fmt::Display) -> Error {
     Error::Decode { path: path.to_path_buf(), reason: format!("record {seq}: {why}") }
 }
 
-/// Verifies the ledger at `path`.
-pub fn verify(path: &Path, opts: &Options) -> Result<Report> {
+/// Verifies the ledger at `path`; re-creates every output with `reproducer` when given.
+pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) -> Result<Report> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let mut trusted: Option<VerifyingKey> = match &opts.public_key {
         Some(p) => Some(keys::read_verifying(p)?),
@@ -176,13 +187,14 @@ pub fn verify(path: &Path, opts: &Options) -> Result<Report> {
             rep.files += 1;
         }
     }
-    if opts.reproduce {
+    if let Some(repro) = reproducer {
         for r in records.iter().filter(|r| r.kind == "output" && r.body.get("recipe").is_some()) {
             let p = r.body["path"].as_str().unwrap_or("");
             if lost.contains(p) {
                 continue;
             }
-            let got = super::reproduce::output_bytes(&r.body["recipe"])
+            let got = repro
+                .reproduce(&r.body["recipe"])
                 .map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
             if Some(sha256_hex(&got).as_str()) != r.body["sha256"].as_str() {
                 return Err(bad(path, r.seq, format!("re-created {p} differs from the recorded output")));

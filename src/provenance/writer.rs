@@ -152,7 +152,7 @@ mod tests {
         seqs.sort();
         seqs.dedup();
         assert_eq!(seqs.len(), 1000);
-        let report = crate::provenance::verify(&path, &Default::default()).unwrap();
+        let report = crate::provenance::verify(&path, &Default::default(), None).unwrap();
         assert!(report.clean_end);
         assert!(report.records >= 1003);
     }

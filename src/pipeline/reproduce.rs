@@ -1,10 +1,13 @@
 //! Re-creates an output from the recipe its record holds (the input file and its hash, the
-//! camera and view exactly as given, the output format), for `verify --reproduce`.
+//! camera and view exactly as given, the output format), for `verify --reproduce`. It lives in
+//! the pipeline, above `provenance`: the ledger's verifier only receives it as a
+//! [`crate::provenance::Reproducer`] from the command that wires the two together.
 
 use crate::config::{CameraSpec, OutputFormat, ViewSpec};
 use crate::error::{Error, Result};
 use crate::media::still;
 use crate::pipeline::render_views;
+use crate::provenance::{absolute, record};
 use crate::remap::LutCache;
 use serde_json::{json, Value};
 use std::path::Path;
@@ -20,7 +23,7 @@ pub fn still_recipe(
 ) -> Value {
     json!({
         "op": "flatten-still",
-        "input": { "path": super::ledger::absolute(input).to_string_lossy(), "sha256": input_sha256 },
+        "input": { "path": absolute(input).to_string_lossy(), "sha256": input_sha256 },
         "camera": camera,
         "view": view,
         "format": format,
@@ -64,7 +67,7 @@ fn recorded_frame(recipe: &Value) -> Result<crate::media::video::VideoFrame> {
     let input = field(recipe, "input")?;
     let path = Path::new(input["path"].as_str().unwrap_or(""));
     if let Some(sum) = input["sha256"].as_str() {
-        let (got, _) = super::record::sha256_file(path).map_err(|e| Error::io(path, e))?;
+        let (got, _) = record::sha256_file(path).map_err(|e| Error::io(path, e))?;
         if got != sum {
             return Err(Error::Decode {
                 path: path.to_path_buf(),
@@ -106,7 +109,7 @@ fn still_output(recipe: &Value) -> Result<Vec<u8>> {
     let input = field(recipe, "input")?;
     let path = Path::new(input["path"].as_str().unwrap_or(""));
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    if Some(super::record::sha256_hex(&bytes).as_str()) != input["sha256"].as_str() {
+    if Some(record::sha256_hex(&bytes).as_str()) != input["sha256"].as_str() {
         return Err(Error::Decode {
             path: path.to_path_buf(),
             reason: "input no longer matches its recorded SHA-256".into(),
