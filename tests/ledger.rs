@@ -156,7 +156,7 @@ fn every_kind_of_tampering_is_detected_and_named() {
     verify_fails(&t, &["--public-key", &pubkey], &format!("record {last}: wrong signature"));
     let other = c.dir.path().join("other");
     run_ok(&["keygen", other.to_str().unwrap()]);
-    verify_fails(&c.ledger, &["--public-key", &format!("{}.pub", other.display())], "signed by another key");
+    verify_fails(&c.ledger, &["--public-key", &format!("{}.pub", other.display())], "which is not trusted");
 
     // An altered output file.
     let saved = std::fs::read(&c.outputs[0]).unwrap();
@@ -337,6 +337,14 @@ fn prove_and_check(ledger: &Path, n: usize, pubkey: &str, dir: &Path) -> Result<
     let ok = run(&["ledger", "check-proof", proof.to_str().unwrap(), "--public-key", pubkey]);
     if !ok.status.success() {
         return Err(format!("check-proof: {}", String::from_utf8_lossy(&ok.stderr)));
+    }
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/verify_ledger.py");
+    let py = Command::new("/usr/bin/python3")
+        .args([script, "--check-proof", proof.to_str().unwrap(), "--public-key", pubkey])
+        .output()
+        .expect("python3");
+    if !py.status.success() {
+        return Err(format!("verify_ledger.py --check-proof: {}", String::from_utf8_lossy(&py.stderr)));
     }
     let p: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     Ok(p["record"].as_str().unwrap_or("").to_string())

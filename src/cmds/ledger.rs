@@ -2,9 +2,9 @@
 //! examiner's tools for the provenance ledger.
 
 use crate::error::{Error, Result};
-use crate::provenance::merkle::{inclusion_path, leaf_hash, verify_inclusion, Hash};
-use crate::provenance::{keys, read_records, record, verify, Ledger, Options};
+use crate::provenance::{keys, proof, verify, Ledger, Options, Trust};
 use clap::{Args, Subcommand};
+use ed25519_dalek::VerifyingKey;
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -13,14 +13,47 @@ use std::path::PathBuf;
 pub struct KeygenArgs {
     /// Where to write the secret key (the public key goes to FILE.pub).
     pub file: PathBuf,
+    /// Make FILE the successor of this secret key: OLDKEY signs a rotation certificate, kept
+    /// in FILE.rotation, which the ledger writer records when it opens a ledger last signed
+    /// with OLDKEY (or an older key of its chain).
+    #[arg(long, value_name = "OLDKEY")]
+    pub rotate: Option<PathBuf>,
 }
 
 /// Runs `keygen`.
 pub fn keygen(a: KeygenArgs) -> Result<()> {
-    let public = keys::generate(&a.file)?;
+    let public = match &a.rotate {
+        Some(old) => {
+            let (public, cert) = keys::generate_rotated(old, &a.file)?;
+            println!(
+                "rotation: {} (key {} endorses key {})",
+                keys::rotation_path(&a.file).display(),
+                keys::fingerprint(&cert.old),
+                keys::fingerprint(&cert.new)
+            );
+            public
+        }
+        None => keys::generate(&a.file)?,
+    };
     println!("secret key: {} (keep it private)", a.file.display());
     println!("public key: {} (fingerprint {})", keys::public_path(&a.file).display(), keys::fingerprint(&public));
     Ok(())
+}
+
+/// The keys of `--public-key` files and `--trust` files.
+fn trusted_keys(public_keys: &[PathBuf], trust: &[PathBuf]) -> Result<Vec<VerifyingKey>> {
+    let mut out = Vec::new();
+    for p in public_keys {
+        out.push(keys::read_verifying(p)?);
+    }
+    for t in trust {
+        let listed = keys::read_trust_file(t)?;
+        if listed.is_empty() {
+            return Err(Error::Decode { path: t.clone(), reason: "the trust file lists no key".into() });
+        }
+        out.extend(listed);
+    }
+    Ok(out)
 }
 
 /// Arguments of `verify`.
@@ -31,12 +64,21 @@ pub struct VerifyArgs {
     /// Re-create every output from its recorded input and parameters and compare bytes.
     #[arg(long)]
     pub reproduce: bool,
-    /// The trusted public key (FILE.pub from `keygen`).
+    /// A trusted public key (FILE.pub from `keygen`); repeatable. With one, verify proves
+    /// authenticity: every record covered by a checkpoint signed by a trusted key.
     #[arg(long, value_name = "FILE")]
-    pub public_key: Option<PathBuf>,
+    pub public_key: Vec<PathBuf>,
+    /// A file listing trusted public keys, one per line (64 hex digits, then an optional
+    /// label; `#` comments); repeatable.
+    #[arg(long, value_name = "FILE")]
+    pub trust: Vec<PathBuf>,
     /// A checkpoint line kept apart from the ledger; detects a truncated tail.
     #[arg(long, value_name = "FILE")]
     pub checkpoint: Option<PathBuf>,
+    /// Accept records after the last checkpoint signed by a trusted key (a ledger still being
+    /// written); they are counted, not vouched for.
+    #[arg(long)]
+    pub allow_open_tail: bool,
     /// Do not re-hash the input and output files.
     #[arg(long)]
     pub skip_files: bool,
@@ -45,31 +87,48 @@ pub struct VerifyArgs {
 /// Runs `verify`.
 pub fn run_verify(a: VerifyArgs) -> Result<()> {
     let opts = Options {
-        public_key: a.public_key.clone(),
+        trusted: trusted_keys(&a.public_key, &a.trust)?,
         retained_checkpoint: a.checkpoint.clone(),
+        allow_open_tail: a.allow_open_tail,
         skip_files: a.skip_files,
     };
     let reproduce = |recipe: &serde_json::Value| crate::pipeline::reproduce::output_bytes(recipe);
     let r = verify(&a.ledger, &opts, if a.reproduce { Some(&reproduce) } else { None })?;
     println!(
-        "ok: {} — {} records, {} checkpoints, {} signatures, {} files re-hashed{}",
+        "ok: {} — {} records, {} checkpoints, {} signatures, {} key rotations, {} files re-hashed{}",
         a.ledger.display(),
         r.records,
         r.checkpoints,
         r.signatures,
+        r.rotations,
         r.files,
         if a.reproduce { format!(", {} outputs re-created bit for bit", r.reproduced) } else { String::new() }
     );
-    if let Some(fp) = &r.key_fingerprint {
-        let whose = if r.key_from_ledger {
-            " (the ledger's own key; pass --public-key to check against a trusted one)"
-        } else {
-            ""
-        };
-        println!("signed by key {fp}{whose}");
+    if let Some(n) = r.kept_checkpoint {
+        println!(
+            "the kept checkpoint {} is record {n} of the ledger",
+            a.checkpoint.as_deref().unwrap_or(&a.ledger).display()
+        );
     }
     if !r.clean_end {
         println!("note: the ledger does not end with a stop record (a writer may still be running)");
+    }
+    let keys = if r.signing_keys.is_empty() { "none".to_string() } else { r.signing_keys.join(", ") };
+    match r.trust {
+        Trust::IntegrityOnly => println!(
+            "integrity only: no trusted key given; authenticity not checked (signatures were checked against keys \
+             the ledger announces itself: {keys})"
+        ),
+        Trust::Authentic => {
+            println!("authentic: all {} records are covered by checkpoints signed by trusted keys ({keys})", r.records)
+        }
+        Trust::OpenTail { covered, uncovered } => println!(
+            "authentic up to record {}: open tail: {uncovered} record{} after the last signed checkpoint {} not \
+             covered (--allow-open-tail) (keys {keys})",
+            covered.saturating_sub(1),
+            if uncovered == 1 { "" } else { "s" },
+            if uncovered == 1 { "is" } else { "are" },
+        ),
     }
     Ok(())
 }
@@ -97,9 +156,12 @@ pub enum LedgerOp {
     CheckProof {
         /// The proof (JSON).
         proof: PathBuf,
-        /// The trusted public key, to check the checkpoint's signature.
+        /// A trusted public key, to check the checkpoint's signature; repeatable.
         #[arg(long, value_name = "FILE")]
-        public_key: Option<PathBuf>,
+        public_key: Vec<PathBuf>,
+        /// A file listing trusted public keys (as for `verify --trust`); repeatable.
+        #[arg(long, value_name = "FILE")]
+        trust: Vec<PathBuf>,
     },
     /// Write N outputs with their records as fast as possible (crash and load testing).
     #[command(hide = true)]
@@ -121,80 +183,27 @@ pub enum LedgerOp {
     },
 }
 
-fn hex32(s: &str) -> Option<Hash> {
-    hex::decode(s).ok().and_then(|b| b.try_into().ok())
-}
-
 /// Runs `ledger …`.
 pub fn run_ledger(a: LedgerArgs) -> Result<()> {
     match a.op {
         LedgerOp::Prove { ledger, record: n } => {
-            let recs = read_records(&ledger)?;
-            let target = recs
-                .get(n as usize)
-                .ok_or_else(|| Error::param("--record", n, format!("the ledger has {} records", recs.len())))?;
-            let cp = recs
-                .iter()
-                .rev()
-                .find(|r| r.kind == "checkpoint" && r.body["tree_size"].as_u64().is_some_and(|s| s > n))
-                .ok_or_else(|| Error::param("--record", n, "no checkpoint covers it yet"))?;
-            let size = cp.body["tree_size"].as_u64().unwrap_or(0) as usize;
-            let leaves: Vec<Hash> = recs[..size].iter().map(|r| leaf_hash(&r.canonical)).collect();
-            let path = inclusion_path(n as usize, &leaves);
-            let line = |r: &record::Record| {
-                let (l, _, _) = record::encode(r.seq, &r.time, &r.kind, &r.prev, &r.body, |_| r.sig.clone());
-                l
-            };
-            let proof = json!({
-                "format": "flat360-inclusion-proof-v1",
-                "record": line(target),
-                "leaf_index": n,
-                "tree_size": size,
-                "root": cp.body["root"],
-                "audit_path": path.iter().map(hex::encode).collect::<Vec<_>>(),
-                "checkpoint": line(cp),
-            });
-            println!("{}", serde_json::to_string_pretty(&proof).unwrap_or_default());
+            let p = proof::prove(&ledger, n)?;
+            println!("{}", serde_json::to_string_pretty(&p).unwrap_or_default());
             Ok(())
         }
-        LedgerOp::CheckProof { proof, public_key } => {
-            let text = std::fs::read_to_string(&proof).map_err(|e| Error::io(&proof, e))?;
-            let p: serde_json::Value = serde_json::from_str(&text)
-                .map_err(|e| Error::Decode { path: proof.clone(), reason: e.to_string() })?;
-            let fail = |why: &str| Error::Decode { path: proof.clone(), reason: why.to_string() };
-            let rec = record::parse(p["record"].as_str().unwrap_or("")).map_err(|e| fail(&format!("record: {e}")))?;
-            let cp =
-                record::parse(p["checkpoint"].as_str().unwrap_or("")).map_err(|e| fail(&format!("checkpoint: {e}")))?;
-            if record::sha256_hex(&rec.canonical) != rec.hash || record::sha256_hex(&cp.canonical) != cp.hash {
-                return Err(fail("a record's hash does not match its content"));
-            }
-            let size = cp.body["tree_size"].as_u64().ok_or_else(|| fail("checkpoint without tree_size"))?;
-            let root = cp.body["root"].as_str().and_then(hex32).ok_or_else(|| fail("checkpoint without root"))?;
-            let path: Vec<Hash> =
-                p["audit_path"].as_array().into_iter().flatten().filter_map(|h| h.as_str().and_then(hex32)).collect();
-            if rec.seq != p["leaf_index"].as_u64().unwrap_or(u64::MAX) {
-                return Err(fail("leaf_index does not match the record's sequence number"));
-            }
-            if !verify_inclusion(rec.seq, size, &leaf_hash(&rec.canonical), &path, &root) {
-                return Err(fail("the record is not included in the checkpoint's tree"));
-            }
-            let signed = match (&public_key, &cp.sig) {
-                (Some(k), Some(sig)) => {
-                    let key = keys::read_verifying(k)?;
-                    if !keys::verify(&key, &hex::decode(&cp.hash).unwrap_or_default(), sig) {
-                        return Err(fail("the checkpoint's signature does not verify with that key"));
-                    }
-                    " and the checkpoint's signature verifies"
-                }
-                (Some(_), None) => return Err(fail("the checkpoint is not signed")),
-                _ => "",
+        LedgerOp::CheckProof { proof: file, public_key, trust } => {
+            let trusted = trusted_keys(&public_key, &trust)?;
+            let text = std::fs::read_to_string(&file).map_err(|e| Error::io(&file, e))?;
+            let p: serde_json::Value =
+                serde_json::from_str(&text).map_err(|e| Error::Decode { path: file.clone(), reason: e.to_string() })?;
+            let c = proof::check(&p, &trusted).map_err(|reason| Error::Decode { path: file.clone(), reason })?;
+            let signed = match &c.signed_by {
+                Some(fp) => format!(" and the checkpoint's signature verifies with trusted key {fp}"),
+                None => "; integrity only: no trusted key given, the checkpoint's signature is not checked".into(),
             };
             println!(
-                "ok: record {} is included in the tree of {} records with head {}{}",
-                rec.seq,
-                size,
-                hex::encode(root),
-                signed
+                "ok: record {} is included in the tree of {} records with head {}{signed}",
+                c.seq, c.tree_size, c.root
             );
             Ok(())
         }

@@ -1,10 +1,20 @@
 //! Ed25519 signing keys as small text files: the secret seed (64 hex digits, mode 0600) in
-//! FILE and the public key (64 hex digits) in FILE.pub.
+//! FILE and the public key (64 hex digits) in FILE.pub; trust files listing public keys; and
+//! key rotation certificates in FILE.rotation.
+//!
+//! **Rotation.** `flat360 keygen --rotate OLD NEW` makes a new key NEW and, with OLD's secret,
+//! signs the statement `flat360-key-rotation-v1:<old public key hex>:<new public key hex>`
+//! (ASCII). The certificate goes to NEW.rotation (JSON Lines, oldest first, carrying OLD's own
+//! certificates before it, so a chain k1 → k2 → k3 travels with k3). Reading a signing key
+//! also reads its certificates; when a writer opens a ledger last signed by an older key of
+//! that chain, it records the chain in `rotation` records (docs/ledger.md). The old key is
+//! needed once, when the new key is made — never by the writer.
 
 use crate::error::{Error, Result};
 use ed25519_dalek::{Signature, Signer, SigningKey, Verifier, VerifyingKey};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 
 /// The public key file beside a secret key file.
 pub fn public_path(secret: &Path) -> PathBuf {
@@ -58,15 +68,205 @@ fn read_hex32(path: &Path, what: &str) -> Result<[u8; 32]> {
     })
 }
 
-/// Reads a secret key written by [`generate`].
+/// Reads a secret key written by [`generate`], and the rotation certificates beside it
+/// (FILE.rotation), which the ledger writer then finds with [`rotation_chain`].
 pub fn read_signing(path: &Path) -> Result<SigningKey> {
-    Ok(SigningKey::from_bytes(&read_hex32(path, "signing key")?))
+    let key = SigningKey::from_bytes(&read_hex32(path, "signing key")?);
+    let certs = read_rotations(&rotation_path(path))?;
+    if let Some(last) = certs.last() {
+        if last.new != key.verifying_key() {
+            return Err(Error::Decode {
+                path: rotation_path(path),
+                reason: "the last rotation certificate does not name this key".into(),
+            });
+        }
+    }
+    remember_rotations(&certs);
+    Ok(key)
 }
 
 /// Reads a public key (FILE.pub).
 pub fn read_verifying(path: &Path) -> Result<VerifyingKey> {
     VerifyingKey::from_bytes(&read_hex32(path, "public key")?)
         .map_err(|_| Error::Decode { path: path.to_path_buf(), reason: "not a valid Ed25519 public key".into() })
+}
+
+/// A public key from 64 hex digits.
+pub fn verifying_from_hex(s: &str) -> Option<VerifyingKey> {
+    let b: [u8; 32] = hex::decode(s).ok()?.try_into().ok()?;
+    VerifyingKey::from_bytes(&b).ok()
+}
+
+/// Reads a trust file: one public key (64 hex digits, as in FILE.pub) per line, optionally
+/// followed by white space and a label; blank lines and lines starting with `#` are skipped.
+pub fn read_trust_file(path: &Path) -> Result<Vec<VerifyingKey>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut keys = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let first = line.split_whitespace().next().unwrap_or("");
+        let key = verifying_from_hex(first).ok_or_else(|| Error::Decode {
+            path: path.to_path_buf(),
+            reason: format!("line {}: not an Ed25519 public key (64 hex digits)", i + 1),
+        })?;
+        keys.push(key);
+    }
+    Ok(keys)
+}
+
+/// A key rotation certificate: the old key's signature of [`rotation_message`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Rotation {
+    /// The key being replaced.
+    pub old: VerifyingKey,
+    /// Its successor.
+    pub new: VerifyingKey,
+    /// The old key's Ed25519 signature of the rotation message (128 hex digits).
+    pub signature: String,
+}
+
+/// The statement a rotation certificate signs.
+pub fn rotation_message(old: &VerifyingKey, new: &VerifyingKey) -> Vec<u8> {
+    format!("flat360-key-rotation-v1:{}:{}", hex::encode(old.to_bytes()), hex::encode(new.to_bytes())).into_bytes()
+}
+
+impl Rotation {
+    /// `old` endorses `new`.
+    pub fn sign(old: &SigningKey, new: &VerifyingKey) -> Rotation {
+        let old_pub = old.verifying_key();
+        Rotation { old: old_pub, new: *new, signature: sign(old, &rotation_message(&old_pub, new)) }
+    }
+
+    /// True when the signature is the old key's.
+    pub fn is_valid(&self) -> bool {
+        verify(&self.old, &rotation_message(&self.old, &self.new), &self.signature)
+    }
+
+    /// The body of the ledger's `rotation` record.
+    pub fn body(&self) -> serde_json::Value {
+        serde_json::json!({
+            "new_key_fingerprint": fingerprint(&self.new),
+            "new_public_key": hex::encode(self.new.to_bytes()),
+            "old_key_fingerprint": fingerprint(&self.old),
+            "old_public_key": hex::encode(self.old.to_bytes()),
+            "signature": self.signature,
+        })
+    }
+
+    /// Reads a certificate from a rotation record's body (or a line of FILE.rotation), checking
+    /// that the fingerprints name the keys. The signature is not checked here: see
+    /// [`Rotation::is_valid`].
+    pub fn from_body(b: &serde_json::Value) -> std::result::Result<Rotation, String> {
+        let Some(obj) = b.as_object() else { return Err("not an object".into()) };
+        let mut names: Vec<&str> = obj.keys().map(String::as_str).collect();
+        names.sort_unstable();
+        if names != ["new_key_fingerprint", "new_public_key", "old_key_fingerprint", "old_public_key", "signature"] {
+            return Err(format!("expected new_key_fingerprint, new_public_key, old_key_fingerprint, old_public_key and signature; found {}", names.join(", ")));
+        }
+        let text = |k: &str| b.get(k).and_then(|v| v.as_str()).ok_or_else(|| format!("{k} is not a string"));
+        let old = verifying_from_hex(text("old_public_key")?).ok_or("old_public_key is not an Ed25519 public key")?;
+        let new = verifying_from_hex(text("new_public_key")?).ok_or("new_public_key is not an Ed25519 public key")?;
+        if text("old_key_fingerprint")? != fingerprint(&old) || text("new_key_fingerprint")? != fingerprint(&new) {
+            return Err("a key fingerprint does not match its public key".into());
+        }
+        let signature = text("signature")?.to_string();
+        if !super::record::is_hex(&signature, 128) {
+            return Err("signature is not 128 lower-case hex digits".into());
+        }
+        Ok(Rotation { old, new, signature })
+    }
+}
+
+/// The rotation certificates file beside a secret key file.
+pub fn rotation_path(secret: &Path) -> PathBuf {
+    let mut s = secret.as_os_str().to_owned();
+    s.push(".rotation");
+    PathBuf::from(s)
+}
+
+/// Reads FILE.rotation (absent: no certificates). Each must verify and each must continue
+/// the one before it.
+pub fn read_rotations(path: &Path) -> Result<Vec<Rotation>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(Error::io(path, e)),
+    };
+    let mut out: Vec<Rotation> = Vec::new();
+    for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let bad = |why: String| Error::Decode { path: path.to_path_buf(), reason: format!("line {}: {why}", i + 1) };
+        let v = super::json::parse(line.trim()).map_err(bad)?;
+        let r = Rotation::from_body(&v).map_err(bad)?;
+        if !r.is_valid() {
+            return Err(bad("the old key's signature does not verify".into()));
+        }
+        if out.last().is_some_and(|p| p.new != r.old) {
+            return Err(bad("does not continue the certificate before it".into()));
+        }
+        out.push(r);
+    }
+    Ok(out)
+}
+
+/// Makes a new key at `path` that `old` (a secret key file) endorses: FILE, FILE.pub and
+/// FILE.rotation (OLD's certificates followed by the new one).
+pub fn generate_rotated(old_path: &Path, path: &Path) -> Result<(VerifyingKey, Rotation)> {
+    let old = read_signing(old_path)?;
+    let mut chain = read_rotations(&rotation_path(old_path))?;
+    let rot_path = rotation_path(path);
+    if rot_path.exists() {
+        return Err(Error::param("FILE", rot_path.display(), "already exists; flat360 never overwrites a key"));
+    }
+    let new = generate(path)?;
+    let cert = Rotation::sign(&old, &new);
+    chain.push(cert.clone());
+    let text: String = chain
+        .iter()
+        .map(|c| {
+            format!(
+                "{}
+",
+                c.body()
+            )
+        })
+        .collect();
+    std::fs::write(&rot_path, text).map_err(|e| Error::io(&rot_path, e))?;
+    remember_rotations(&chain);
+    Ok((new, cert))
+}
+
+/// Rotation certificates read with signing keys in this process (public, self-verifying data).
+static ROTATIONS: Mutex<Vec<Rotation>> = Mutex::new(Vec::new());
+
+fn remember_rotations(certs: &[Rotation]) {
+    if let Ok(mut all) = ROTATIONS.lock() {
+        for c in certs {
+            if !all.contains(c) {
+                all.push(c.clone());
+            }
+        }
+    }
+}
+
+/// The certificates leading from the key with fingerprint `from` to `to`, oldest first, among
+/// those read with signing keys (an empty chain when `from` is `to`'s own fingerprint).
+pub fn rotation_chain(from: &str, to: &VerifyingKey) -> Option<Vec<Rotation>> {
+    let all = ROTATIONS.lock().ok()?;
+    let mut chain = Vec::new();
+    let mut at = *to;
+    while fingerprint(&at) != from {
+        let step = all.iter().find(|c| c.new == at)?;
+        if chain.len() > all.len() {
+            return None;
+        }
+        chain.push(step.clone());
+        at = step.old;
+    }
+    chain.reverse();
+    Some(chain)
 }
 
 /// SHA-256 of the public key bytes, hex: the fingerprint written in every checkpoint.

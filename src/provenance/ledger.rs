@@ -5,10 +5,16 @@
 //! Opening recovers from a crash: a torn last line is cut off and the cut recorded; outputs
 //! whose record was committed but whose rename did not happen are completed (or recorded as
 //! lost). A damaged line anywhere else refuses the open: evidence is never rewritten.
+//!
+//! Opening with a key other than the one that signed the ledger's last checkpoint records the
+//! change in `rotation` records when the key came with certificates from that older key
+//! ([`keys::rotation_chain`]); records that excuse a missing file (`recovery`, `retired`) are
+//! followed at once by a signed checkpoint, so their claim is covered before anyone relies on
+//! it.
 
 use super::keys;
 use super::merkle::{leaf_hash, Frontier};
-use super::record::{self, encode, sha256_hex, GENESIS};
+use super::record::{self, encode, sha256_hex, Kind, GENESIS};
 use super::time;
 use crate::error::{Error, Result};
 use ed25519_dalek::SigningKey;
@@ -75,27 +81,35 @@ impl Ledger {
         let mut seq = 0u64;
         let mut prev = GENESIS.to_string();
         let mut frontier = Frontier::default();
-        let mut last_kinds = (String::new(), String::new());
+        let mut last_kinds: (Option<Kind>, Option<Kind>) = (None, None);
         let mut outputs_since_start: Vec<Value> = Vec::new();
         let mut since_checkpoint = 0;
+        // The fingerprint of the key the ledger is signed with now: the last signed checkpoint's,
+        // or the new key of a rotation recorded after it.
+        let mut signed_by: Option<String> = None;
         let mut at = 0usize;
-        while at < text.len() {
-            let Some(nl) = text[at..].iter().position(|b| *b == b'\n') else { break };
-            let line = std::str::from_utf8(&text[at..at + nl]).map_err(|_| damaged(path, seq, "not UTF-8"))?;
-            let r = record::parse(line).map_err(|e| damaged(path, seq, &e))?;
+        while let Some(nl) = text.get(at..).and_then(|rest| rest.iter().position(|b| *b == b'\n')) {
+            let line = text.get(at..at + nl).unwrap_or_default();
+            let r = record::parse_bytes(line).map_err(|e| damaged(path, seq, &e))?;
             if r.seq != seq || r.prev != prev || sha256_hex(&r.canonical) != r.hash {
                 return Err(damaged(path, seq, "broken chain; run `flat360 verify`"));
             }
             frontier.push(leaf_hash(&r.canonical));
             prev = r.hash.clone();
             seq += 1;
-            since_checkpoint = if r.kind == "checkpoint" { 0 } else { since_checkpoint + 1 };
-            match r.kind.as_str() {
-                "start" => outputs_since_start.clear(),
-                "output" => outputs_since_start.push(r.body.clone()),
+            since_checkpoint = if r.kind() == Kind::Checkpoint { 0 } else { since_checkpoint + 1 };
+            match r.kind() {
+                Kind::Start => outputs_since_start.clear(),
+                Kind::Output => outputs_since_start.push(r.body.clone()),
+                Kind::Checkpoint if r.sig.is_some() => {
+                    signed_by = r.body.get("key_fingerprint").and_then(Value::as_str).map(String::from);
+                }
+                Kind::Rotation => {
+                    signed_by = r.body.get("new_key_fingerprint").and_then(Value::as_str).map(String::from);
+                }
                 _ => {}
             }
-            last_kinds = (std::mem::take(&mut last_kinds.1), r.kind);
+            last_kinds = (last_kinds.1, Some(r.kind()));
             at += nl + 1;
             good_end = at;
         }
@@ -107,12 +121,12 @@ impl Ledger {
         }
         file.seek(SeekFrom::End(0)).map_err(|e| Error::io(path, e))?;
         // A clean end is a stop record, possibly followed by its final checkpoint.
-        let clean = last_kinds.1 == "stop" || (last_kinds.0 == "stop" && last_kinds.1 == "checkpoint");
+        let clean = ends_cleanly(last_kinds);
         rec.unclean = seq > 0 && !clean;
         if rec.unclean || rec.truncated_bytes > 0 {
             for o in &outputs_since_start {
-                let (Some(p), Some(tmp), Some(sum)) = (o["path"].as_str(), o["tmp"].as_str(), o["sha256"].as_str())
-                else {
+                let field = |k: &str| o.get(k).and_then(Value::as_str);
+                let (Some(p), Some(tmp), Some(sum)) = (field("path"), field("tmp"), field("sha256")) else {
                     continue;
                 };
                 if Path::new(p).exists() {
@@ -138,9 +152,10 @@ impl Ledger {
             since_checkpoint,
             checkpoint_every: DEFAULT_CHECKPOINT_EVERY,
         };
+        let mut seal = false;
         if rec.unclean || rec.truncated_bytes > 0 {
-            ledger.append(
-                "recovery",
+            ledger.push(
+                Kind::Recovery,
                 json!({
                     "truncated_bytes": rec.truncated_bytes,
                     "unclean_shutdown": rec.unclean,
@@ -148,10 +163,36 @@ impl Ledger {
                     "lost_outputs": rec.lost,
                 }),
             )?;
+            seal = true;
+        }
+        if let (Some(key), Some(from)) = (ledger.key.as_ref().map(|k| k.verifying_key()), signed_by) {
+            if from != keys::fingerprint(&key) {
+                match keys::rotation_chain(&from, &key) {
+                    Some(chain) => {
+                        for cert in chain {
+                            ledger.push(Kind::Rotation, cert.body())?;
+                            seal = true;
+                        }
+                    }
+                    None => tracing::warn!(
+                        ledger = %path.display(),
+                        last_key = %from,
+                        key = %keys::fingerprint(&key),
+                        "the ledger was signed with another key and this key carries no rotation from it \
+                         (flat360 keygen --rotate); verifying it will need both keys trusted"
+                    ),
+                }
+            }
+        }
+        if seal && ledger.key.is_some() {
+            ledger.checkpoint()?;
         }
         let key_fp = ledger.key.as_ref().map(|k| keys::fingerprint(&k.verifying_key()));
         let public_key = ledger.key.as_ref().map(|k| hex::encode(k.verifying_key().to_bytes()));
-        ledger.append("start", json!({ "program": program(), "key_fingerprint": key_fp, "public_key": public_key, "pid": std::process::id() }))?;
+        ledger.push(
+            Kind::Start,
+            json!({ "program": program(), "key_fingerprint": key_fp, "public_key": public_key, "pid": std::process::id() }),
+        )?;
         ledger.commit()?;
         Ok((ledger, rec))
     }
@@ -177,8 +218,29 @@ impl Ledger {
     }
 
     /// Appends a record to the pending group; it is durable after the next [`Ledger::commit`].
-    pub fn append(&mut self, kind: &str, body: Value) -> Result<u64> {
-        let seq = self.push(kind, body, false)?;
+    /// `kind` is a [`Kind`] or its name; the kinds the ledger writes itself (start, stop,
+    /// checkpoint, rotation, recovery) are refused. A `retired` record is followed at once by
+    /// a checkpoint (signed when a key is configured): the files it names are deleted after it.
+    pub fn append<K>(&mut self, kind: K, body: Value) -> Result<u64>
+    where
+        K: TryInto<Kind>,
+        K::Error: std::fmt::Display,
+    {
+        let kind = kind.try_into().map_err(|e| Error::Unsupported(format!("ledger: {e}")))?;
+        if kind.is_writer_managed() {
+            return Err(Error::Unsupported(format!("ledger: {kind} records are written by the ledger itself")));
+        }
+        let seq = self.push(kind, body)?;
+        if kind == Kind::Retired && self.key.is_some() {
+            self.checkpoint()?;
+        }
+        Ok(seq)
+    }
+
+    /// Appends any record; a checkpoint follows when `checkpoint_every` records have passed
+    /// since the last one.
+    fn push(&mut self, kind: Kind, body: Value) -> Result<u64> {
+        let seq = self.write(kind, body, false);
         self.since_checkpoint += 1;
         if self.since_checkpoint >= self.checkpoint_every {
             self.checkpoint()?;
@@ -186,7 +248,7 @@ impl Ledger {
         Ok(seq)
     }
 
-    fn push(&mut self, kind: &str, body: Value, signed: bool) -> Result<u64> {
+    fn write(&mut self, kind: Kind, body: Value, signed: bool) -> u64 {
         let key = self.key.as_ref();
         let (line, canonical, hash) = encode(self.seq, &time::now(), kind, &self.prev, &body, |h| {
             if signed {
@@ -200,7 +262,7 @@ impl Ledger {
         self.frontier.push(leaf_hash(&canonical));
         self.prev = hex::encode(hash);
         self.seq += 1;
-        Ok(self.seq - 1)
+        self.seq - 1
     }
 
     /// Appends a checkpoint: the Merkle tree head over every record before it, signed when a
@@ -213,7 +275,7 @@ impl Ledger {
             "key_fingerprint": key_fp,
         });
         self.since_checkpoint = 0;
-        self.push("checkpoint", body, true)
+        Ok(self.write(Kind::Checkpoint, body, true))
     }
 
     /// Writes the pending group and makes it durable (one `fsync`).
@@ -234,7 +296,7 @@ impl Ledger {
         let abs = absolute(path);
         let tmp = write_temp(&abs, bytes)?;
         describe_output(&mut body, &abs, &tmp, bytes);
-        let seq = self.append("output", body)?;
+        let seq = self.append(Kind::Output, body)?;
         self.commit()?;
         rename_into_place(&tmp, &abs)?;
         Ok(seq)
@@ -245,12 +307,12 @@ impl Ledger {
         let (sum, size) = record::sha256_file(path).map_err(|e| Error::io(path, e))?;
         let mut body = json!({ "path": absolute(path).to_string_lossy(), "size": size, "sha256": sum });
         merge(&mut body, extra);
-        Ok((self.append("input", body)?, sum))
+        Ok((self.append(Kind::Input, body)?, sum))
     }
 
     /// Ends the session: a stop record and a final checkpoint, committed.
     pub fn close(mut self) -> Result<()> {
-        self.append("stop", json!({}))?;
+        self.push(Kind::Stop, json!({}))?;
         self.checkpoint()?;
         self.commit()
     }
@@ -307,6 +369,11 @@ pub fn absolute(path: &Path) -> PathBuf {
     } else {
         std::env::current_dir().map(|d| d.join(path)).unwrap_or_else(|_| path.to_path_buf())
     }
+}
+
+/// A clean end, given the last two kinds: a stop record, possibly followed by its checkpoint.
+pub(crate) fn ends_cleanly(last_two: (Option<Kind>, Option<Kind>)) -> bool {
+    matches!(last_two, (_, Some(Kind::Stop)) | (Some(Kind::Stop), Some(Kind::Checkpoint)))
 }
 
 fn damaged(path: &Path, seq: u64, why: &str) -> Error {

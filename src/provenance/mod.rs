@@ -1,24 +1,28 @@
 //! Provenance: the tamper-evident ledger of every input, frame and output (SPEC §5).
 //!
-//! JSON Lines, hash-chained, with RFC 9162 Merkle checkpoints signed by Ed25519 when a key is
-//! configured; one writer per ledger with group commit; crash recovery; verification and
-//! inclusion proofs. The format is published in `docs/ledger.md` and checked by the
-//! independent verifier `scripts/verify_ledger.py`.
+//! JSON Lines in one canonical form, hash-chained, with RFC 9162 Merkle checkpoints signed by
+//! Ed25519 when a key is configured; key rotation; one writer per ledger with group commit;
+//! crash recovery; verification under the trust model of SPEC §5 and inclusion proofs. The
+//! format is published in `docs/ledger.md` and checked by the independent verifier
+//! `scripts/verify_ledger.py`.
 //!
 //! This module depends on nothing above it (only `crate::error`): re-creating outputs for
 //! `verify --reproduce` is the pipeline's, handed in as a [`Reproducer`].
 //!
-//! This module never rewrites an existing record: a ledger damaged anywhere but in a torn last
-//! line is refused, not repaired.
+//! It never rewrites an existing record: a ledger damaged anywhere but in a torn last line is
+//! refused, not repaired.
 
+mod json;
 pub mod keys;
 mod ledger;
 pub mod merkle;
+pub mod proof;
 pub mod record;
 pub mod time;
 mod verify;
 mod writer;
 
 pub use ledger::{absolute, merge, program, temp_name, Ledger, Recovery, DEFAULT_CHECKPOINT_EVERY};
-pub use verify::{read_records, verify, Options, Report, Reproducer};
+pub use record::Kind;
+pub use verify::{read_records, verify, Options, Report, Reproducer, Trust};
 pub use writer::{LedgerClient, LedgerWriter};

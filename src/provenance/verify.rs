@@ -1,38 +1,70 @@
-//! `verify`: checks every line, the hash chain, each record's hash, checkpoints (Merkle tree
-//! heads recomputed from the records), signatures, and the files that records name; names
-//! the first problem. Optionally re-creates every output from its recorded recipe.
+//! `verify`: checks every line (canonical form), the hash chain, each record's hash,
+//! checkpoints (Merkle tree heads recomputed from the records), signatures, key rotations,
+//! and the files that records name; names the first problem. Optionally re-creates every
+//! output from its recorded recipe through a [`Reproducer`] the caller supplies (the
+//! re-rendering lives in the pipeline, above this module).
+//!
+//! The trust model (SPEC §5, docs/ledger.md "Trust"): without trusted keys the result is
+//! integrity only — the chain and tree heads agree and every signature present verifies with
+//! the key the ledger itself announces, which anyone who can write the file could also have
+//! done. With trusted keys every checkpoint must be signed by one of them or by a key that a
+//! rotation record endorsed by an already accepted key introduced, and every record must be
+//! covered by such a checkpoint; records after the last one are an open tail, an error unless
+//! allowed. Claims that excuse a missing output (`recovery`, `retired`) count only when such a
+//! checkpoint covers them.
 
-use super::keys;
+use super::keys::{self, Rotation};
+use super::ledger::ends_cleanly;
 use super::merkle::{leaf_hash, Frontier};
-use super::record::{self, sha256_hex, Record, GENESIS};
+use super::record::{self, is_hex, sha256_hex, Kind, Record, GENESIS};
 use crate::error::{Error, Result};
 use ed25519_dalek::VerifyingKey;
-use std::collections::BTreeSet;
+use serde_json::Value;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// What to check besides the ledger itself.
 #[derive(Debug, Default, Clone)]
 pub struct Options {
-    /// The trusted public key; without it signatures are checked against the key the ledger's
-    /// start record announces.
-    pub public_key: Option<PathBuf>,
+    /// Trusted public keys (`--public-key`, trust files). None: integrity only.
+    pub trusted: Vec<VerifyingKey>,
     /// A checkpoint line kept elsewhere: the ledger must still contain it (catches truncation).
     pub retained_checkpoint: Option<PathBuf>,
+    /// Accept records after the last checkpoint signed by a trusted key (a ledger still being
+    /// written), counting them in the report.
+    pub allow_open_tail: bool,
     /// Skip re-hashing the files the records name.
     pub skip_files: bool,
 }
 
-/// Re-creates an output's bytes from the recipe its record holds (the pipeline's
-/// `reproduce::output_bytes`, handed in by the command: provenance depends on nothing above it).
+/// Re-creates an output's bytes from the recipe its record holds.
 pub trait Reproducer {
     /// The bytes `recipe` produces.
-    fn reproduce(&self, recipe: &serde_json::Value) -> Result<Vec<u8>>;
+    fn reproduce(&self, recipe: &Value) -> Result<Vec<u8>>;
 }
 
-impl<F: Fn(&serde_json::Value) -> Result<Vec<u8>>> Reproducer for F {
-    fn reproduce(&self, recipe: &serde_json::Value) -> Result<Vec<u8>> {
+impl<F: Fn(&Value) -> Result<Vec<u8>>> Reproducer for F {
+    fn reproduce(&self, recipe: &Value) -> Result<Vec<u8>> {
         self(recipe)
     }
+}
+
+/// What the signatures show.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum Trust {
+    /// No trusted key was given: integrity only.
+    #[default]
+    IntegrityOnly,
+    /// Every record is covered by a checkpoint signed by a trusted key.
+    Authentic,
+    /// Records `covered..records` follow the last checkpoint signed by a trusted key
+    /// (accepted with `allow_open_tail`).
+    OpenTail {
+        /// Records covered (0 … covered − 1).
+        covered: u64,
+        /// Records after them.
+        uncovered: u64,
+    },
 }
 
 /// What a successful verification covered.
@@ -44,14 +76,18 @@ pub struct Report {
     pub checkpoints: u64,
     /// Signatures that verified.
     pub signatures: u64,
+    /// Key rotations whose certificate verified.
+    pub rotations: u64,
     /// Files re-hashed.
     pub files: u64,
     /// Outputs re-created bit for bit.
     pub reproduced: u64,
-    /// The key fingerprint signatures were checked against.
-    pub key_fingerprint: Option<String>,
-    /// True when the key came from the ledger itself rather than `--public-key`.
-    pub key_from_ledger: bool,
+    /// Fingerprints of the keys whose signatures verified, in order of first use.
+    pub signing_keys: Vec<String>,
+    /// What the signatures show.
+    pub trust: Trust,
+    /// The kept checkpoint's record number, when one was given and found.
+    pub kept_checkpoint: Option<u64>,
     /// True when the ledger ends with a clean stop.
     pub clean_end: bool,
 }
@@ -60,27 +96,126 @@ fn bad(path: &Path, seq: u64, why: impl std::fmt::Display) -> Error {
     Error::Decode { path: path.to_path_buf(), reason: format!("record {seq}: {why}") }
 }
 
+/// The keys signatures are checked against: in trusted mode the trusted keys and those that
+/// rotations from them introduced; without trusted keys those the ledger announces (start
+/// and rotation records).
+struct KeyRing {
+    trusted_mode: bool,
+    known: BTreeMap<String, VerifyingKey>,
+}
+
+impl KeyRing {
+    fn new(trusted: &[VerifyingKey]) -> KeyRing {
+        KeyRing {
+            trusted_mode: !trusted.is_empty(),
+            known: trusted.iter().map(|k| (keys::fingerprint(k), *k)).collect(),
+        }
+    }
+
+    fn add(&mut self, k: VerifyingKey) {
+        self.known.insert(keys::fingerprint(&k), k);
+    }
+
+    /// Checks a rotation record's certificate and, when its old key is accepted (or in
+    /// integrity mode), accepts the new key.
+    fn rotate(&mut self, body: &Value) -> std::result::Result<(), String> {
+        let r = Rotation::from_body(body).map_err(|e| format!("key rotation: {e}"))?;
+        if !r.is_valid() {
+            return Err("the key rotation's signature does not verify with the old key".into());
+        }
+        let old_fp = keys::fingerprint(&r.old);
+        if self.trusted_mode && !self.known.contains_key(&old_fp) {
+            return Err(format!("key rotation endorsed by key {old_fp}, which is not trusted"));
+        }
+        if !self.trusted_mode {
+            self.add(r.old);
+        }
+        self.add(r.new);
+        Ok(())
+    }
+
+    /// The key to check a signature by the key with fingerprint `fp` against.
+    fn key(&self, fp: &str) -> std::result::Result<&VerifyingKey, String> {
+        self.known.get(fp).ok_or_else(|| {
+            if self.trusted_mode {
+                format!(
+                    "checkpoint signed by key {fp}, which is not trusted (not given, and not introduced by a key \
+                     rotation from a trusted key)"
+                )
+            } else {
+                format!(
+                    "checkpoint signed by key {fp}, which the ledger does not announce (no start or rotation record \
+                     names it); give --public-key"
+                )
+            }
+        })
+    }
+}
+
+/// A checkpoint's body: exactly `key_fingerprint` (64 hex digits or null), `root` (64 hex
+/// digits) and `tree_size`.
+fn checkpoint_body(body: &Value) -> std::result::Result<(u64, &str, Option<&str>), String> {
+    let Some(obj) = body.as_object() else { return Err("checkpoint body is not an object".into()) };
+    let names: Vec<&str> = obj.keys().map(String::as_str).collect();
+    if names != ["key_fingerprint", "root", "tree_size"] {
+        return Err(format!(
+            "checkpoint body must hold key_fingerprint, root and tree_size; found {}",
+            names.join(", ")
+        ));
+    }
+    let size = body.get("tree_size").and_then(Value::as_u64).ok_or("checkpoint tree_size is not a whole number")?;
+    let root = body
+        .get("root")
+        .and_then(Value::as_str)
+        .filter(|r| is_hex(r, 64))
+        .ok_or("checkpoint root is not 64 hex digits")?;
+    let fp = match body.get("key_fingerprint") {
+        Some(Value::Null) => None,
+        Some(Value::String(s)) if is_hex(s, 64) => Some(s.as_str()),
+        _ => return Err("checkpoint key_fingerprint is neither 64 hex digits nor null".into()),
+    };
+    Ok((size, root, fp))
+}
+
+/// A start record's announced key, checked against its fingerprint.
+fn start_key(body: &Value) -> std::result::Result<Option<VerifyingKey>, String> {
+    match body.get("public_key") {
+        None | Some(Value::Null) => Ok(None),
+        Some(v) => {
+            let k = v.as_str().and_then(keys::verifying_from_hex).ok_or("start public_key is not an Ed25519 key")?;
+            if body.get("key_fingerprint").and_then(Value::as_str) != Some(keys::fingerprint(&k).as_str()) {
+                return Err("start key_fingerprint does not match its public_key".into());
+            }
+            Ok(Some(k))
+        }
+    }
+}
+
+fn strings(v: Option<&Value>) -> impl Iterator<Item = &str> {
+    v.and_then(Value::as_array).into_iter().flatten().filter_map(Value::as_str)
+}
+
 /// Verifies the ledger at `path`; re-creates every output with `reproducer` when given.
 pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) -> Result<Report> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let mut trusted: Option<VerifyingKey> = match &opts.public_key {
-        Some(p) => Some(keys::read_verifying(p)?),
-        None => None,
-    };
-    let mut rep = Report { key_from_ledger: opts.public_key.is_none(), ..Report::default() };
+    let mut ring = KeyRing::new(&opts.trusted);
+    let mut rep = Report::default();
     let mut frontier = Frontier::default();
     let mut prev = GENESIS.to_string();
     let mut seq = 0u64;
     let mut at = 0usize;
-    let mut kinds = (String::new(), String::new());
-    let mut lost: BTreeSet<String> = BTreeSet::new();
+    let mut kinds: (Option<Kind>, Option<Kind>) = (None, None);
+    // (record that makes the claim, path): outputs said to be lost or deleted.
+    let mut claims: Vec<(u64, String)> = Vec::new();
+    // One past the last record covered by a checkpoint signed by an accepted key.
+    let mut covered = 0u64;
     let mut records: Vec<Record> = Vec::new();
     while at < bytes.len() {
-        let Some(nl) = bytes[at..].iter().position(|b| *b == b'\n') else {
-            return Err(bad(path, seq, format!("torn last line ({} bytes without a newline)", bytes.len() - at)));
+        let rest = bytes.get(at..).unwrap_or_default();
+        let Some(nl) = rest.iter().position(|b| *b == b'\n') else {
+            return Err(bad(path, seq, format!("torn last line ({} bytes without a newline)", rest.len())));
         };
-        let line = std::str::from_utf8(&bytes[at..at + nl]).map_err(|_| bad(path, seq, "not UTF-8"))?;
-        let r = record::parse(line).map_err(|e| bad(path, seq, e))?;
+        let r = record::parse_bytes(rest.get(..nl).unwrap_or_default()).map_err(|e| bad(path, seq, e))?;
         if r.seq != seq {
             return Err(bad(
                 path,
@@ -94,109 +229,160 @@ pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) 
         if sha256_hex(&r.canonical) != r.hash {
             return Err(bad(path, seq, "hash does not match the record's content (edited)"));
         }
-        if r.kind == "start" && trusted.is_none() {
-            if let Some(k) = r.body["public_key"].as_str() {
-                let b = hex::decode(k).ok().and_then(|b| <[u8; 32]>::try_from(b).ok());
-                trusted = b.and_then(|b| VerifyingKey::from_bytes(&b).ok());
-            }
+        if r.sig.is_some() && r.kind() != Kind::Checkpoint {
+            return Err(bad(
+                path,
+                seq,
+                format!("a {} record carries a signature; only checkpoints are signed", r.kind()),
+            ));
         }
-        if r.kind == "checkpoint" {
-            let size = r.body["tree_size"].as_u64().ok_or_else(|| bad(path, seq, "checkpoint without tree_size"))?;
-            if size != frontier.size() {
-                return Err(bad(
-                    path,
-                    seq,
-                    format!("checkpoint covers {size} records, {} precede it", frontier.size()),
-                ));
+        match r.kind() {
+            Kind::Checkpoint => {
+                let (size, root, fp) = checkpoint_body(&r.body).map_err(|e| bad(path, seq, e))?;
+                if size != frontier.size() {
+                    return Err(bad(
+                        path,
+                        seq,
+                        format!("checkpoint covers {size} records, {} precede it", frontier.size()),
+                    ));
+                }
+                if root != hex::encode(frontier.root()) {
+                    return Err(bad(path, seq, "checkpoint tree head does not match the records before it"));
+                }
+                match (fp, &r.sig) {
+                    (Some(_), None) => return Err(bad(path, seq, "checkpoint names a key but carries no signature")),
+                    (None, Some(_)) => return Err(bad(path, seq, "signature without a key fingerprint")),
+                    (None, None) if ring.trusted_mode => {
+                        return Err(bad(
+                            path,
+                            seq,
+                            "checkpoint is not signed; with a trusted key every checkpoint must be signed by one",
+                        ))
+                    }
+                    (Some(fp), Some(sig)) => {
+                        let key = ring.key(fp).map_err(|e| bad(path, seq, e))?;
+                        if !keys::verify(key, &r.hash_bytes(), sig) {
+                            return Err(bad(path, seq, format!("wrong signature (key {fp})")));
+                        }
+                        rep.signatures += 1;
+                        if !rep.signing_keys.iter().any(|k| k == fp) {
+                            rep.signing_keys.push(fp.to_string());
+                        }
+                        covered = seq + 1;
+                    }
+                    (None, None) => {}
+                }
+                rep.checkpoints += 1;
             }
-            if r.body["root"].as_str() != Some(&hex::encode(frontier.root())) {
-                return Err(bad(path, seq, "checkpoint tree head does not match the records before it"));
+            Kind::Rotation => {
+                ring.rotate(&r.body).map_err(|e| bad(path, seq, e))?;
+                rep.rotations += 1;
             }
-            let fp = r.body["key_fingerprint"].as_str();
-            match (fp, &r.sig) {
-                (Some(_), None) => return Err(bad(path, seq, "checkpoint names a key but carries no signature")),
-                (None, Some(_)) => return Err(bad(path, seq, "signature without a key fingerprint")),
-                _ => {}
+            Kind::Start => {
+                let k = start_key(&r.body).map_err(|e| bad(path, seq, e))?;
+                if let (Some(k), false) = (k, ring.trusted_mode) {
+                    ring.add(k);
+                }
             }
-            rep.checkpoints += 1;
-        }
-        if let Some(sig) = &r.sig {
-            let key = trusted
-                .as_ref()
-                .ok_or_else(|| bad(path, seq, "signed, but no public key is known (give --public-key)"))?;
-            let fp = keys::fingerprint(key);
-            if r.body["key_fingerprint"].as_str().is_some_and(|f| f != fp) {
-                return Err(bad(path, seq, "signed by another key than the one given"));
+            Kind::Recovery => {
+                let truncated = r.body.get("truncated_bytes").and_then(Value::as_u64).unwrap_or(0);
+                if ends_cleanly(kinds) && truncated == 0 {
+                    return Err(bad(
+                        path,
+                        seq,
+                        "a recovery record after a clean stop (flat360 writes one only after an unclean end)",
+                    ));
+                }
+                claims.extend(strings(r.body.get("lost_outputs")).map(|p| (seq, p.to_string())));
             }
-            let hash = hex::decode(&r.hash).unwrap_or_default();
-            if !keys::verify(key, &hash, sig) {
-                return Err(bad(path, seq, "wrong signature"));
-            }
-            rep.signatures += 1;
-            rep.key_fingerprint = Some(fp);
-        }
-        if r.kind == "recovery" || r.kind == "retired" {
-            let list = if r.kind == "recovery" { &r.body["lost_outputs"] } else { &r.body["paths"] };
-            for p in list.as_array().into_iter().flatten().filter_map(|v| v.as_str()) {
-                lost.insert(p.to_string());
-            }
+            Kind::Retired => claims.extend(strings(r.body.get("paths")).map(|p| (seq, p.to_string()))),
+            Kind::Input
+            | Kind::Frame
+            | Kind::Output
+            | Kind::Extract
+            | Kind::Measure
+            | Kind::Error
+            | Kind::Duplicate
+            | Kind::Processed
+            | Kind::Failed
+            | Kind::Interrupted
+            | Kind::Connect
+            | Kind::Gap
+            | Kind::Disconnect
+            | Kind::Reload
+            | Kind::Config
+            | Kind::Summary
+            | Kind::Stop => {}
         }
         frontier.push(leaf_hash(&r.canonical));
         prev = r.hash.clone();
-        kinds = (std::mem::take(&mut kinds.1), r.kind.clone());
+        kinds = (kinds.1, Some(r.kind()));
         records.push(r);
         seq += 1;
         at += nl + 1;
     }
     rep.records = seq;
-    rep.clean_end = kinds.1 == "stop" || (kinds.0 == "stop" && kinds.1 == "checkpoint");
+    rep.clean_end = ends_cleanly(kinds);
 
     if let Some(cp) = &opts.retained_checkpoint {
-        let text = std::fs::read_to_string(cp).map_err(|e| Error::io(cp, e))?;
-        let kept = record::parse(text.trim_end()).map_err(|e| Error::Decode { path: cp.clone(), reason: e })?;
-        match records.get(kept.seq as usize) {
-            None => {
-                return Err(Error::Decode {
-                    path: path.to_path_buf(),
-                    reason: format!(
-                        "truncated: the retained checkpoint is record {} but the ledger ends after {} records",
-                        kept.seq, seq
-                    ),
-                })
-            }
-            Some(r) if r.hash != kept.hash => return Err(bad(path, kept.seq, "differs from the retained checkpoint")),
-            Some(_) => {}
+        rep.kept_checkpoint = Some(kept_checkpoint(path, cp, &records, &ring)?);
+    }
+    if ring.trusted_mode {
+        let uncovered = seq - covered;
+        rep.trust = if uncovered == 0 { Trust::Authentic } else { Trust::OpenTail { covered, uncovered } };
+        if uncovered > 0 && !opts.allow_open_tail {
+            let after = match covered {
+                0 => "no checkpoint is signed by a trusted key".to_string(),
+                c => format!("the last one is record {}", c - 1),
+            };
+            return Err(bad(
+                path,
+                covered,
+                format!(
+                    "not covered by a checkpoint signed by a trusted key ({uncovered} record{} after the last signed \
+                     checkpoint; {after}); --allow-open-tail accepts a ledger still being written",
+                    if uncovered == 1 { "" } else { "s" }
+                ),
+            ));
         }
     }
 
+    // A claim excuses outputs recorded before it; with trusted keys only a covered claim.
+    let excused = |r: &Record, p: &str| {
+        r.kind() == Kind::Output
+            && claims.iter().any(|(c, q)| *c > r.seq && q == p && (!ring.trusted_mode || *c < covered))
+    };
+    let named = |r: &Record| {
+        let s = |k: &str| r.body.get(k).and_then(Value::as_str);
+        match (s("path"), s("sha256")) {
+            (Some(p), Some(sum)) => Some((p.to_string(), sum.to_string())),
+            _ => None,
+        }
+    };
     if !opts.skip_files {
-        for r in &records {
-            if r.kind != "input" && r.kind != "output" {
-                continue;
-            }
-            let (Some(p), Some(sum)) = (r.body["path"].as_str(), r.body["sha256"].as_str()) else { continue };
-            if r.kind == "output" && lost.contains(p) {
+        for r in records.iter().filter(|r| matches!(r.kind(), Kind::Input | Kind::Output)) {
+            let Some((p, sum)) = named(r) else { continue };
+            if excused(r, &p) {
                 continue;
             }
             let (got, size) =
-                record::sha256_file(Path::new(p)).map_err(|e| bad(path, r.seq, format!("{} {p}: {e}", r.kind)))?;
-            if got != sum || r.body["size"].as_u64() != Some(size) {
-                let what = if r.kind == "input" { "replaced or altered" } else { "altered" };
-                return Err(bad(path, r.seq, format!("{} {p}: SHA-256 does not match ({what})", r.kind)));
+                record::sha256_file(Path::new(&p)).map_err(|e| bad(path, r.seq, format!("{} {p}: {e}", r.kind())))?;
+            if got != sum || r.body.get("size").and_then(Value::as_u64) != Some(size) {
+                let what = if r.kind() == Kind::Input { "replaced or altered" } else { "altered" };
+                return Err(bad(path, r.seq, format!("{} {p}: SHA-256 does not match ({what})", r.kind())));
             }
             rep.files += 1;
         }
     }
     if let Some(repro) = reproducer {
-        for r in records.iter().filter(|r| r.kind == "output" && r.body.get("recipe").is_some()) {
-            let p = r.body["path"].as_str().unwrap_or("");
-            if lost.contains(p) {
+        for r in records.iter().filter(|r| r.kind() == Kind::Output) {
+            let Some(recipe) = r.body.get("recipe") else { continue };
+            let (p, sum) = named(r).unwrap_or_default();
+            if excused(r, &p) {
                 continue;
             }
-            let got = repro
-                .reproduce(&r.body["recipe"])
-                .map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
-            if Some(sha256_hex(&got).as_str()) != r.body["sha256"].as_str() {
+            let got = repro.reproduce(recipe).map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
+            if sha256_hex(&got) != sum {
                 return Err(bad(path, r.seq, format!("re-created {p} differs from the recorded output")));
             }
             rep.reproduced += 1;
@@ -205,8 +391,57 @@ pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) 
     Ok(rep)
 }
 
-/// Every record's leaf hash and the parsed records, for proofs.
+/// Checks a checkpoint line kept apart from the ledger: the ledger holds it (same record,
+/// hence same size and root), and with trusted keys it is signed by an accepted key.
+fn kept_checkpoint(path: &Path, cp: &Path, records: &[Record], ring: &KeyRing) -> Result<u64> {
+    let bytes = std::fs::read(cp).map_err(|e| Error::io(cp, e))?;
+    let fail = |why: String| Error::Decode { path: cp.to_path_buf(), reason: format!("kept checkpoint: {why}") };
+    let line = bytes.strip_suffix(b"\n").unwrap_or(&bytes);
+    let kept = record::parse_bytes(line).map_err(fail)?;
+    if kept.kind() != Kind::Checkpoint {
+        return Err(fail(format!("record {} is a {} record, not a checkpoint", kept.seq, kept.kind())));
+    }
+    if sha256_hex(&kept.canonical) != kept.hash {
+        return Err(fail("its hash does not match its content".into()));
+    }
+    let Some(stored) = records.get(kept.seq as usize) else {
+        return Err(Error::Decode {
+            path: path.to_path_buf(),
+            reason: format!(
+                "truncated: the kept checkpoint is record {} but the ledger ends after {} records",
+                kept.seq,
+                records.len()
+            ),
+        });
+    };
+    if stored.hash != kept.hash {
+        return Err(bad(path, kept.seq, format!("differs from the kept checkpoint {}", cp.display())));
+    }
+    let (_, _, fp) = checkpoint_body(&kept.body).map_err(fail)?;
+    match (fp, &kept.sig) {
+        (Some(fp), Some(sig)) => {
+            let key = ring.key(fp).map_err(fail)?;
+            if !keys::verify(key, &kept.hash_bytes(), sig) {
+                return Err(fail("its signature does not verify".into()));
+            }
+        }
+        _ if ring.trusted_mode => return Err(fail("it is not signed, and a trusted key was given".into())),
+        _ => {}
+    }
+    Ok(kept.seq)
+}
+
+/// Every record of the ledger at `path`, read strictly (canonical form; an error names the
+/// line). A torn last line — a line without its newline, which the next writer cuts off — is
+/// left out rather than refused, so a reader can start before the writer recovers the file.
 pub fn read_records(path: &Path) -> Result<Vec<Record>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    text.lines().enumerate().map(|(i, l)| record::parse(l).map_err(|e| bad(path, i as u64, e))).collect()
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let mut out = Vec::new();
+    let mut at = 0usize;
+    while let Some(nl) = bytes.get(at..).and_then(|rest| rest.iter().position(|b| *b == b'\n')) {
+        let line = bytes.get(at..at + nl).unwrap_or_default();
+        out.push(record::parse_bytes(line).map_err(|e| bad(path, out.len() as u64, e))?);
+        at += nl + 1;
+    }
+    Ok(out)
 }

@@ -3,6 +3,7 @@
 //! waiting, writes them, makes them durable with one `fsync` (group commit) and only then
 //! acknowledges each one. An acknowledged record survives a crash.
 
+use super::record::Kind;
 use super::Ledger;
 use crate::error::{Error, Result};
 use crossbeam_channel::{bounded, Receiver, Sender};
@@ -14,7 +15,7 @@ use std::thread::JoinHandle;
 const MAX_GROUP: usize = 4096;
 
 enum Msg {
-    Record { kind: String, body: Value, ack: Sender<Result<u64>> },
+    Record { kind: Kind, body: Value, ack: Sender<Result<u64>> },
     Close { ack: Sender<Result<()>> },
 }
 
@@ -48,7 +49,7 @@ impl LedgerWriter {
                     while let Some(msg) = next.take() {
                         match msg {
                             Msg::Record { kind, body, ack } => {
-                                let r = ledger.append(&kind, body);
+                                let r = ledger.append(kind, body);
                                 acks.push((ack, r));
                             }
                             Msg::Close { ack } => {
@@ -105,7 +106,7 @@ impl LedgerClient {
         }
         let abs = super::absolute(path);
         super::ledger::describe_output(&mut body, &abs, tmp, &bytes);
-        let seq = self.append("output", body)?;
+        let seq = self.append(Kind::Output, body)?;
         super::ledger::rename_into_place(tmp, &abs)?;
         Ok(seq)
     }
@@ -117,10 +118,16 @@ impl LedgerClient {
         self.publish_file(&abs, &tmp, body)
     }
 
-    /// Appends a record and returns its sequence number once it is durable.
-    pub fn append(&self, kind: &str, body: Value) -> Result<u64> {
+    /// Appends a record (`kind` a [`Kind`] or its name) and returns its sequence number once
+    /// it is durable.
+    pub fn append<K>(&self, kind: K, body: Value) -> Result<u64>
+    where
+        K: TryInto<Kind>,
+        K::Error: std::fmt::Display,
+    {
+        let kind = kind.try_into().map_err(|e| Error::Unsupported(format!("ledger: {e}")))?;
         let (ack, rx) = bounded(1);
-        self.tx.send(Msg::Record { kind: kind.to_string(), body, ack }).map_err(|_| gone())?;
+        self.tx.send(Msg::Record { kind, body, ack }).map_err(|_| gone())?;
         rx.recv().map_err(|_| gone())?
     }
 }
