@@ -541,3 +541,32 @@ fn the_independent_verifier_agrees_on_ledgers_with_every_record_kind() {
         prove_and_check(&other, n, &k2, dir.path()).unwrap_or_else(|e| panic!("record {n}: {e}"));
     }
 }
+
+/// The daemon reads the ledger before its writer opens it: a torn last line (a crash
+/// mid-write) is left for the writer to cut off and record, not a reason to refuse to start.
+#[test]
+fn the_daemon_starts_on_a_ledger_whose_last_line_is_torn() {
+    let c = case();
+    let mut bytes = std::fs::read(&c.ledger).unwrap();
+    bytes.extend_from_slice(b"{\"seq\":12,\"ti");
+    std::fs::write(&c.ledger, &bytes).unwrap();
+    let cfg = c.dir.path().join("cameras.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[daemon]\nledger = \"{}\"\noutput_dir = \"{}\"\nsigning_key = \"{}\"\n",
+            c.ledger.display(),
+            c.dir.path().join("out").display(),
+            c.key.display()
+        ),
+    )
+    .unwrap();
+    let out = run(&["run", "--config", cfg.to_str().unwrap(), "--once"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let all = lines(&c.ledger).join("\n");
+    assert!(all.contains("\"kind\":\"recovery\"") && all.contains("\"truncated_bytes\":13"), "recovery not recorded");
+    let pubkey = format!("{}.pub", c.key.display());
+    run_ok(&["verify", c.ledger.to_str().unwrap(), "--public-key", &pubkey]);
+    let py = python_verifier(&c.ledger, Some(Path::new(&pubkey)));
+    assert!(py.status.success(), "independent verifier: {}", String::from_utf8_lossy(&py.stderr));
+}
