@@ -3,6 +3,7 @@
 //! the table needs, remap. Video adds decode and encode stages around the same step.
 
 pub mod frames;
+pub mod reproduce;
 pub mod stop;
 pub mod video;
 
