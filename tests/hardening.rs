@@ -174,3 +174,47 @@ fn configurations_that_lose_or_loop_are_refused_by_check_config_and_run() {
         assert!(err.contains(wanted), "{wanted}: {err}");
     }
 }
+
+/// A server that answers and then drips one byte every half second: no frame ever comes.
+fn drip_server() -> (u16, std::thread::JoinHandle<()>) {
+    use std::io::{Read, Write};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let t = std::thread::spawn(move || {
+        let started = std::time::Instant::now();
+        listener.set_nonblocking(true).unwrap();
+        while started.elapsed() < std::time::Duration::from_secs(30) {
+            let Ok((mut s, _)) = listener.accept() else {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+                continue;
+            };
+            s.set_nonblocking(false).unwrap();
+            let mut buf = [0u8; 1024];
+            let _ = s.read(&mut buf);
+            let _ = s.write_all(b"HTTP/1.1 200 OK\r\nContent-Type: video/mp2t\r\n\r\n");
+            while started.elapsed() < std::time::Duration::from_secs(30) {
+                if s.write_all(&[0x47]).is_err() {
+                    break;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(500));
+            }
+        }
+    });
+    (port, t)
+}
+
+/// Issue 14, case 12: a stalled stream ends within the timeout with a clear reason, never hangs.
+#[test]
+fn a_stream_that_drips_bytes_but_no_frames_times_out() {
+    let root = tempdir();
+    let (port, _server) = drip_server();
+    let url = format!("http://127.0.0.1:{port}/cam.ts");
+    let out = root.path().join("o_%06d.png");
+    let started = std::time::Instant::now();
+    let o = run(&["flatten", &url, "-o", out.to_str().unwrap(), "--size", "64x36", "--timeout", "2"]);
+    let took = started.elapsed();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "a stalled stream succeeded");
+    assert!(err.contains("stalled"), "{err}");
+    assert!(took < std::time::Duration::from_secs(15), "took {took:?} to give up on a 2 s timeout");
+}

@@ -14,7 +14,9 @@ use ff::software::scaling;
 use ffmpeg_next as ff;
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
-use std::sync::Once;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Once};
+use std::time::{Duration, Instant};
 
 static INIT: Once = Once::new();
 
@@ -154,8 +156,46 @@ pub struct Damage {
     pub reason: String,
 }
 
+/// The stall deadline of a network source: FFmpeg's interrupt callback gives up on a read
+/// when no frame has come for `limit` — a server that drips one byte a second defeats
+/// socket timeouts, not this.
+#[derive(Debug)]
+struct Deadline {
+    started: Instant,
+    /// Milliseconds after `started` of the last frame (or of opening).
+    last_ms: AtomicU64,
+    limit_ms: u64,
+    expired: AtomicBool,
+}
+
+impl Deadline {
+    fn new(limit: Duration) -> Deadline {
+        Deadline {
+            started: Instant::now(),
+            last_ms: AtomicU64::new(0),
+            limit_ms: limit.as_millis() as u64,
+            expired: AtomicBool::new(false),
+        }
+    }
+
+    fn touch(&self) {
+        self.last_ms.store(self.started.elapsed().as_millis() as u64, Ordering::Relaxed);
+    }
+
+    /// Whether the wait for the next frame has lasted longer than the limit (sticky).
+    fn check(&self) -> bool {
+        let waited = (self.started.elapsed().as_millis() as u64).saturating_sub(self.last_ms.load(Ordering::Relaxed));
+        if waited > self.limit_ms {
+            self.expired.store(true, Ordering::Relaxed);
+        }
+        self.expired.load(Ordering::Relaxed)
+    }
+}
+
 /// Decodes one video stream into [`VideoFrame`]s in presentation order.
 pub struct Decoder {
+    /// A network source's stall deadline.
+    deadline: Option<Arc<Deadline>>,
     src: String,
     ictx: ff::format::context::Input,
     stream: usize,
@@ -181,6 +221,8 @@ impl Decoder {
     pub fn open(src: &str, opts: &OpenOptions) -> Result<Decoder> {
         init();
         let mut dict = ff::Dictionary::new();
+        let deadline = is_url(src)
+            .then(|| Arc::new(Deadline::new(Duration::from_secs(opts.timeout_s.unwrap_or(10).max(1) as u64))));
         if is_url(src) {
             let t = opts.timeout_s.unwrap_or(10).max(1) as u64 * 1_000_000;
             if src.starts_with("rtsp") {
@@ -196,7 +238,21 @@ impl Decoder {
                 return Err(derr(src, "empty file"));
             }
         }
-        let mut ictx = ff::format::input_with_dictionary(&src, dict).map_err(|e| ff_err(src, "cannot open", e))?;
+        let opened = match &deadline {
+            Some(d) => {
+                let d = d.clone();
+                ff::format::input_with_interrupt_and_dictionary(&src, move || d.check(), dict)
+            }
+            None => ff::format::input_with_dictionary(&src, dict),
+        };
+        let stalled = || deadline.as_ref().is_some_and(|d| d.expired.load(Ordering::Relaxed));
+        let mut ictx = opened.map_err(|e| match stalled() {
+            true => derr(
+                src,
+                format!("stalled: nothing decodable within {} s of connecting", opts.timeout_s.unwrap_or(10).max(1)),
+            ),
+            false => ff_err(src, "cannot open", e),
+        })?;
         let errors = super::ffmpeg_log::Watch::new();
         errors.tag_input(&mut ictx);
         let st = ictx.streams().best(ff::media::Type::Video).ok_or_else(|| derr(src, "no video stream"))?;
@@ -217,6 +273,7 @@ impl Decoder {
         errors.tag_codec(&mut ctx);
         let decoder = ctx.decoder().video().map_err(|e| ff_err(src, "no decoder", e))?;
         Ok(Decoder {
+            deadline,
             src: src.to_string(),
             ictx,
             stream,
@@ -252,10 +309,18 @@ impl Decoder {
 
     /// The next frame, or `None` at the end.
     pub fn next_frame(&mut self) -> Result<Option<VideoFrame>> {
+        // The stall deadline counts from when a frame is asked for: time the caller spends
+        // elsewhere (a slow view writer) is not the source's.
+        if let Some(d) = &self.deadline {
+            d.touch();
+        }
         let mut frame = ff::frame::Video::empty();
         loop {
             match self.decoder.receive_frame(&mut frame) {
                 Ok(()) => {
+                    if let Some(d) = &self.deadline {
+                        d.touch();
+                    }
                     let flagged = frame.is_corrupt() || frame.has_decode_errors();
                     self.note_logged_errors(flagged);
                     return self.convert(frame).map(Some);
@@ -323,7 +388,13 @@ impl Decoder {
                 }
                 Err(e) => {
                     // A read error: for a file, damage or truncation; for a stream, a drop.
-                    self.damage.push(Damage { at_frame: self.next_index, reason: format!("read error: {e}") });
+                    let reason = match &self.deadline {
+                        Some(d) if d.expired.load(Ordering::Relaxed) => {
+                            format!("stalled: no frame for {} s", d.limit_ms as f64 / 1000.0)
+                        }
+                        _ => format!("read error: {e}"),
+                    };
+                    self.damage.push(Damage { at_frame: self.next_index, reason });
                     let _ = self.decoder.send_eof();
                     self.eof_sent = true;
                     return Ok(());
