@@ -40,49 +40,144 @@ pub(super) struct Seen {
     size: u64,
     modified: Option<SystemTime>,
     stable_since: Instant,
+    /// Not to be tried again before this (a file that could not be read).
+    retry_at: Option<Instant>,
 }
 
-/// Files of `dir` matching `pattern` that have not changed for `settle` as of `now`.
-pub(super) fn complete_files(
-    dir: &Path,
-    pattern: &Pattern,
-    seen: &mut HashMap<PathBuf, Seen>,
+/// A file's version as the folder shows it: size and modification time.
+type Version = (u64, Option<SystemTime>);
+
+/// How often a watched folder is read whole besides its events (events can be lost: a full
+/// queue, a network file system that sends none).
+pub(super) const RESCAN: Duration = Duration::from_secs(60);
+
+/// What a watched folder holds that is not yet taken, kept up to date by reading the whole
+/// folder rarely and, in between, only the files that events named or that are still
+/// settling: noticing a new file costs the same with ten files done or a hundred thousand.
+pub(super) struct FolderScan {
+    dir: PathBuf,
+    pattern: Pattern,
     settle: Duration,
-    now: Instant,
-) -> Vec<PathBuf> {
-    let Ok(rd) = std::fs::read_dir(dir) else { return Vec::new() };
-    let mut ready = Vec::new();
-    let mut present = HashSet::new();
-    for e in rd.flatten() {
-        let name = e.file_name();
-        if name.as_encoded_bytes().starts_with(b".") || !pattern.matches(&name) {
-            continue;
+    /// Files not yet taken in their present version.
+    pending: HashMap<PathBuf, Seen>,
+    /// The version of each file taken (or set aside) in this run.
+    taken: HashMap<PathBuf, Version>,
+    /// Metadata reads so far: the cost of watching.
+    pub(super) stats: u64,
+}
+
+impl FolderScan {
+    pub(super) fn new(dir: &Path, pattern: Pattern, settle: Duration) -> FolderScan {
+        FolderScan { dir: dir.to_path_buf(), pattern, settle, pending: HashMap::new(), taken: HashMap::new(), stats: 0 }
+    }
+
+    fn wanted(&self, name: &std::ffi::OsStr) -> bool {
+        !name.as_encoded_bytes().starts_with(b".") && self.pattern.matches(name)
+    }
+
+    /// Reads the whole folder (linear in the files it holds).
+    pub(super) fn full_scan(&mut self, now: Instant) {
+        let Ok(rd) = std::fs::read_dir(&self.dir) else { return };
+        let mut present = HashSet::new();
+        for e in rd.flatten() {
+            if !self.wanted(&e.file_name()) {
+                continue;
+            }
+            let path = e.path();
+            self.stats += 1;
+            // A link to a recording is followed: the recorder's export may be made of them.
+            let meta = match e.file_type() {
+                Ok(t) if t.is_symlink() => std::fs::metadata(&path),
+                _ => e.metadata(),
+            };
+            if let Ok(meta) = meta {
+                self.observe(&path, &meta, now);
+            }
+            present.insert(path);
         }
-        let path = e.path();
-        let Ok(meta) = e.metadata() else { continue };
+        self.pending.retain(|p, _| present.contains(p));
+    }
+
+    /// Looks again at the files events named and at those still settling.
+    pub(super) fn recheck(&mut self, events: impl IntoIterator<Item = PathBuf>, now: Instant) {
+        let mut paths: HashSet<PathBuf> = events
+            .into_iter()
+            .filter(|p| p.parent() == Some(self.dir.as_path()) && p.file_name().is_some_and(|n| self.wanted(n)))
+            .collect();
+        paths.extend(self.pending.keys().cloned());
+        for path in paths {
+            self.stats += 1;
+            match std::fs::metadata(&path) {
+                Ok(meta) => self.observe(&path, &meta, now),
+                Err(_) => {
+                    self.pending.remove(&path);
+                }
+            }
+        }
+    }
+
+    fn observe(&mut self, path: &Path, meta: &std::fs::Metadata, now: Instant) {
         if !meta.is_file() {
-            continue;
+            self.pending.remove(path);
+            return;
         }
         let (size, modified) = (meta.len(), meta.modified().ok());
+        if self.taken.get(path) == Some(&(size, modified)) {
+            self.pending.remove(path);
+            return;
+        }
         // A file last changed longer than the settling time ago (an archive, a restart) is
         // complete when first seen; otherwise its size and time must hold for `settle`.
         let age = modified.and_then(|m| SystemTime::now().duration_since(m).ok()).unwrap_or_default();
-        let first_seen = if age >= settle { now.checked_sub(settle).unwrap_or(now) } else { now };
-        let entry = seen.entry(path.clone()).or_insert(Seen { size, modified, stable_since: first_seen });
+        let first_seen = if age >= self.settle { now.checked_sub(self.settle).unwrap_or(now) } else { now };
+        let fresh = Seen { size, modified, stable_since: first_seen, retry_at: None };
+        let entry = self.pending.entry(path.to_path_buf()).or_insert(fresh);
         if entry.size != size || entry.modified != modified {
-            *entry = Seen { size, modified, stable_since: now };
-        } else if now.saturating_duration_since(entry.stable_since) >= settle && size > 0 {
-            ready.push(path.clone());
+            *entry = Seen { stable_since: now, ..fresh };
         }
-        present.insert(path);
     }
-    seen.retain(|p, _| present.contains(p));
-    ready.sort();
-    ready
+
+    /// Files that have settled as of `now`, in name order.
+    pub(super) fn ready(&self, now: Instant) -> Vec<PathBuf> {
+        let mut ready: Vec<PathBuf> = self
+            .pending
+            .iter()
+            .filter(|(_, s)| {
+                s.size > 0
+                    && now.saturating_duration_since(s.stable_since) >= self.settle
+                    && s.retry_at.is_none_or(|t| now >= t)
+            })
+            .map(|(p, _)| p.clone())
+            .collect();
+        ready.sort();
+        ready
+    }
+
+    /// Marks a settled file as taken in the version last seen.
+    pub(super) fn take(&mut self, path: &Path) {
+        if let Some(s) = self.pending.remove(path) {
+            self.taken.insert(path.to_path_buf(), (s.size, s.modified));
+        }
+    }
+
+    /// A taken file that could not be read is tried again, not before `at`.
+    pub(super) fn retry(&mut self, path: &Path, at: Instant) {
+        if let Some((size, modified)) = self.taken.remove(path) {
+            self.pending.insert(
+                path.to_path_buf(),
+                Seen { size, modified, stable_since: at.checked_sub(self.settle).unwrap_or(at), retry_at: Some(at) },
+            );
+        }
+    }
+
+    /// Whether every file present was taken in its present version.
+    pub(super) fn all_taken(&self) -> bool {
+        self.pending.values().all(|s| s.size == 0)
+    }
 }
 
-/// A watched folder's loop: scan on file-system events and every `poll`, process each
-/// complete file once; with `once`, return when every file present was taken.
+/// A watched folder's loop: events and a rare full read find files, each complete file is
+/// processed once; with `once`, return when every file present was taken.
 pub(super) struct Watch {
     pub(super) dir: PathBuf,
     pub(super) pattern: Pattern,
@@ -91,44 +186,86 @@ pub(super) struct Watch {
     pub(super) once: bool,
 }
 
+/// The first wait before trying an unreadable file again; it doubles up to [`RESCAN`] × 10.
+const RETRY: Duration = Duration::from_secs(15);
+
 impl Watch {
     pub(super) fn run(&self, shared: &Shared, cam: &CameraRun, clock: &dyn Clock) {
         use notify::Watcher;
-        // File-system events only wake the scan early; the scan itself decides what is complete.
-        let (tx, rx) = crossbeam_channel::bounded::<()>(1);
-        cam.stop.wake_on_stop(tx.clone());
-        let mut watcher = notify::recommended_watcher(move |_res: notify::Result<notify::Event>| {
-            let _ = tx.try_send(());
+        let (tx, events) = crossbeam_channel::bounded::<PathBuf>(4096);
+        let overflow = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (flag, relaxed) = (overflow.clone(), std::sync::atomic::Ordering::Relaxed);
+        let (stop_tx, stop_rx) = crossbeam_channel::bounded::<()>(1);
+        cam.stop.wake_on_stop(stop_tx);
+        let mut watcher = notify::recommended_watcher(move |res: notify::Result<notify::Event>| match res {
+            Ok(ev) => {
+                for p in ev.paths {
+                    if tx.try_send(p).is_err() {
+                        flag.store(true, relaxed);
+                    }
+                }
+            }
+            Err(_) => flag.store(true, relaxed),
         })
         .ok();
-        if let Some(w) = watcher.as_mut() {
-            if let Err(e) = w.watch(&self.dir, notify::RecursiveMode::NonRecursive) {
-                tracing::warn!(camera = %cam.name, dir = %self.dir.display(), error = %e, "cannot watch the folder; scanning only");
+        let watching = match watcher.as_mut().map(|w| w.watch(&self.dir, notify::RecursiveMode::NonRecursive)) {
+            Some(Ok(())) => true,
+            Some(Err(e)) => {
+                tracing::warn!(camera = %cam.name, dir = %self.dir.display(), error = %e, "cannot watch the folder; scanning it whole every poll");
+                false
             }
-        }
-        let mut seen = HashMap::new();
-        // Files looked at in this run, by (path, size, time): each complete version is taken once.
-        let mut attempted: HashSet<(PathBuf, u64, Option<SystemTime>)> = HashSet::new();
-        let stamp = |p: &Path| std::fs::metadata(p).map(|m| (p.to_path_buf(), m.len(), m.modified().ok())).ok();
+            None => false,
+        };
+        let mut scan = FolderScan::new(&self.dir, self.pattern.clone(), self.settle);
+        let mut last_full: Option<Instant> = None;
+        let mut backoff: HashMap<PathBuf, Duration> = HashMap::new();
+        let mut named: Vec<PathBuf> = Vec::new();
         while !cam.stop.is_stopped() {
-            for path in complete_files(&self.dir, &self.pattern, &mut seen, self.settle, clock.now()) {
+            let now = clock.now();
+            named.extend(events.try_iter());
+            let full = !watching
+                || self.once
+                || overflow.swap(false, relaxed)
+                || last_full.is_none_or(|t| now.saturating_duration_since(t) >= RESCAN);
+            if full {
+                scan.full_scan(now);
+                last_full = Some(now);
+                named.clear();
+            } else {
+                scan.recheck(named.drain(..), now);
+            }
+            for path in scan.ready(now) {
                 if cam.stop.is_stopped() {
                     return;
                 }
-                let Some(id) = stamp(&path) else { continue };
-                if !attempted.insert(id) {
-                    continue;
-                }
-                if let Err(e) = process_file(shared, cam, &path) {
-                    cam.stats.errors.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    tracing::error!(camera = %cam.name, file = %path.display(), error = %e, "cannot process");
+                scan.take(&path);
+                match process_file(shared, cam, &path) {
+                    Ok(_) => {
+                        backoff.remove(&path);
+                    }
+                    Err(e) => {
+                        cam.stats.errors.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let unreadable = matches!(e, Error::Io { .. });
+                        if unreadable {
+                            // Not recorded as failed: it may become readable (permissions, a mount).
+                            let wait = backoff.get(&path).map_or(RETRY, |w| (*w * 2).min(RESCAN * 10));
+                            backoff.insert(path.clone(), wait);
+                            scan.retry(&path, clock.now() + wait);
+                            tracing::warn!(camera = %cam.name, file = %path.display(), error = %e, retry_in_s = wait.as_secs(), "cannot read; will try again");
+                        } else {
+                            tracing::error!(camera = %cam.name, file = %path.display(), error = %e, "cannot process");
+                        }
+                    }
                 }
             }
-            // With --once: done when every file present was taken in its present form.
-            if self.once && seen.keys().all(|p| stamp(p).is_none_or(|id| attempted.contains(&id))) {
+            if self.once && scan.all_taken() {
                 return;
             }
-            let _ = rx.recv_timeout(self.poll);
+            crossbeam_channel::select! {
+                recv(events) -> p => named.extend(p.ok()),
+                recv(stop_rx) -> _ => {}
+                default(self.poll) => {}
+            }
         }
     }
 }
@@ -247,35 +384,73 @@ mod tests {
         use crate::daemon::clock::{Clock, SimClock};
         let dir = tempfile::tempdir().unwrap();
         let clock = SimClock::new();
-        let pattern = Pattern::new("*.mp4").unwrap();
-        let settle = Duration::from_secs(5);
-        let mut seen = HashMap::new();
+        let mut scan = FolderScan::new(dir.path(), Pattern::new("*.mp4").unwrap(), Duration::from_secs(5));
         let file = dir.path().join("a.mp4");
         std::fs::write(&file, b"part").unwrap();
         std::fs::write(dir.path().join(".hidden.mp4"), b"x").unwrap();
         std::fs::write(dir.path().join("empty.mp4"), b"").unwrap();
-        assert!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()).is_empty());
+        scan.full_scan(clock.now());
+        assert!(scan.ready(clock.now()).is_empty());
         clock.advance(Duration::from_secs(4));
-        assert!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()).is_empty());
+        scan.recheck([], clock.now());
+        assert!(scan.ready(clock.now()).is_empty());
         // The recorder writes more: the settling time starts again.
         std::fs::write(&file, b"part and more").unwrap();
         clock.advance(Duration::from_secs(2));
-        assert!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()).is_empty());
+        scan.recheck([file.clone()], clock.now());
+        assert!(scan.ready(clock.now()).is_empty());
         clock.advance(Duration::from_secs(5));
-        assert_eq!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()), vec![file.clone()]);
+        scan.recheck([], clock.now());
+        assert_eq!(scan.ready(clock.now()), vec![file.clone()]);
+        scan.take(&file);
+        assert!(scan.ready(clock.now()).is_empty() && scan.all_taken());
         // A file that was last written long ago is complete when first seen.
         let old = dir.path().join("old.mp4");
         std::fs::write(&old, b"archive").unwrap();
         let f = std::fs::File::options().write(true).open(&old).unwrap();
         f.set_modified(SystemTime::now() - Duration::from_secs(3600)).unwrap();
         drop(f);
-        assert_eq!(
-            complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()),
-            vec![file.clone(), old.clone()]
-        );
+        scan.recheck([old.clone()], clock.now());
+        assert_eq!(scan.ready(clock.now()), vec![old.clone()]);
+        // A file that could not be read is tried again later, not at once and not never.
+        scan.take(&old);
+        scan.retry(&old, clock.now() + Duration::from_secs(15));
+        assert!(scan.ready(clock.now()).is_empty());
+        clock.advance(Duration::from_secs(16));
+        scan.recheck([], clock.now());
+        assert_eq!(scan.ready(clock.now()), vec![old.clone()]);
         // A file that disappears is forgotten.
-        std::fs::remove_file(&file).unwrap();
-        assert_eq!(complete_files(dir.path(), &pattern, &mut seen, settle, clock.now()), vec![old]);
-        assert!(!seen.contains_key(&file));
+        std::fs::remove_file(&old).unwrap();
+        scan.recheck([], clock.now());
+        assert!(scan.ready(clock.now()).is_empty());
+    }
+
+    /// Issue 14, case 7: with many files already done, noticing a new one costs a few metadata
+    /// reads, not one per file in the folder.
+    #[test]
+    fn noticing_a_new_file_does_not_grow_with_the_files_done() {
+        use crate::daemon::clock::{Clock, SimClock};
+        let dir = tempfile::tempdir().unwrap();
+        let clock = SimClock::new();
+        let mut scan = FolderScan::new(dir.path(), Pattern::new("*.mp4").unwrap(), Duration::from_secs(1));
+        let n = 5_000;
+        for k in 0..n {
+            std::fs::write(dir.path().join(format!("old{k:05}.mp4")), b"done").unwrap();
+        }
+        scan.full_scan(clock.now());
+        assert_eq!(scan.stats, n, "a full read is linear");
+        clock.advance(Duration::from_secs(2));
+        for p in scan.ready(clock.now()) {
+            scan.take(&p);
+        }
+        assert!(scan.all_taken());
+        let before = scan.stats;
+        let new = dir.path().join("new.mp4");
+        std::fs::write(&new, b"a new recording").unwrap();
+        scan.recheck([new.clone()], clock.now());
+        clock.advance(Duration::from_secs(2));
+        scan.recheck([], clock.now());
+        assert_eq!(scan.ready(clock.now()), vec![new]);
+        assert!(scan.stats - before <= 2, "{} metadata reads to notice one new file", scan.stats - before);
     }
 }
