@@ -218,3 +218,44 @@ fn a_stream_that_drips_bytes_but_no_frames_times_out() {
     assert!(err.contains("stalled"), "{err}");
     assert!(took < std::time::Duration::from_secs(15), "took {took:?} to give up on a 2 s timeout");
 }
+
+/// Issue 14, case 3: a stream's password, given as `password` or inside the URL, reaches
+/// neither the ledger nor the logs.
+#[test]
+fn stream_credentials_never_reach_the_ledger_or_the_logs() {
+    let root = tempdir();
+    let r = root.path();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port(); // closed again: refused
+    let cams = format!(
+        "[[camera]]\nname = \"a\"\nsource = {{ url = \"rtsp://127.0.0.1:{port}/live\", username = \"admin\", password = \"Hunter2-field\", timeout_seconds = 1 }}\n[[camera.view]]\nname = \"v\"\nsize = [64, 36]\n\
+         [[camera]]\nname = \"b\"\nsource = {{ url = \"http://viewer:Hunter2-inline@127.0.0.1:{port}/x.ts\", timeout_seconds = 1 }}\n[[camera.view]]\nname = \"v\"\nsize = [64, 36]\n"
+    );
+    let cfg = write_config(r, &cams);
+    let text = std::fs::read_to_string(&cfg).unwrap().replace(
+        "poll_seconds = 0.1\n",
+        "poll_seconds = 0.1\nreconnect_min_seconds = 0.2\nreconnect_max_seconds = 0.4\n",
+    );
+    std::fs::write(&cfg, text).unwrap();
+    let child = common::bin()
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let ledger = r.join("ledger.jsonl");
+    let started = std::time::Instant::now();
+    while std::fs::read_to_string(&ledger).map(|t| t.matches("\"kind\":\"gap\"").count()).unwrap_or(0) < 4 {
+        assert!(started.elapsed() < std::time::Duration::from_secs(30), "no gaps recorded");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let _ = Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+    let out = child.wait_with_output().unwrap();
+    let logs = String::from_utf8_lossy(&out.stderr);
+    let text = std::fs::read_to_string(&ledger).unwrap();
+    for secret in ["Hunter2-field", "Hunter2-inline"] {
+        assert!(!text.contains(secret), "{secret} in the ledger");
+        assert!(!logs.contains(secret), "{secret} in the logs:\n{logs}");
+    }
+    assert!(text.contains("admin:***@") && text.contains("viewer:***@"), "the redacted URLs are recorded");
+    run_ok(&["verify", ledger.to_str().unwrap()]);
+}

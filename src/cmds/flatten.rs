@@ -405,7 +405,7 @@ fn video_ledger(a: &FlattenArgs, source: &str) -> Result<Option<LedgerWriter>> {
     let key = a.signing_key.as_deref().map(keys::read_signing).transpose()?;
     let (mut l, _) = Ledger::open(path, key)?;
     if video::is_url(source) {
-        l.append("input", json!({ "url": source, "command": "flatten" }))?;
+        l.append("input", json!({ "url": video::redacted(source), "command": "flatten" }))?;
     } else {
         l.record_input(&a.input, json!({ "command": "flatten" }))?;
     }

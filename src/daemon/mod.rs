@@ -177,21 +177,35 @@ fn done_from_ledger(path: &Path) -> Result<HashMap<String, (String, String)>> {
     Ok(done)
 }
 
-/// A camera's stream URL with its credentials, and the same with them redacted.
+/// A camera's stream URL with its credentials (for FFmpeg only), and the same redacted for
+/// logs, the ledger and errors — whether the credentials were given as `username` and
+/// `password` or written inside the URL.
 fn stream_url(spec: &CameraSpec) -> Option<(String, String)> {
     let src = spec.source.as_ref()?;
     let url = src.url.clone()?;
-    match (&src.username, &src.password) {
+    let full = match (&src.username, &src.password) {
         (Some(u), p) => {
             let (scheme, rest) = url.split_once("://")?;
             let cred = match p {
-                Some(p) => format!("{u}:{p}@"),
-                None => format!("{u}@"),
+                Some(p) => format!("{}:{}@", userinfo(u), userinfo(p)),
+                None => format!("{}@", userinfo(u)),
             };
-            Some((format!("{scheme}://{cred}{rest}"), format!("{scheme}://{u}:***@{rest}")))
+            format!("{scheme}://{cred}{rest}")
         }
-        _ => Some((url.clone(), url)),
-    }
+        _ => url,
+    };
+    let shown = video::redacted(&full);
+    Some((full, shown))
+}
+
+/// Percent-encodes a user name or password for the userinfo part of a URL.
+fn userinfo(s: &str) -> String {
+    s.bytes()
+        .map(|b| match b {
+            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'.' | b'_' | b'~' => (b as char).to_string(),
+            _ => format!("%{b:02X}"),
+        })
+        .collect()
 }
 
 struct Running {

@@ -463,13 +463,24 @@ fn record_base(job: &VideoJob<'_>, camera: &Camera, v: &VideoView, luts: &YuvLut
         "chroma_lut_sha256": job.ledger.as_ref().map(|_| luts.chroma.sha256()),
         "recipe": {
             "op": "flatten-video-frame",
-            "input": { "path": crate::provenance::absolute(Path::new(&job.source)).to_string_lossy() },
+            "input": recipe_input(&job.source),
             "camera": job.camera_spec,
             "view": v.spec,
             "format": match &v.sink { Sink::Images { format, .. } => json!(format), _ => Value::Null },
             "quality": match &v.sink { Sink::Images { quality, .. } => json!(quality), _ => Value::Null },
         },
     })
+}
+
+/// A recipe's input: a recording's path; a stream's URL without its password, marked as not
+/// reproducible from a file (a live stream is not kept).
+fn recipe_input(source: &str) -> Value {
+    if crate::media::video::is_url(source) {
+        json!({ "url": crate::media::video::redacted(source), "reproducible": false,
+                "reason": "a live stream: nothing but the outputs was kept" })
+    } else {
+        json!({ "path": crate::provenance::absolute(Path::new(source)).to_string_lossy() })
+    }
 }
 
 fn progress_bar(declared: u64) -> indicatif::ProgressBar {
