@@ -259,3 +259,42 @@ fn stream_credentials_never_reach_the_ledger_or_the_logs() {
     assert!(text.contains("admin:***@") && text.contains("viewer:***@"), "the redacted URLs are recorded");
     run_ok(&["verify", ledger.to_str().unwrap()]);
 }
+
+/// A PNG header claiming `w` × `h` pixels, with no pixels behind it.
+fn png_claiming(w: u32, h: u32) -> Vec<u8> {
+    let mut ihdr = b"IHDR".to_vec();
+    ihdr.extend_from_slice(&w.to_be_bytes());
+    ihdr.extend_from_slice(&h.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    let idat = b"IDAT\x78\x9c\x03\x00\x00\x00\x00\x01".to_vec();
+    for chunk in [ihdr, idat, b"IEND".to_vec()] {
+        out.extend_from_slice(&((chunk.len() - 4) as u32).to_be_bytes());
+        out.extend_from_slice(&chunk);
+        out.extend_from_slice(&crc32fast::hash(&chunk).to_be_bytes());
+    }
+    out
+}
+
+/// Issue 14, case 14: a small file that claims a huge image is refused before memory is
+/// given to it; a pipe is refused instead of blocking.
+#[test]
+fn huge_claims_and_pipes_are_refused_at_once() {
+    let root = tempdir();
+    let r = root.path();
+    let huge = r.join("huge.png");
+    std::fs::write(&huge, png_claiming(30_000, 30_000)).unwrap();
+    let o = run(&["flatten", huge.to_str().unwrap(), "-o", r.join("o.png").to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("900 megapixels"), "{err}");
+    let fifo = r.join("pipe.png");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let (tx, rx) = std::sync::mpsc::channel();
+    let (f, o) = (fifo.clone(), r.join("o2.png"));
+    std::thread::spawn(move || {
+        let _ = tx.send(run(&["flatten", f.to_str().unwrap(), "-o", o.to_str().unwrap()]));
+    });
+    let o = rx.recv_timeout(std::time::Duration::from_secs(20)).expect("flatten blocked on a pipe");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("not a regular file"), "{err}");
+}

@@ -13,6 +13,13 @@ use image::{ExtendedColorType, ImageEncoder, ImageReader};
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
+/// Most pixels a still may have (a 16K × 8K panorama is 134 million): a small file that
+/// claims more is refused before memory is given to it.
+pub const MAX_SOURCE_PIXELS: u64 = 200_000_000;
+
+/// Most memory the image decoder may take for one image.
+const MAX_DECODED_BYTES: u64 = 1 << 30;
+
 /// The still format of `path`'s extension, if it has one flat360 writes.
 pub fn format_of(path: &Path) -> Option<OutputFormat> {
     let ext = path.extension()?.to_str()?;
@@ -26,6 +33,10 @@ pub fn is_still(path: &Path) -> bool {
 
 /// Decodes a still image into an RGB plane.
 pub fn read(path: &Path) -> Result<Plane> {
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    if !meta.is_file() {
+        return Err(Error::decode(path, "not a regular file (a folder, a device or a pipe is never read)"));
+    }
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     decode(&bytes, path)
 }
@@ -48,8 +59,18 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Plane> {
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_SOURCE_SIDE);
     limits.max_image_height = Some(MAX_SOURCE_SIDE);
-    limits.max_alloc = Some(4 << 30);
+    limits.max_alloc = Some(MAX_DECODED_BYTES);
     reader.limits(limits);
+    let header =
+        ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format().map_err(|e| derr(e.to_string()))?;
+    let (w, h) = header.into_dimensions().map_err(|e| derr(e.to_string()))?;
+    if w as u64 * h as u64 > MAX_SOURCE_PIXELS {
+        return Err(derr(format!(
+            "{w}x{h} is {} megapixels; at most {} are decoded",
+            w as u64 * h as u64 / 1_000_000,
+            MAX_SOURCE_PIXELS / 1_000_000
+        )));
+    }
     let img = reader.decode().map_err(|e| derr(e.to_string()))?;
     let rgb = img.into_rgb8();
     let (w, h) = rgb.dimensions();

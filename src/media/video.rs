@@ -234,6 +234,9 @@ impl Decoder {
         } else {
             let p = Path::new(src);
             let meta = std::fs::metadata(p).map_err(|e| Error::io(p, e))?;
+            if !meta.is_file() {
+                return Err(derr(src, "not a regular file (a folder, a device or a pipe is never read)"));
+            }
             if meta.len() == 0 {
                 return Err(derr(src, "empty file"));
             }
