@@ -298,3 +298,52 @@ fn huge_claims_and_pipes_are_refused_at_once() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("not a regular file"), "{err}");
 }
+
+/// Issue 14, case 14: temporary files left by a killed writer are cleaned at start (not those
+/// of a live process); a reload that would move the ledger or the outputs is refused, and
+/// the refusal recorded, instead of being silently ignored.
+#[test]
+fn stray_temporaries_are_cleaned_and_path_changes_on_reload_are_refused() {
+    let root = tempdir();
+    let r = root.path();
+    let watch = r.join("rec");
+    std::fs::create_dir_all(&watch).unwrap();
+    std::fs::create_dir_all(r.join("out/cam/front")).unwrap();
+    let dead = r.join("out/cam/front/.x_000001.png.tmp.4000000");
+    let alive = r.join(format!("out/cam/front/.y_000001.png.tmp.{}", std::process::id()));
+    std::fs::write(&dead, b"half").unwrap();
+    std::fs::write(&alive, b"half").unwrap();
+    let camera = format!(
+        "[[camera]]\nname = \"cam\"\nsource = {{ watch = \"{}\", pattern = \"*.mp4\" }}\n[[camera.view]]\nname = \"front\"\nsize = [64, 36]\n",
+        watch.display()
+    );
+    let cfg = write_config(r, &camera);
+    let child = common::bin()
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let ledger = r.join("ledger.jsonl");
+    let wait = |what: &str, cond: &dyn Fn() -> bool| {
+        let t = std::time::Instant::now();
+        while !cond() {
+            assert!(t.elapsed() < std::time::Duration::from_secs(20), "timed out waiting for {what}");
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    };
+    wait("the daemon to start", &|| r.join("out/.flat360-status.json").exists());
+    assert!(!dead.exists(), "a dead writer's temporary file is removed");
+    assert!(alive.exists(), "a live writer's temporary file is kept");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("/out\"", "/elsewhere\"");
+    std::fs::write(&cfg, text).unwrap();
+    let _ = Command::new("kill").args(["-HUP", &child.id().to_string()]).status();
+    wait("the refused reload", &|| std::fs::read_to_string(&ledger).is_ok_and(|t| t.contains("\"refused\"")));
+    let _ = Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let logs = String::from_utf8_lossy(&out.stderr);
+    assert!(logs.contains("daemon.output_dir") && logs.contains("restart"), "{logs}");
+    assert!(!r.join("elsewhere").exists());
+    run_ok(&["verify", ledger.to_str().unwrap()]);
+}

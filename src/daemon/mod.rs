@@ -332,6 +332,37 @@ fn creatable(field: &str, dir: &Path) -> Option<Error> {
     None
 }
 
+/// Deletes the temporary files (`.NAME.tmp.PID`) that writes left under `root` when their
+/// process was killed; a file of a process still running is left alone.
+fn remove_stray_temporaries(root: &Path) {
+    let mut stack = vec![root.to_path_buf()];
+    let mut removed = 0u64;
+    while let Some(dir) = stack.pop() {
+        let Ok(rd) = std::fs::read_dir(&dir) else { continue };
+        for e in rd.flatten() {
+            let Ok(t) = e.file_type() else { continue };
+            if t.is_dir() {
+                stack.push(e.path());
+                continue;
+            }
+            let name = e.file_name();
+            let Some(name) = name.to_str() else { continue };
+            let pid = name.strip_prefix('.').and_then(|n| n.rsplit_once(".tmp.")).and_then(|(_, pid)| {
+                let digits = pid.split('.').next().unwrap_or(pid);
+                digits.parse::<u32>().ok()
+            });
+            if let Some(pid) = pid {
+                if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
+                    removed += u64::from(std::fs::remove_file(e.path()).is_ok());
+                }
+            }
+        }
+    }
+    if removed > 0 {
+        tracing::info!(files = removed, "temporary files of writes cut short were removed");
+    }
+}
+
 /// Runs the daemon until a signal (or, with `once`, until the watched folders are done).
 pub fn run(opts: RunOptions) -> Result<()> {
     let cfg = Config::load(&opts.config)?;
@@ -351,6 +382,9 @@ pub fn run(opts: RunOptions) -> Result<()> {
     if recovery.unclean {
         tracing::warn!(ledger = %ledger_path.display(), truncated = recovery.truncated_bytes, "the previous run did not stop cleanly; recovered");
     }
+    // The ledger's recovery has completed or recorded its unfinished renames: what is left of
+    // writes cut short by a kill is debris.
+    remove_stray_temporaries(&output_dir);
     let config_sha = crate::provenance::record::sha256_file(&opts.config).map(|(s, _)| s).unwrap_or_default();
     ledger.append(
         "config",

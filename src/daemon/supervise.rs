@@ -200,6 +200,23 @@ async fn reload_config(opts: &RunOptions, cfg: &mut Config, shared: &Arc<Shared>
             return;
         }
     };
+    // The ledger, the output and cache folders and the key are opened once: a reload cannot
+    // move them under running cameras, and saying nothing would leave the operator believing
+    // it had.
+    let d = (&cfg.daemon, &new.daemon);
+    let fixed = [
+        ("daemon.ledger", d.0.ledger != d.1.ledger),
+        ("daemon.output_dir", d.0.output_dir != d.1.output_dir),
+        ("daemon.cache_dir", d.0.cache_dir != d.1.cache_dir),
+        ("daemon.signing_key", d.0.signing_key != d.1.signing_key),
+        ("daemon.metrics", d.0.metrics != d.1.metrics),
+    ];
+    let changed: Vec<&str> = fixed.iter().filter(|(_, c)| *c).map(|(n, _)| *n).collect();
+    if !changed.is_empty() {
+        tracing::error!(fields = %changed.join(", "), "configuration not reloaded: these take effect only on a restart; keeping the running configuration");
+        let _ = shared.ledger.append("reload", json!({ "refused": changed, "reason": "needs a restart" }));
+        return;
+    }
     systemd::notify("RELOADING=1");
     let wanted: HashMap<String, &CameraSpec> =
         new.camera.iter().filter_map(|c| c.name.clone().map(|n| (n, c))).collect();
