@@ -119,32 +119,9 @@ fn derr(src: &str, reason: impl std::fmt::Display) -> Error {
     Error::decode(redacted(src), reason.to_string().replace(src, &redacted(src)))
 }
 
-/// A source as it may be shown (logs, errors, the ledger): a URL's password replaced by
-/// `***` (`rtsp://user:***@host/…`); a file path unchanged.
+/// A source as it may be shown: see [`crate::config::redacted_url`].
 pub fn redacted(src: &str) -> String {
-    let Some((scheme, rest)) = src.split_once("://") else { return src.to_string() };
-    let authority_end = rest.find(['/', '?', '#']).unwrap_or(rest.len());
-    let (authority, tail) = rest.split_at(authority_end);
-    match authority.rsplit_once('@') {
-        Some((userinfo, host)) => {
-            let user = userinfo.split_once(':').map_or(userinfo, |(u, _)| u);
-            format!("{scheme}://{user}:***@{host}{tail}")
-        }
-        None => src.to_string(),
-    }
-}
-
-#[cfg(test)]
-mod redaction_tests {
-    use super::redacted;
-
-    #[test]
-    fn passwords_in_urls_are_redacted() {
-        assert_eq!(redacted("rtsp://admin:s3cr%40t@10.0.0.5:554/live?x=1"), "rtsp://admin:***@10.0.0.5:554/live?x=1");
-        assert_eq!(redacted("http://user@cam/x.ts"), "http://user:***@cam/x.ts");
-        assert_eq!(redacted("rtsp://cam/a@b"), "rtsp://cam/a@b");
-        assert_eq!(redacted("/srv/rec/cam 50%.mp4"), "/srv/rec/cam 50%.mp4");
-    }
+    crate::config::redacted_url(src)
 }
 
 /// A damaged stretch found while decoding.
