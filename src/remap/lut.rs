@@ -11,6 +11,7 @@
 //! and take the fast path; the few near the borders are [`Kind::Edge`] and wrap or clamp each
 //! tap.
 
+use super::entry::{BlendEntry, Entry, Kind};
 use super::kernel::Interp;
 use super::packed::Packed;
 use crate::error::{Error, Result};
@@ -30,71 +31,6 @@ const HEADER_BYTES: usize = 36;
 
 /// Most pyramid levels antialiasing may use.
 pub const MAX_LEVELS: u8 = 6;
-
-/// What an entry's output pixel needs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u8)]
-pub enum Kind {
-    /// Every tap inside the source: read without bounds handling.
-    Interior = 0,
-    /// Some tap outside: wrap (360° panoramas) or clamp each tap.
-    Edge = 1,
-    /// Outside the lens or the frame: the background colour.
-    Background = 2,
-    /// Two samples mixed; the second and the weight are in the blend table.
-    Blend = 3,
-}
-
-impl Kind {
-    fn from_u8(k: u8) -> Option<Kind> {
-        Some(match k {
-            0 => Kind::Interior,
-            1 => Kind::Edge,
-            2 => Kind::Background,
-            3 => Kind::Blend,
-            _ => return None,
-        })
-    }
-}
-
-/// One source sample: the first tap at (`x`, `y`) of pyramid level `level`, sub-pixel phases
-/// `fx`, `fy` in 1/256 pixel.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-#[repr(C)]
-pub struct Entry {
-    /// Column of the first tap (may be negative near the left edge).
-    pub x: i16,
-    /// Row of the first tap.
-    pub y: i16,
-    /// Horizontal phase.
-    pub fx: u8,
-    /// Vertical phase.
-    pub fy: u8,
-    /// A [`Kind`] as `u8`.
-    pub kind: u8,
-    /// Antialiasing pyramid level (0 = the source itself).
-    pub level: u8,
-}
-
-impl Entry {
-    pub(crate) const BACKGROUND: Entry = Entry { x: 0, y: 0, fx: 0, fy: 0, kind: Kind::Background as u8, level: 0 };
-
-    /// The entry's kind.
-    pub fn kind(&self) -> Kind {
-        Kind::from_u8(self.kind).unwrap_or(Kind::Background)
-    }
-}
-
-/// The second sample of a blended output pixel.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct BlendEntry {
-    /// Output pixel index (row-major).
-    pub index: u32,
-    /// The second sample.
-    pub second: Entry,
-    /// Weight of the first sample in 1/256 (0..=256).
-    pub weight: u16,
-}
 
 /// Whether views that shrink the source are filtered first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -1153,11 +1089,6 @@ fn level_for(scale: f64, allowed: u8) -> u8 {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn entry_is_eight_bytes() {
-        assert_eq!(std::mem::size_of::<Entry>(), 8);
-    }
 
     #[test]
     fn levels_follow_the_scale() {

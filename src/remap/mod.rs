@@ -6,6 +6,7 @@
 //! the output bytes are the same for any thread count and on any machine.
 
 mod cache;
+mod entry;
 mod kernel;
 mod lut;
 mod packed;
@@ -14,9 +15,8 @@ mod sampler;
 mod simd;
 
 pub use cache::{CacheCounts, LutCache, LutKey, Origin};
+pub use entry::{BlendEntry, Entry, Kind};
 pub use kernel::{Interp, WeightTable, PHASES, PHASE_BITS, WEIGHT_BITS, WEIGHT_ONE};
-pub use lut::{
-    Antialias, BlendEntry, Entry, Kind, Lut, FORMAT_VERSION, GRIDS, GRID_TOLERANCE, MAX_LEVELS, MAX_SOURCE_SIDE,
-};
+pub use lut::{Antialias, Lut, FORMAT_VERSION, GRIDS, GRID_TOLERANCE, MAX_LEVELS, MAX_SOURCE_SIDE};
 pub use plane::{Plane, Samples, SharedSamples};
 pub use sampler::{remap, remap_planes, remap_together, set_simd, set_simd_level, Pyramid};

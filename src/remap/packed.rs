@@ -15,8 +15,8 @@
 //! tables hold one copy of the lanes between them ([`Packed::share_lanes`]): every frame then
 //! reads the lanes once from memory for all of those views, not once per view.
 
+use super::entry::{Entry, Kind};
 use super::kernel::Interp;
-use super::lut::{Entry, Kind};
 use rayon::prelude::*;
 use std::sync::Arc;
 

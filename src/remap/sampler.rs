@@ -1,8 +1,9 @@
 //! Applies a remap table to a plane: the per-frame work. Integer arithmetic only, each output
 //! pixel computed independently of the others, so the bytes do not depend on the thread count.
 
+use super::entry::{Entry, Kind};
 use super::kernel::{Interp, WeightTable, WEIGHT_BITS};
-use super::lut::{Entry, Kind, Lut};
+use super::lut::Lut;
 use super::plane::Plane;
 use crate::error::{Error, Result};
 use rayon::prelude::*;

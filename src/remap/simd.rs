@@ -8,8 +8,8 @@
 
 #![allow(unsafe_code)]
 
+use super::entry::Entry;
 use super::kernel::WeightTable;
-use super::lut::Entry;
 use super::packed::{read_bytes, GroupKind, Packed, GROUP};
 use super::sampler::Level;
 
