@@ -36,8 +36,8 @@ const KNOWN_TOP_LEVEL_CYCLES: &[&[&str]] = &[
 const KNOWN_FILE_CYCLES: &[(&str, &[&str])] = &[
     // daemon/folder.rs uses the camera jobs of daemon/mod.rs, which names folder::fresh.
     ("daemon", &["folder.rs", "mod.rs"]),
-    // The SIMD code calls back into the table build and packing, which call it.
-    ("remap", &["lut.rs", "packed.rs", "sampler.rs", "simd.rs"]),
+    // The SIMD kernels take sampler::Level, and the sampler calls them.
+    ("remap", &["sampler.rs", "simd.rs"]),
 ];
 
 // ---------------------------------------------------------------------------------------------

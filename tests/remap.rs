@@ -5,7 +5,7 @@ mod common;
 
 use flat360::config::{CameraSpec, ViewSpec};
 use flat360::geometry::Camera;
-use flat360::remap::{remap, Antialias, Interp, Kind, Lut, LutCache, Origin, Plane, Pyramid};
+use flat360::remap::{remap, Antialias, CpuLevel, Interp, Kind, Lut, LutCache, Origin, Plane, Pyramid};
 use flat360::synth::Scene;
 
 fn equirect(w: u32, h: u32) -> Camera {
@@ -224,6 +224,53 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_random_tables() {
         let widest = remap(&lut, &pyr, &[7]).unwrap();
         assert!(scalar == avx2, "{interp}: AVX2 output differs from the scalar reference");
         assert!(scalar == widest, "{interp}: AVX-512 output differs from the scalar reference");
+    }
+}
+
+/// The table build and packing use AVX2 where they may; the table is the same, byte for
+/// byte, at every level: views with pyramid levels, across the equirect seam, through the
+/// pole, and a dual-fisheye view with blends.
+#[test]
+fn tables_are_the_same_at_every_cpu_level() {
+    use flat360::config::{LensField, LensSpec};
+    let eq = equirect(1024, 512);
+    let lens = |cx: f64, yaw: f64, roll: f64| LensSpec {
+        center: Some([cx, 240.0]),
+        radius: Some(235.0),
+        fov: Some(190.0),
+        yaw: Some(yaw),
+        roll: Some(roll),
+        ..LensSpec::default()
+    };
+    let dual = CameraSpec {
+        projection: Some("dual-fisheye".into()),
+        lens: Some(LensField::Lenses(vec![lens(240.0, 0.0, -90.0), lens(720.0, 180.0, 90.0)])),
+        ..CameraSpec::default()
+    }
+    .build(960, 480)
+    .unwrap();
+    let pole = ViewSpec { elevation: Some(80.0), hfov: Some(60.0), size: Some([480, 480]), ..ViewSpec::default() }
+        .build(&eq, "v")
+        .unwrap()
+        .camera;
+    let cases = [
+        (&eq, flat(&eq, 0.0, 90.0, 640, 360)),
+        (&eq, flat(&eq, 45.0, 150.0, 96, 64)),
+        (&eq, flat(&eq, 180.0, 100.0, 250, 142)),
+        (&eq, pole),
+        (&dual, flat(&dual, 90.0, 120.0, 320, 240)),
+    ];
+    for (input, view) in &cases {
+        for interp in Interp::ALL {
+            let scalar = Lut::build_at(input, view, interp, Antialias::Auto, CpuLevel::Scalar).unwrap();
+            for &level in CpuLevel::supported() {
+                let lut = Lut::build_at(input, view, interp, Antialias::Auto, level).unwrap();
+                assert!(lut == scalar, "{interp} {}x{}: the table built at {level} differs", view.width, view.height);
+                assert_eq!(lut.to_bytes(), scalar.to_bytes(), "{interp}: the bytes of the table built at {level}");
+                assert_eq!(lut.window_share(), scalar.window_share(), "{interp}: packed differently at {level}");
+            }
+            assert_eq!(Lut::build(input, view, interp, Antialias::Auto).unwrap().sha256(), scalar.sha256());
+        }
     }
 }
 

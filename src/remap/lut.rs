@@ -10,10 +10,18 @@
 //! mixes two samples. [`Lut::row_entries`] turns a row back into entries for the kernels. Entries whose taps all fall inside the source are [`Kind::Interior`]
 //! and take the fast path; the few near the borders are [`Kind::Edge`] and wrap or clamp each
 //! tap.
+//!
+//! Layering: above the table format (`entry.rs`) and its packed form (`packed.rs`, which a
+//! [`Lut`] holds); below the kernels and the sampler, which read tables but are never read
+//! from here. This file never samples a source. Its AVX2 code ([`span8`], compiled into
+//! [`row_entries_avx2`]) is the table build compiled for AVX2, used at the [`CpuLevel`] the
+//! build is given ([`Lut::build_at`]; [`Lut::build`], [`Lut::from_bytes`] and
+//! [`Lut::from_entries`] use the detected one): the table is the same at every level.
 
+use super::cpu::CpuLevel;
 use super::entry::{BlendEntry, Entry, Kind};
 use super::kernel::Interp;
-use super::packed::Packed;
+use super::packed::{Packed, Packing};
 use crate::error::{Error, Result};
 use crate::geometry::{Camera, Hit};
 use rayon::prelude::*;
@@ -129,7 +137,7 @@ impl Eq for TableDigest {}
 /// against the exact positions at the cell's centre and the middles of its sides. Every other
 /// cell (lens edges, blends, poles, pyramid level changes, strong curvature) is computed pixel
 /// by pixel. The grid is global, so the table does not depend on how work is split.
-pub(crate) struct Grid {
+struct Grid {
     width: u32,
     interp: Interp,
     src_width: u32,
@@ -304,21 +312,21 @@ const MAX_STEP: i64 = 16 << POS_BITS;
 /// 16-bit fraction, the step per pixel, the phase mask (0 for nearest), and the last interior
 /// tap position of the level.
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct Span {
-    pub(crate) base: (i32, i32),
-    pub(crate) frac: (i32, i32),
-    pub(crate) step: (i32, i32),
-    pub(crate) mask: i32,
-    pub(crate) last: (i32, i32),
+struct Span {
+    base: (i32, i32),
+    frac: (i32, i32),
+    step: (i32, i32),
+    mask: i32,
+    last: (i32, i32),
     /// False when the level is smaller than the kernel, so no tap position is interior.
-    pub(crate) interior: bool,
-    pub(crate) level: u8,
+    interior: bool,
+    level: u8,
 }
 
 /// Writes the entries of a smooth span: integer arithmetic, no branches, so the compiler
-/// vectorises it (and [`super::simd::smooth_span_avx2`] compiles it for AVX2).
+/// vectorises it ([`span8`] is the same for eight pixels in AVX2).
 #[inline(always)]
-pub(crate) fn smooth_span(dst: &mut [Entry], s: &Span) {
+fn smooth_span(dst: &mut [Entry], s: &Span) {
     let (mut tu, mut tv) = s.frac;
     for e in dst.iter_mut() {
         let x = s.base.0 + (tu >> POS_BITS);
@@ -360,7 +368,8 @@ impl Lut {
         entries: &[Entry],
     ) -> Option<Lut> {
         (entries.len() == width as usize * height as usize).then(|| {
-            let packed = Packed::pack(entries, width as usize, height as usize, (src_width, src_height), interp);
+            let how = Packing { src: (src_width, src_height), interp, cpu: CpuLevel::detect() };
+            let packed = Packed::pack(entries, width as usize, height as usize, how);
             Lut::assemble((width, height), (src_width, src_height), interp, wrap, levels, packed, Vec::new())
         })
     }
@@ -391,8 +400,16 @@ impl Lut {
         }
     }
 
-    /// Builds the table that renders `view` from images of `input`.
+    /// Builds the table that renders `view` from images of `input`, with the best instruction
+    /// set this CPU has ([`Lut::build_at`]).
     pub fn build(input: &Camera, view: &Camera, interp: Interp, antialias: Antialias) -> Result<Lut> {
+        Self::build_at(input, view, interp, antialias, CpuLevel::detect())
+    }
+
+    /// [`Lut::build`] using instructions up to `cpu` (lowered to what this CPU has,
+    /// [`CpuLevel::clamped`]); the table is the same at every level.
+    pub fn build_at(input: &Camera, view: &Camera, interp: Interp, antialias: Antialias, cpu: CpuLevel) -> Result<Lut> {
+        let cpu = cpu.clamped();
         let (sw, sh) = (input.width, input.height);
         if sw == 0 || sh == 0 || sw > MAX_SOURCE_SIDE || sh > MAX_SOURCE_SIDE {
             return Err(Error::Unsupported(format!(
@@ -473,10 +490,10 @@ impl Lut {
 
         // 3. Every row's entries, from the grid, packed as they are made.
         let fill = |j: usize, row: &mut [Entry]| {
-            grid.row_entries(j, row);
+            grid.row_entries(j, row, cpu);
             Some(())
         };
-        let packed = Packed::pack_rows(w, h, (sw, sh), interp, fill)
+        let packed = Packed::pack_rows(w, h, Packing { src: (sw, sh), interp, cpu }, fill)
             .ok_or_else(|| Error::Unsupported("remap table: a row could not be made".into()))?;
         Ok(Lut::assemble((view.width, view.height), (sw, sh), interp, wrap, levels, packed, blends))
     }
@@ -580,7 +597,8 @@ impl Lut {
             }
             Some(())
         };
-        let packed = Packed::pack_rows(w, h, (src_width, src_height), interp, fill)?;
+        let how = Packing { src: (src_width, src_height), interp, cpu: CpuLevel::detect() };
+        let packed = Packed::pack_rows(w, h, how, fill)?;
         r.at = HEADER_BYTES + n * 8;
         let mut blends = Vec::with_capacity(nb);
         let mut last = None;
@@ -609,19 +627,28 @@ impl Lut {
 impl Grid {
     /// Writes the entries of output row `j` into `out` (one per output pixel): copied for
     /// explicit cells, generated from the corner nodes for smooth ones. This is the per-frame
-    /// decoding of the table; it costs far less than reading a full table from memory.
-    fn row_entries(&self, j: usize, out: &mut [Entry]) {
-        if super::simd::available() {
-            super::simd::row_entries_avx2(self, j, out)
-        } else {
-            self.row_entries_with::<false>(j, out)
+    /// decoding of the table; it costs far less than reading a full table from memory. AVX2
+    /// is used when `cpu` (already lowered to what this CPU has) allows it.
+    fn row_entries(&self, j: usize, out: &mut [Entry], cpu: CpuLevel) {
+        #[cfg(target_arch = "x86_64")]
+        if cpu >= CpuLevel::Avx2 {
+            // SAFETY: `cpu` was clamped to the detected level (`Lut::build_at`), so the CPU
+            // has AVX2.
+            #[allow(unsafe_code)]
+            unsafe {
+                row_entries_avx2(self, j, out)
+            };
+            return;
         }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = cpu;
+        self.row_entries_with::<false>(j, out)
     }
 
-    /// [`Lut::row_entries`], with the AVX2 span writer when `SIMD` (the caller compiles this
-    /// for AVX2 then).
+    /// [`Grid::row_entries`], with the AVX2 span writer [`span8`] when `SIMD` (the caller
+    /// compiles this for AVX2 then: [`row_entries_avx2`]).
     #[inline(always)]
-    pub(crate) fn row_entries_with<const SIMD: bool>(&self, j: usize, out: &mut [Entry]) {
+    fn row_entries_with<const SIMD: bool>(&self, j: usize, out: &mut [Entry]) {
         let w = self.width as usize;
         debug_assert_eq!(out.len(), w);
         let m = Maker::of(self);
@@ -667,16 +694,70 @@ impl Grid {
                 m.span((lu, lv), (div_round(m.unwrap(ru - lu), n), div_round(rv - lv, n)), level)
             };
             if SIMD && dst.len() == 8 {
-                // SAFETY: `SIMD` is true only in the AVX2 build of this function.
+                // SAFETY: `SIMD` is true only in the AVX2 build of this function, which runs
+                // when the CPU has AVX2; `dst` has the eight entries `span8` writes.
                 #[cfg(target_arch = "x86_64")]
                 #[allow(unsafe_code)]
                 unsafe {
-                    super::simd::span8(dst, &span)
+                    span8(dst, &span)
                 };
             } else {
                 smooth_span(dst, &span);
             }
         }
+    }
+}
+
+/// [`Grid::row_entries`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(unsafe_code)]
+unsafe fn row_entries_avx2(grid: &Grid, j: usize, out: &mut [Entry]) {
+    grid.row_entries_with::<true>(j, out)
+}
+
+/// [`smooth_span`] for a span of eight pixels in AVX2: the same integer arithmetic, so the
+/// same entries.
+///
+/// # Safety
+/// Only to be inlined into a function compiled for AVX2 (on a CPU that has it);
+/// `dst.len() == 8`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+#[allow(unsafe_code)]
+unsafe fn span8(dst: &mut [Entry], s: &Span) {
+    debug_assert_eq!(dst.len(), 8);
+    use std::arch::x86_64::*;
+    let k = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let tu = _mm256_add_epi32(_mm256_set1_epi32(s.frac.0), _mm256_mullo_epi32(_mm256_set1_epi32(s.step.0), k));
+    let tv = _mm256_add_epi32(_mm256_set1_epi32(s.frac.1), _mm256_mullo_epi32(_mm256_set1_epi32(s.step.1), k));
+    let x = _mm256_add_epi32(_mm256_set1_epi32(s.base.0), _mm256_srai_epi32(tu, 16));
+    let y = _mm256_add_epi32(_mm256_set1_epi32(s.base.1), _mm256_srai_epi32(tv, 16));
+    // Unsigned x <= last: min(x, last) == x.
+    let inx = _mm256_cmpeq_epi32(_mm256_min_epu32(x, _mm256_set1_epi32(s.last.0)), x);
+    let iny = _mm256_cmpeq_epi32(_mm256_min_epu32(y, _mm256_set1_epi32(s.last.1)), y);
+    let inside = _mm256_and_si256(_mm256_and_si256(inx, iny), _mm256_set1_epi32(if s.interior { -1 } else { 0 }));
+    let kind = _mm256_andnot_si256(inside, _mm256_set1_epi32(1 << 16));
+    let mask = _mm256_set1_epi32(s.mask);
+    let fx = _mm256_and_si256(_mm256_srai_epi32(tu, 8), mask);
+    let fy = _mm256_and_si256(_mm256_srai_epi32(tv, 8), mask);
+    let lo = _mm256_or_si256(_mm256_and_si256(x, _mm256_set1_epi32(0xFFFF)), _mm256_slli_epi32(y, 16));
+    let hi = _mm256_or_si256(
+        _mm256_or_si256(fx, _mm256_slli_epi32(fy, 8)),
+        _mm256_or_si256(kind, _mm256_set1_epi32((s.level as i32) << 24)),
+    );
+    // Entry i is the pair (lo[i], hi[i]): x | y << 16, fx | fy << 8 | kind << 16 | level << 24.
+    let a = _mm256_unpacklo_epi32(lo, hi);
+    let b = _mm256_unpackhi_epi32(lo, hi);
+    let p = dst.as_mut_ptr() as *mut __m256i;
+    // SAFETY: `dst` holds eight 8-byte entries (`repr(C)`, plain integers, any bit pattern
+    // valid): two unaligned 32-byte stores, both inside it.
+    unsafe {
+        _mm256_storeu_si256(p, _mm256_permute2x128_si256(a, b, 0x20));
+        _mm256_storeu_si256(p.add(1), _mm256_permute2x128_si256(a, b, 0x31));
     }
 }
 
@@ -1098,6 +1179,50 @@ mod tests {
         assert_eq!(level_for(3.0, 6), 2);
         assert_eq!(level_for(100.0, 3), 3);
         assert_eq!(level_for(f64::NAN, 3), 0);
+    }
+
+    /// The AVX2 span writer gives exactly the scalar entries, for spans of every shape: steps
+    /// both ways, nearest (no phases), levels too small for the kernel, taps beyond the edges.
+    #[test]
+    fn the_avx2_span_writer_gives_the_scalar_entries() {
+        if CpuLevel::detect() < CpuLevel::Avx2 {
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            #[allow(unsafe_code)]
+            unsafe fn avx2(dst: &mut [Entry], s: &Span) {
+                // SAFETY: compiled for AVX2 and called when the CPU has it; `dst` has eight entries.
+                unsafe { span8(dst, s) }
+            }
+            let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+            let mut next = move |m: i64| {
+                seed ^= seed << 13;
+                seed ^= seed >> 7;
+                seed ^= seed << 17;
+                (seed % m as u64) as i64
+            };
+            for _ in 0..20_000 {
+                let s = Span {
+                    base: (next(4000) as i32 - 500, next(4000) as i32 - 500),
+                    frac: (next(1 << 16) as i32, next(1 << 16) as i32),
+                    step: ((next(2 * MAX_STEP) - MAX_STEP) as i32, (next(2 * MAX_STEP) - MAX_STEP) as i32),
+                    mask: if next(4) == 0 { 0 } else { 0xFF },
+                    last: (next(3000) as i32, next(3000) as i32),
+                    interior: next(8) != 0,
+                    level: next(MAX_LEVELS as i64 + 1) as u8,
+                };
+                let (mut a, mut b) = ([Entry::default(); 8], [Entry::default(); 8]);
+                smooth_span(&mut a, &s);
+                // SAFETY: the CPU has AVX2 (checked above).
+                #[allow(unsafe_code)]
+                unsafe {
+                    avx2(&mut b, &s)
+                };
+                assert_eq!(a, b, "{s:?}");
+            }
+        }
     }
 
     #[test]

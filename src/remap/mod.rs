@@ -6,6 +6,7 @@
 //! the output bytes are the same for any thread count and on any machine.
 
 mod cache;
+mod cpu;
 mod entry;
 mod kernel;
 mod lut;
@@ -15,6 +16,7 @@ mod sampler;
 mod simd;
 
 pub use cache::{CacheCounts, LutCache, LutKey, Origin};
+pub use cpu::CpuLevel;
 pub use entry::{BlendEntry, Entry, Kind};
 pub use kernel::{Interp, WeightTable, PHASES, PHASE_BITS, WEIGHT_BITS, WEIGHT_ONE};
 pub use lut::{Antialias, Lut, FORMAT_VERSION, GRIDS, GRID_TOLERANCE, MAX_LEVELS, MAX_SOURCE_SIDE};

@@ -14,7 +14,14 @@
 //! whole columns — have the same lanes group for group, and only the corners differ. Such
 //! tables hold one copy of the lanes between them ([`Packed::share_lanes`]): every frame then
 //! reads the lanes once from memory for all of those views, not once per view.
+//!
+//! Layering: this file lies above the table format (`entry.rs`) and below the table build
+//! (`lut.rs`, which holds a [`Packed`]) and the kernels (which read it). It never builds a
+//! table, never reads a source plane and never renders. Its AVX2 code ([`box16`], compiled
+//! into [`pack_row_avx2`]) is packing compiled for AVX2, used at the [`CpuLevel`] it is given;
+//! the packed form is the same at every level.
 
+use super::cpu::CpuLevel;
 use super::entry::{Entry, Kind};
 use super::kernel::Interp;
 use rayon::prelude::*;
@@ -104,28 +111,37 @@ pub(crate) fn read_bytes(taps: usize) -> usize {
     }
 }
 
+/// Where a table's source is and how it is packed: the source's size, the kernel, and the
+/// instruction set packing may use (the packed form is the same for every level).
+#[derive(Clone, Copy)]
+pub(crate) struct Packing {
+    pub(crate) src: (u32, u32),
+    pub(crate) interp: Interp,
+    pub(crate) cpu: CpuLevel,
+}
+
 impl Packed {
-    /// Packs `entries` (row-major, `width × height`) of a table from a `src` sized source
-    /// whose kernel is `interp`.
-    pub(crate) fn pack(entries: &[Entry], width: usize, height: usize, src: (u32, u32), interp: Interp) -> Packed {
+    /// Packs `entries` (row-major, `width × height`) of a table.
+    pub(crate) fn pack(entries: &[Entry], width: usize, height: usize, how: Packing) -> Packed {
         let fill = |j: usize, row: &mut [Entry]| {
             row.copy_from_slice(&entries[j * width..(j + 1) * width]);
             Some(())
         };
-        Self::pack_rows(width, height, src, interp, fill).unwrap_or_default()
+        Self::pack_rows(width, height, how, fill).unwrap_or_default()
     }
 
     /// Packs the rows that `fill(j, row)` writes (rows in parallel, each written once, so no
     /// table of full entries is ever held); `None` when `fill` refuses a row.
-    pub(crate) fn pack_rows<F>(width: usize, height: usize, src: (u32, u32), interp: Interp, fill: F) -> Option<Packed>
+    pub(crate) fn pack_rows<F>(width: usize, height: usize, how: Packing, fill: F) -> Option<Packed>
     where
         F: Fn(usize, &mut [Entry]) -> Option<()> + Sync,
     {
+        let Packing { src, interp, cpu } = how;
         let per_row = width.div_ceil(GROUP);
         let taps = interp.taps();
         let lim =
             Limits { taps: taps as i64, reach: (64 - read_bytes(taps)) as i64, src: (src.0 as i64, src.1 as i64) };
-        let avx2 = super::simd::available();
+        let avx2 = cpu.clamped() >= CpuLevel::Avx2;
         let mut groups = vec![Group::default(); per_row * height];
         let mut lanes = vec![0u32; per_row * height * GROUP];
         // Rows in parallel, each with its own explicit entries; then the explicit indices are
@@ -139,11 +155,7 @@ impl Packed {
                 |row, (j, (groups, lanes))| {
                     fill(j, row)?;
                     let mut explicit = Vec::new();
-                    if avx2 {
-                        super::simd::pack_row_avx2(row, &lim, groups, lanes, &mut explicit);
-                    } else {
-                        pack_row::<false>(row, &lim, groups, lanes, &mut explicit);
-                    }
+                    pack_row_at(avx2, row, &lim, groups, lanes, &mut explicit);
                     Some(explicit)
                 },
             )
@@ -267,10 +279,52 @@ impl Packed {
     }
 }
 
+/// [`pack_row`], compiled for AVX2 when `avx2` (which the caller has lowered to what the CPU
+/// has).
+fn pack_row_at(
+    avx2: bool,
+    row: &[Entry],
+    lim: &Limits,
+    groups: &mut [Group],
+    lanes: &mut [u32],
+    explicit: &mut Vec<Entry>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: `avx2` is true only when the CPU has AVX2 (see `pack_rows`).
+        #[allow(unsafe_code)]
+        unsafe {
+            pack_row_avx2(row, lim, groups, lanes, explicit)
+        };
+        return;
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = avx2;
+    pack_row::<false>(row, lim, groups, lanes, explicit)
+}
+
+/// [`pack_row`] compiled for AVX2, with [`box16`] for the bounding boxes.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(unsafe_code)]
+unsafe fn pack_row_avx2(
+    row: &[Entry],
+    lim: &Limits,
+    groups: &mut [Group],
+    lanes: &mut [u32],
+    explicit: &mut Vec<Entry>,
+) {
+    pack_row::<true>(row, lim, groups, lanes, explicit)
+}
+
 /// Packs one row's entries into its groups and lanes, explicit groups appended to `explicit`
-/// (indices local to the row). Inlined where it is compiled (also for AVX2, in `simd`).
+/// (indices local to the row). Inlined where it is compiled (also for AVX2, in
+/// [`pack_row_avx2`]).
 #[inline(always)]
-pub(crate) fn pack_row<const AVX2: bool>(
+fn pack_row<const AVX2: bool>(
     row: &[Entry],
     lim: &Limits,
     groups: &mut [Group],
@@ -301,8 +355,6 @@ fn unwindow(x: i16, y: i16, level: u8, lane: u32) -> Entry {
     }
 }
 
-/// The window group of `chunk` (up to [`GROUP`] entries; `lanes` gets sixteen, the missing
-/// ones repeating the last), or `None` when it must be explicit.
 /// Whether every entry is interior at `level`, and the box of their first taps, as
 /// (plain, x0, x1, y0, y1).
 fn bounding_box(chunk: &[Entry], level: u8) -> (bool, i16, i16, i16, i16) {
@@ -317,17 +369,59 @@ fn bounding_box(chunk: &[Entry], level: u8) -> (bool, i16, i16, i16, i16) {
     (plain, x0, x1, y0, y1)
 }
 
+/// [`bounding_box`] of sixteen entries in AVX2.
+///
+/// # Safety
+/// Only to be inlined into a function compiled for AVX2 (on a CPU that has it);
+/// `chunk.len() == 16`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+#[allow(unsafe_code)]
+unsafe fn box16(chunk: &[Entry], level: u8) -> (bool, i16, i16, i16, i16) {
+    use std::arch::x86_64::*;
+    debug_assert_eq!(chunk.len(), 16);
+    // Each entry is four 16-bit words: x, y, fx | fy << 8, kind | level << 8.
+    let p = chunk.as_ptr() as *const __m256i;
+    // SAFETY: sixteen entries of 8 bytes (`Entry` is `repr(C)`, plain integers) are four
+    // unaligned 32-byte loads, all inside `chunk`.
+    let v = unsafe {
+        [
+            _mm256_loadu_si256(p),
+            _mm256_loadu_si256(p.add(1)),
+            _mm256_loadu_si256(p.add(2)),
+            _mm256_loadu_si256(p.add(3)),
+        ]
+    };
+    let lo = _mm256_min_epi16(_mm256_min_epi16(v[0], v[1]), _mm256_min_epi16(v[2], v[3]));
+    let hi = _mm256_max_epi16(_mm256_max_epi16(v[0], v[1]), _mm256_max_epi16(v[2], v[3]));
+    // Across the four entries of a register: swap 64-bit halves, then 128-bit halves.
+    let lo = _mm256_min_epi16(lo, _mm256_permute4x64_epi64::<0b10_11_00_01>(lo));
+    let lo = _mm256_min_epi16(lo, _mm256_permute4x64_epi64::<0b01_00_11_10>(lo));
+    let hi = _mm256_max_epi16(hi, _mm256_permute4x64_epi64::<0b10_11_00_01>(hi));
+    let hi = _mm256_max_epi16(hi, _mm256_permute4x64_epi64::<0b01_00_11_10>(hi));
+    let (l, h) = (_mm256_extract_epi64::<0>(lo) as u64, _mm256_extract_epi64::<0>(hi) as u64);
+    // Word 3 must be exactly `level << 8` (kind interior) in every entry.
+    let want = _mm256_set1_epi64x(((level as i64) << 8) << 48);
+    let mask = _mm256_set1_epi64x(-1i64 << 48);
+    let same = |x: __m256i| _mm256_cmpeq_epi64(_mm256_and_si256(x, mask), want);
+    let all = _mm256_and_si256(_mm256_and_si256(same(v[0]), same(v[1])), _mm256_and_si256(same(v[2]), same(v[3])));
+    let plain = _mm256_movemask_epi8(all) == -1;
+    (plain, l as i16, h as i16, (l >> 16) as i16, (h >> 16) as i16)
+}
+
+/// The window group of `chunk` (up to [`GROUP`] entries; `lanes` gets sixteen, the missing
+/// ones repeating the last), or `None` when it must be explicit.
 #[inline(always)]
 fn window<const AVX2: bool>(chunk: &[Entry], lim: &Limits, lanes: &mut [u32]) -> Option<Group> {
     let level = chunk.first()?.level;
     // All interior at one level, and the bounding box.
     #[cfg(target_arch = "x86_64")]
     let (plain, x0, x1, y0, y1) = if AVX2 && chunk.len() == GROUP {
-        // SAFETY: `AVX2` is true only inside `simd::pack_row_avx2`, compiled for AVX2 and
-        // called when the CPU has it; the chunk has sixteen entries.
+        // SAFETY: `AVX2` is true only inside `pack_row_avx2`, compiled for AVX2 and called
+        // when the CPU has it; the chunk has sixteen entries, as `box16` needs.
         #[allow(unsafe_code)]
         unsafe {
-            super::simd::box16(chunk, level)
+            box16(chunk, level)
         }
     } else {
         bounding_box(chunk, level)
@@ -359,4 +453,62 @@ fn window<const AVX2: bool>(chunk: &[Entry], lim: &Limits, lanes: &mut [u32]) ->
         *dst = last;
     }
     Some(Group { x: x0 as i16, y: y0 as i16, tag: level as u32 | (span as u32) << SPAN_SHIFT })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A table of a view moving slowly through its source (most groups fit a window), with
+    /// a few edges, background pixels and entries of another level scattered in.
+    fn entries(w: usize, h: usize) -> Vec<Entry> {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        (0..w * h)
+            .map(|k| {
+                let (i, j, r) = (k % w, k / w, next());
+                let mut e = Entry {
+                    x: (i + j % 5) as i16,
+                    y: (j / 2 + (i / 40) % 2) as i16,
+                    fx: r as u8,
+                    fy: (r >> 8) as u8,
+                    kind: Kind::Interior as u8,
+                    level: 0,
+                };
+                match (r >> 16) % 60 {
+                    0 => e.kind = Kind::Edge as u8,
+                    1 => e = Entry::BACKGROUND,
+                    2 => (e.level, e.x, e.y) = (1, e.x / 2, e.y / 2),
+                    _ => {}
+                }
+                e
+            })
+            .collect()
+    }
+
+    /// The AVX2 packing (bounding boxes in SIMD) gives exactly the scalar packing, group for
+    /// group, and packing gives back every entry.
+    #[test]
+    fn packing_is_the_same_at_every_level_and_lossless() {
+        let (w, h) = (203, 37);
+        let es = entries(w, h);
+        let how = |cpu| Packing { src: (301, 157), interp: Interp::Bicubic, cpu };
+        let scalar = Packed::pack(&es, w, h, how(CpuLevel::Scalar));
+        for cpu in CpuLevel::ALL {
+            let p = Packed::pack(&es, w, h, how(cpu));
+            assert_eq!(p.groups, scalar.groups, "{cpu}: groups");
+            assert_eq!(p.lanes, scalar.lanes, "{cpu}: lanes");
+            assert_eq!(p.explicit, scalar.explicit, "{cpu}: explicit entries");
+        }
+        for (i, e) in es.iter().enumerate() {
+            assert_eq!(scalar.entry(i), *e, "entry {i}");
+        }
+        let share = scalar.window_share();
+        assert!(share > 0.3 && share < 1.0, "both kinds of group should occur ({share})");
+    }
 }
