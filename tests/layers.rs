@@ -36,8 +36,6 @@ const KNOWN_TOP_LEVEL_CYCLES: &[&[&str]] = &[
 const KNOWN_FILE_CYCLES: &[(&str, &[&str])] = &[
     // daemon/folder.rs uses the camera jobs of daemon/mod.rs, which names folder::fresh.
     ("daemon", &["folder.rs", "mod.rs"]),
-    // The SIMD kernels take sampler::Level, and the sampler calls them.
-    ("remap", &["sampler.rs", "simd.rs"]),
 ];
 
 // ---------------------------------------------------------------------------------------------
@@ -812,6 +810,21 @@ fn no_cycle_between_the_files_of_a_module() {
         }
     }
     assert!(failures.is_empty(), "import cycles between the files of a module:\n  {}", failures.join("\n  "));
+}
+
+/// `remap/` in particular holds no cycle, whatever the lists above say: table format below
+/// its packed form, below the table build, below the kernels, below the sampler.
+#[test]
+fn remap_has_one_direction_of_dependencies() {
+    let krate = the_crate();
+    let dirs: Vec<String> =
+        krate.directories().into_iter().filter(|d| d == "remap" || d.starts_with("remap/")).collect();
+    assert!(!dirs.is_empty(), "no src/remap/");
+    for dir in dirs {
+        let g = krate.files_of(&dir);
+        let cycles: Vec<String> = g.cycles().iter().map(|c| g.describe(c)).collect();
+        assert!(cycles.is_empty(), "{dir}/ imports in a circle:\n  {}", cycles.join("\n  "));
+    }
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -5,7 +5,10 @@ mod common;
 
 use flat360::config::{CameraSpec, ViewSpec};
 use flat360::geometry::Camera;
-use flat360::remap::{remap, Antialias, CpuLevel, Interp, Kind, Lut, LutCache, Origin, Plane, Pyramid};
+use flat360::remap::{
+    remap, remap_at, remap_planes_at, remap_together_at, Antialias, CpuLevel, Interp, Kind, Lut, LutCache, Origin,
+    Plane, Pyramid,
+};
 use flat360::synth::Scene;
 
 fn equirect(w: u32, h: u32) -> Camera {
@@ -178,9 +181,15 @@ fn background_fills_what_the_lens_does_not_see() {
     assert_eq!(out.pixel(32, 60), &[200, 200, 200]);
 }
 
+/// The SIMD levels this CPU has, each to be compared with [`CpuLevel::Scalar`].
+fn simd_levels() -> &'static [CpuLevel] {
+    &CpuLevel::supported()[1..]
+}
+
 #[test]
 fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_random_tables() {
-    use flat360::remap::{set_simd, Entry};
+    use flat360::remap::Entry;
+    eprintln!("SIMD levels of this CPU: {:?}", simd_levels());
     let mut seed = 0x1234_5678_9abc_def0u64;
     let mut next = move || {
         seed ^= seed << 13;
@@ -216,14 +225,14 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_random_tables() {
             })
             .collect();
         let lut = Lut::from_entries(w, h, sw, sh, interp, next() % 2 == 0, 0, &entries).unwrap();
-        set_simd(false);
-        let scalar = remap(&lut, &pyr, &[7]).unwrap();
-        flat360::remap::set_simd_level(1);
-        let avx2 = remap(&lut, &pyr, &[7]).unwrap();
-        set_simd(true);
-        let widest = remap(&lut, &pyr, &[7]).unwrap();
-        assert!(scalar == avx2, "{interp}: AVX2 output differs from the scalar reference");
-        assert!(scalar == widest, "{interp}: AVX-512 output differs from the scalar reference");
+        let scalar = remap_at(&lut, &pyr, &[7], CpuLevel::Scalar).unwrap();
+        for &level in simd_levels() {
+            let simd = remap_at(&lut, &pyr, &[7], level).unwrap();
+            assert!(scalar == simd, "{interp}: {level} output differs from the scalar reference");
+        }
+        // Without a level, the best this CPU has; a level it lacks is lowered to that.
+        assert!(remap(&lut, &pyr, &[7]).unwrap() == scalar, "{interp}: the default level differs");
+        assert!(remap_at(&lut, &pyr, &[7], CpuLevel::Vbmi).unwrap() == scalar, "{interp}: the widest level differs");
     }
 }
 
@@ -279,7 +288,6 @@ fn tables_are_the_same_at_every_cpu_level() {
 /// above rarely do. Every kernel at every SIMD level gives the scalar reference's bytes.
 #[test]
 fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_real_views() {
-    use flat360::remap::{set_simd, set_simd_level};
     let mut seed = 0x0bad_cafe_dead_beefu64;
     let eq = equirect(1024, 512);
     let src = Plane::from_raw(
@@ -316,27 +324,22 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_real_views() {
         for interp in Interp::ALL {
             let lut = Lut::build(&eq, &cam, interp, Antialias::Auto).unwrap();
             let pyr = Pyramid::new(&src, lut.levels);
-            set_simd(false);
-            let scalar = remap(&lut, &pyr, &[7]).unwrap();
-            let mut by_level = Vec::new();
-            for level in 1..=3 {
-                set_simd_level(level);
-                by_level.push(remap(&lut, &pyr, &[7]).unwrap());
-            }
+            let scalar = remap_at(&lut, &pyr, &[7], CpuLevel::Scalar).unwrap();
             // Two planes through one table (as U and V are) give each plane's own result.
             let other = Plane::from_raw(1024, 512, 1, src.data.iter().map(|v| v.wrapping_mul(7)).collect()).unwrap();
             let pyr2 = Pyramid::new(&other, lut.levels);
-            set_simd(false);
-            let scalar2 = remap(&lut, &pyr2, &[9]).unwrap();
-            set_simd(true);
-            let both = flat360::remap::remap_planes(&lut, &[&pyr, &pyr2], &[7, 9]).unwrap();
-            assert!(
-                both[0] == scalar && both[1] == scalar2,
-                "{interp} view az {az} {w}x{h}: two planes at once differ"
-            );
-            for (k, out) in by_level.iter().enumerate() {
-                assert!(*out == scalar, "{interp} view az {az} hfov {hfov} {w}x{h}: SIMD level {} differs", k + 1);
+            let scalar2 = remap_at(&lut, &pyr2, &[9], CpuLevel::Scalar).unwrap();
+            for &level in CpuLevel::supported() {
+                let out = remap_at(&lut, &pyr, &[7], level).unwrap();
+                assert!(out == scalar, "{interp} view az {az} hfov {hfov} {w}x{h}: SIMD level {level} differs");
+                let both = remap_planes_at(&lut, &[&pyr, &pyr2], &[7, 9], level).unwrap();
+                assert!(
+                    both[0] == scalar && both[1] == scalar2,
+                    "{interp} view az {az} {w}x{h}: two planes at once differ at level {level}"
+                );
             }
+            let both = flat360::remap::remap_planes(&lut, &[&pyr, &pyr2], &[7, 9]).unwrap();
+            assert!(both[0] == scalar && both[1] == scalar2, "{interp} view az {az} {w}x{h}: default level differs");
         }
     }
 }
@@ -347,7 +350,6 @@ fn simd_kernels_are_byte_identical_to_the_scalar_reference_on_real_views() {
 #[test]
 fn every_output_pixel_is_written_whatever_the_reused_buffer_held() {
     use flat360::config::{LensField, LensSpec};
-    use flat360::remap::{remap_planes, set_simd_level};
     let (w, h) = (640u32, 480u32);
     let lens = |cx: f64, yaw: f64, roll: f64| LensSpec {
         center: Some([cx, 240.0]),
@@ -380,21 +382,22 @@ fn every_output_pixel_is_written_whatever_the_reused_buffer_held() {
             let lut = Lut::build(cam, &view, interp, Antialias::Auto).unwrap();
             assert!(!lut.blends.is_empty() || sw != 960, "the dual-fisheye view should cross the overlap");
             let pyr = Pyramid::new(&src, lut.levels);
-            for level in 0..=3 {
-                set_simd_level(level);
+            for &level in CpuLevel::supported() {
                 let render = |stale: u8| {
                     for _ in 0..2 {
                         let mut p = Plane::for_overwrite(w, h, 1);
                         p.data.iter_mut().for_each(|v| *v = stale);
                         drop(p);
                     }
-                    (remap(&lut, &pyr, &[7]).unwrap(), remap_planes(&lut, &[&pyr, &pyr], &[7, 9]).unwrap())
+                    (
+                        remap_at(&lut, &pyr, &[7], level).unwrap(),
+                        remap_planes_at(&lut, &[&pyr, &pyr], &[7, 9], level).unwrap(),
+                    )
                 };
                 let (zeros, ones) = (render(0x00), render(0xFF));
                 assert!(zeros.0 == ones.0, "{interp}, {sw}x{sh}, SIMD level {level}: unwritten pixels");
                 assert!(zeros.1 == ones.1, "{interp}, {sw}x{sh}, SIMD level {level}: unwritten pixels (two planes)");
             }
-            set_simd_level(3);
         }
     }
 }
@@ -404,7 +407,6 @@ fn every_output_pixel_is_written_whatever_the_reused_buffer_held() {
 /// and so every pixel rendered, are those of tables built alone.
 #[test]
 fn views_at_other_azimuths_share_window_data_and_render_the_same() {
-    use flat360::remap::set_simd;
     let eq = equirect(1024, 512);
     // One channel, as the Y, U and V planes of video are: the kernels that read window data.
     let rgb = scene_image(&eq);
@@ -433,12 +435,12 @@ fn views_at_other_azimuths_share_window_data_and_render_the_same() {
         assert!(**shared == *alone, "table {k}: sharing changed an entry");
         assert_eq!(shared.to_bytes(), alone.to_bytes());
         let pyr = Pyramid::new(&src, alone.levels);
-        set_simd(false);
-        let reference = remap(alone, &pyr, &[0]).unwrap();
-        set_simd(true);
-        assert!(remap(shared, &pyr, &[0]).unwrap() == reference, "table {k}: rendered differently");
-        let pair = flat360::remap::remap_planes(shared, &[&pyr, &pyr], &[0, 0]).unwrap();
-        assert!(pair[0] == reference && pair[1] == reference, "table {k}: rendered differently in pairs");
+        let reference = remap_at(alone, &pyr, &[0], CpuLevel::Scalar).unwrap();
+        for &level in CpuLevel::supported() {
+            assert!(remap_at(shared, &pyr, &[0], level).unwrap() == reference, "table {k}: rendered differently");
+            let pair = remap_planes_at(shared, &[&pyr, &pyr], &[0, 0], level).unwrap();
+            assert!(pair[0] == reference && pair[1] == reference, "table {k}: rendered differently in pairs, {level}");
+        }
     }
     for k in 1..4 {
         assert!(tables[k].0.shares_lanes_with(&tables[0].0), "azimuth view {k} keeps its own copy");
@@ -448,14 +450,25 @@ fn views_at_other_azimuths_share_window_data_and_render_the_same() {
     let other = Plane::from_raw(1024, 512, 1, src.data.iter().map(|v| v.wrapping_mul(7)).collect()).unwrap();
     let pyr2 = Pyramid::new(&other, pyr.extra());
     let luts: Vec<&Lut> = tables.iter().map(|t| &*t.0).collect();
-    let one = flat360::remap::remap_together(&luts, &[&pyr], &[&[3u8][..]; 5]).unwrap();
-    let two = flat360::remap::remap_together(&luts, &[&pyr, &pyr2], &[&[3u8, 5][..]; 5]).unwrap();
-    set_simd(false);
-    for (k, (_, alone)) in tables.iter().enumerate() {
-        assert!(one[k][0] == remap(alone, &pyr, &[3]).unwrap(), "view {k} rendered with the others differs");
-        assert!(two[k][0] == one[k][0] && two[k][1] == remap(alone, &pyr2, &[5]).unwrap(), "view {k}, two sources");
+    let scalar: Vec<_> = tables
+        .iter()
+        .map(|(_, alone)| {
+            (
+                remap_at(alone, &pyr, &[3], CpuLevel::Scalar).unwrap(),
+                remap_at(alone, &pyr2, &[5], CpuLevel::Scalar).unwrap(),
+            )
+        })
+        .collect();
+    for &level in CpuLevel::supported() {
+        let one = remap_together_at(&luts, &[&pyr], &[&[3u8][..]; 5], level).unwrap();
+        let two = remap_together_at(&luts, &[&pyr, &pyr2], &[&[3u8, 5][..]; 5], level).unwrap();
+        for (k, (a, b)) in scalar.iter().enumerate() {
+            assert!(one[k][0] == *a, "view {k} rendered with the others differs at {level}");
+            assert!(two[k][0] == *a && two[k][1] == *b, "view {k}, two sources, at {level}");
+        }
     }
-    set_simd(true);
+    let one = flat360::remap::remap_together(&luts, &[&pyr], &[&[3u8][..]; 5]).unwrap();
+    assert!(one.iter().zip(&scalar).all(|(o, s)| o[0] == s.0), "the default level differs");
     assert!(!tables[4].0.shares_lanes_with(&tables[0].0), "a view looking up is another shape of source");
 
     // A table equal to another shifted, but for a few pixels: it shares, and the groups of
@@ -477,10 +490,11 @@ fn views_at_other_azimuths_share_window_data_and_render_the_same() {
     assert!(shifted.share_lanes(base) && shifted.shares_lanes_with(base));
     assert!(shifted == alone, "sharing changed an entry");
     let pyr = Pyramid::new(&src, base.levels);
-    set_simd(false);
-    let reference = remap(&alone, &pyr, &[0]).unwrap();
-    set_simd(true);
-    assert!(remap(&shifted, &pyr, &[0]).unwrap() == reference, "the shifted table rendered differently");
+    let reference = remap_at(&alone, &pyr, &[0], CpuLevel::Scalar).unwrap();
+    for &level in CpuLevel::supported() {
+        let out = remap_at(&shifted, &pyr, &[0], level).unwrap();
+        assert!(out == reference, "the shifted table rendered differently at {level}");
+    }
     // Unrelated tables of the same size do not share.
     let mut other = tables[4].1.clone();
     assert!(!other.share_lanes(base));

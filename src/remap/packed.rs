@@ -62,10 +62,19 @@ pub(crate) enum GroupKind<'a> {
 
 /// A table's entries, packed (see the module documentation). Two are equal when they give
 /// the same entries, whether or not they share lanes.
+///
+/// Invariant, which the VBMI kernel's loads rely on: every window group (corner `x`, `y` at
+/// pyramid level `level`, `span`) lies inside its level of the source — `x, y >= 0` and the
+/// 64 bytes from column `x` of each row `y .. y + taps + span` are inside a plane of
+/// `(src.0 >> level) × (src.1 >> level)` bytes. [`window`] makes only such groups, and
+/// [`Packed::share_lanes`] keeps only groups whose lanes are unchanged.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Packed {
     width: usize,
     per_row: usize,
+    /// The source's size and the kernel's taps the windows were checked against.
+    src: (u32, u32),
+    taps: usize,
     groups: Vec<Group>,
     /// [`GROUP`] lanes per group (those of explicit groups unused), perhaps shared with other
     /// tables of the same size.
@@ -172,7 +181,7 @@ impl Packed {
             }
             all.extend_from_slice(&e);
         }
-        Some(Packed { width, per_row, groups, lanes: Arc::new(lanes), explicit: all })
+        Some(Packed { width, per_row, src, taps, groups, lanes: Arc::new(lanes), explicit: all })
     }
 
     /// Makes this table read `base`'s lanes when nearly all of its window groups have the same
@@ -217,6 +226,11 @@ impl Packed {
     /// True when the two tables read the same lanes.
     pub(crate) fn shares_lanes_with(&self, other: &Packed) -> bool {
         Arc::ptr_eq(&self.lanes, &other.lanes)
+    }
+
+    /// The source size and the taps per axis the windows lie inside of (see [`Packed`]).
+    pub(crate) fn bounds(&self) -> ((u32, u32), usize) {
+        (self.src, self.taps)
     }
 
     /// Groups per output row.
