@@ -233,6 +233,11 @@ impl Packed {
         (self.src, self.taps)
     }
 
+    /// Output pixels per row.
+    pub(crate) fn width(&self) -> usize {
+        self.width
+    }
+
     /// Groups per output row.
     pub(crate) fn per_row(&self) -> usize {
         self.per_row

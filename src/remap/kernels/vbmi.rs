@@ -18,10 +18,10 @@ use crate::remap::entry::Entry;
 use crate::remap::packed::{GroupKind, Packed, GROUP};
 use std::arch::x86_64::*;
 
-/// Renders output row `j` of `packed` into `outs[p]` from `levels[p]`, each `outs[p]` the
-/// table's width. The levels must be a pyramid of the table's source (level `l` is
-/// `(src_width >> l) × (src_height >> l)`, one channel, rows packed); if not, the whole row
-/// is left to the scalar code. Appends to `fallbacks[p]` what of plane `p` the scalar code
+/// Renders output row `j` of `packed` into `outs[p]` from `levels[p]`. Each `outs[p]` must
+/// have the table's width and the levels must be a pyramid of the table's source (level `l`
+/// is `(src_width >> l) × (src_height >> l)`, one channel, rows packed); if not, the whole
+/// row is left to the scalar code. Appends to `fallbacks[p]` what of plane `p` the scalar code
 /// must do (see [`super::avx512::row`]).
 #[target_feature(enable = "avx512f,avx512bw,avx512vbmi")]
 pub(crate) fn row<const N: usize, const P: usize>(
@@ -32,15 +32,17 @@ pub(crate) fn row<const N: usize, const P: usize>(
     outs: &mut [&mut [u8]; P],
     fallbacks: &mut [Vec<usize>; P],
 ) {
-    let w = outs.first().map_or(0, |o| o.len());
-    debug_assert!(outs.iter().all(|o| o.len() == w));
-    if !levels.iter().all(|lv| fits::<N>(packed, lv)) {
-        fallbacks.iter_mut().for_each(|f| f.extend((0..w).step_by(8)));
+    let w = packed.width();
+    if !outs.iter().all(|o| o.len() == w) || !levels.iter().all(|lv| fits::<N>(packed, lv)) {
+        for (f, o) in fallbacks.iter_mut().zip(outs.iter()) {
+            f.extend((0..o.len()).step_by(8));
+        }
         return;
     }
     for k in 0..packed.per_row() {
+        // Groups start before the end of the row: at < w, and at + n <= w.
         let at = k * GROUP;
-        let n = w.saturating_sub(at).min(GROUP);
+        let n = (w - at).min(GROUP);
         match packed.group(j, k) {
             GroupKind::Explicit(e) => explicit::<N, P>(&e[..n], at, levels, table, outs, fallbacks),
             GroupKind::Window { x, y, level, span, lanes } => {
@@ -143,7 +145,9 @@ fn window<const N: usize, const P: usize>(
             }
             v
         };
-        store16(&mut outs[p][g.at..g.at + g.n], apply16!(N, fetch, weights));
+        let res = apply16!(N, fetch, weights);
+        // SAFETY: g.at + g.n <= the table's width, which `row` checked is `outs[p].len()`.
+        unsafe { store16(outs[p].as_mut_ptr().add(g.at), g.n, res) };
     }
 }
 
@@ -180,17 +184,19 @@ impl Lanes {
     }
 }
 
-/// Sixteen u32 lanes (each 0..=255) to the bytes of `dst` (up to sixteen; the rest dropped).
+/// The first `n` of sixteen u32 lanes (each 0..=255) as bytes to `dst`.
+///
+/// # Safety
+/// `n <= 16`, and `n` bytes from `dst` are writable.
 #[target_feature(enable = "avx512f,avx512bw")]
 #[inline]
-fn store16(dst: &mut [u8], res: __m512i) {
+unsafe fn store16(dst: *mut u8, n: usize, res: __m512i) {
     let bytes = _mm512_cvtepi32_epi8(res);
-    let n = dst.len().min(GROUP);
     if n == GROUP {
-        // SAFETY: `dst` has at least sixteen bytes.
-        unsafe { _mm_storeu_si128(dst.as_mut_ptr() as *mut __m128i, bytes) };
+        // SAFETY: sixteen writable bytes (the caller's).
+        unsafe { _mm_storeu_si128(dst as *mut __m128i, bytes) };
     } else {
-        // SAFETY: the mask writes the first n < 16 bytes, all inside `dst`.
-        unsafe { _mm_mask_storeu_epi8(dst.as_mut_ptr() as *mut i8, ((1u32 << n) - 1) as u16, bytes) };
+        // SAFETY: the mask writes the first n < 16 bytes, which are writable (the caller's).
+        unsafe { _mm_mask_storeu_epi8(dst as *mut i8, ((1u32 << n) - 1) as u16, bytes) };
     }
 }
