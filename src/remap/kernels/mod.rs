@@ -11,7 +11,8 @@
 //! sampler (`sampler.rs`), which decides which kernel runs for which [`CpuLevel`]. No kernel
 //! imports the sampler or the table build, none detects the CPU, none holds state between
 //! calls. A SIMD kernel is a `#[target_feature]` function that reads and writes only inside
-//! the slices it is given, whatever they hold: the one thing its caller must ensure is that
+//! the slices it is given, whatever they hold (the VBMI kernel also relies on the invariant
+//! of a packed table, which only packing makes): the one thing its caller must ensure is that
 //! the CPU has the instruction set (`CpuLevel::clamped`).
 //!
 //! [`CpuLevel`]: super::cpu::CpuLevel
