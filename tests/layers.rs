@@ -15,28 +15,21 @@
 //! A re-export in a `mod.rs` or `lib.rs` is the module's facade, not a dependency of it; a
 //! re-export in any other file is both.
 //!
-//! Cycles that exist and are being removed by others are listed in [`KNOWN_TOP_LEVEL_CYCLES`]
-//! and [`KNOWN_FILE_CYCLES`]: a cycle not in those lists fails, and so does an entry of those
-//! lists that no longer is a cycle (remove it then). Run with `--nocapture` to see the report.
+//! A cycle that must be lived with for a while can be listed in [`KNOWN_TOP_LEVEL_CYCLES`] or
+//! [`KNOWN_FILE_CYCLES`] (both empty now): a cycle not in those lists fails, and so does an
+//! entry of those lists that no longer is a cycle. Run with `--nocapture` to see the report.
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::path::Path;
 
-/// Cycles between top-level modules that exist today and are being removed: each entry is
-/// the set of modules of one cycle (a strongly connected component), sorted. Empty it.
-const KNOWN_TOP_LEVEL_CYCLES: &[&[&str]] = &[
-    // The ledger re-renders for `verify --reproduce` (provenance/reproduce.rs uses
-    // pipeline::render_views) while the pipeline writes the ledger.
-    &["pipeline", "provenance"],
-];
+/// Cycles between top-level modules to be lived with for a while: each entry is the set of
+/// modules of one cycle (a strongly connected component), sorted. Keep it empty.
+const KNOWN_TOP_LEVEL_CYCLES: &[&[&str]] = &[];
 
-/// Cycles between the files of one module's directory that exist today and are being
-/// removed: (directory under `src/`, the set of files or `subdirectory/` of one cycle, sorted).
-/// Empty it.
-const KNOWN_FILE_CYCLES: &[(&str, &[&str])] = &[
-    // daemon/folder.rs uses the camera jobs of daemon/mod.rs, which names folder::fresh.
-    ("daemon", &["folder.rs", "mod.rs"]),
-];
+/// Cycles between the files of one module's directory to be lived with for a while:
+/// (directory under `src/`, the set of files or `subdirectory/` of one cycle, sorted). Keep it
+/// empty.
+const KNOWN_FILE_CYCLES: &[(&str, &[&str])] = &[];
 
 // ---------------------------------------------------------------------------------------------
 // Tokens

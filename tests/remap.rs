@@ -253,7 +253,7 @@ fn tables_are_the_same_at_every_cpu_level() {
         ..LensSpec::default()
     };
     let dual = CameraSpec {
-        projection: Some("dual-fisheye".into()),
+        projection: Some(ProjectionKind::DualFisheye),
         lens: Some(LensField::Lenses(vec![lens(240.0, 0.0, -90.0), lens(720.0, 180.0, 90.0)])),
         ..CameraSpec::default()
     }

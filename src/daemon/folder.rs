@@ -1,8 +1,8 @@
 //! Watched recorder folders: which files are complete (unchanged for a settling time), which
 //! were done before (from the ledger), and the processing of one file into its views.
 
+use super::camera::{camera_job, camera_views, CameraRun, Naming, Shared};
 use super::clock::Clock;
-use super::{CameraRun, Shared};
 use crate::error::{Error, Result};
 use crate::media::video;
 use crate::pipeline::video::run;
@@ -304,11 +304,10 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
     let stem = format!("{}_{}", path.file_stem().and_then(|s| s.to_str()).unwrap_or("video"), &sha[..8]);
     let out_root = shared.output_dir.join(&cam.name);
     let spec = cam.spec.clone();
-    let naming = super::Naming::File { stem: &stem };
-    let make_views = |camera: &crate::geometry::Camera| super::camera_views(cam, &out_root, camera, &naming);
+    let naming = Naming::File { stem: &stem };
+    let make_views = |camera: &crate::geometry::Camera| camera_views(cam, &out_root, camera, &naming);
     let camera_fn = |w: u32, h: u32| spec.build(w, h);
-    let job =
-        super::camera_job(shared, cam, key.clone(), &camera_fn, &make_views, video::OpenOptions::default(), &naming);
+    let job = camera_job(shared, cam, key.clone(), &camera_fn, &make_views, video::OpenOptions::default(), &naming);
     let result = run(job);
     let stopped = cam.stop.is_stopped();
     match result {
@@ -334,16 +333,6 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
         }
         Err(e) => fail(shared, cam, &key, &sha, &e.to_string()),
     }
-}
-
-/// `dir/stem.ext`, or `stem_2.ext`, `stem_3.ext`… when an earlier, interrupted run of the
-/// same file already recorded an output under that name: recorded outputs are never replaced.
-pub(super) fn fresh(dir: &Path, stem: &str, ext: &str) -> PathBuf {
-    let first = dir.join(format!("{stem}.{ext}"));
-    if !first.exists() {
-        return first;
-    }
-    (2..).map(|k| dir.join(format!("{stem}_{k}.{ext}"))).find(|p| !p.exists()).unwrap_or(first)
 }
 
 fn fail(shared: &Shared, cam: &CameraRun, key: &str, sha: &str, reason: &str) -> Result<bool> {

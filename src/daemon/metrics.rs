@@ -7,15 +7,22 @@
 //! Metrics are rendered from the live counters at each request; nothing here blocks a
 //! runtime thread on the disk (the status file is written on a blocking thread).
 
+use crate::config::Config;
 use crate::pipeline::video::Stats;
 use crate::remap::CacheCounts;
 use bytes::Bytes;
 use http_body_util::Full;
 use hyper::{Method, Request, Response, StatusCode};
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
+
+/// The status file beside the outputs, read by `flat360 status`.
+pub fn status_path(cfg: &Config) -> PathBuf {
+    cfg.daemon.output_dir.clone().unwrap_or_else(|| PathBuf::from("flat360-out")).join(".flat360-status.json")
+}
 
 /// The running cameras' counters, by name.
 pub type Cameras = Arc<Mutex<BTreeMap<String, Arc<Stats>>>>;

@@ -6,7 +6,9 @@
 //! pipeline). Originals are opened read-only and never moved or changed; a file that cannot be
 //! decoded is recorded as failed with its reason and set aside, and the daemon carries on.
 
+mod camera;
 pub mod clock;
+mod fleet;
 mod folder;
 pub mod metrics;
 mod retention;
@@ -15,20 +17,18 @@ mod supervise;
 mod systemd;
 
 pub use folder::Pattern;
+pub use metrics::status_path;
 
-use crate::config::{CameraSpec, Config, OutputFormat};
+use camera::Shared;
+
+use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::media::video::{self, VideoCodec};
-use crate::pipeline::frames::DEFAULT_SEGMENT_FRAMES;
-use crate::pipeline::video::{FrameNames, Sink, Stats, VideoJob, VideoView};
-use crate::pipeline::Stop;
-use crate::provenance::{keys, read_records, Ledger, LedgerClient, LedgerWriter};
+use crate::provenance::{keys, read_records, Ledger, LedgerWriter};
 use crate::remap::LutCache;
 use serde_json::json;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
 
 /// Options of `flat360 run`.
 #[derive(Debug, Clone)]
@@ -37,123 +37,6 @@ pub struct RunOptions {
     pub config: PathBuf,
     /// Process what the watched folders hold, then exit.
     pub once: bool,
-}
-
-/// What every camera loop shares.
-pub struct Shared {
-    ledger: LedgerClient,
-    cache: LutCache,
-    output_dir: PathBuf,
-    /// Content hash → (path, "processed" | "failed"); "path\0sha" keys for recorded duplicates.
-    done: Mutex<HashMap<String, (String, String)>>,
-}
-
-impl Shared {
-    fn remember(&self, path: &str, sha: &str, status: &str) {
-        if let Ok(mut d) = self.done.lock() {
-            if status == "duplicate" {
-                d.insert(format!("{path}\0{sha}"), (path.to_string(), status.to_string()));
-            } else {
-                d.insert(sha.to_string(), (path.to_string(), status.to_string()));
-            }
-        }
-    }
-}
-
-/// One running camera.
-pub struct CameraRun {
-    name: String,
-    spec: CameraSpec,
-    stop: Stop,
-    stats: Arc<Stats>,
-}
-
-/// How a camera's outputs are named under `output_dir/<camera>/<view>/`.
-enum Naming<'a> {
-    /// A recording: `<stem>_<frame>.<ext>` stills, `<stem>.<ext>` video (never replacing one).
-    File { stem: &'a str },
-    /// A live session: `<stamp>_<frame>.<ext>` stills, `<stamp>_<segment>.<ext>` video segments.
-    Live { stamp: &'a str, segment_frames: u64 },
-}
-
-/// Resolves a camera's views against its camera and chooses where each goes.
-fn camera_views(
-    cam: &CameraRun,
-    out_root: &Path,
-    camera: &crate::geometry::Camera,
-    naming: &Naming<'_>,
-) -> Result<Vec<VideoView>> {
-    let mut views = Vec::new();
-    for vs in &cam.spec.view {
-        let plan = vs.build(camera, vs.name.as_deref().unwrap_or_default())?;
-        let dir = out_root.join(&plan.name);
-        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-        let video = |ext: &str, codec: VideoCodec| match naming {
-            Naming::File { stem } => Sink::Video { path: folder::fresh(&dir, stem, ext), codec, segment_frames: None },
-            Naming::Live { stamp, segment_frames } => Sink::Video {
-                path: dir.join(format!("{stamp}_{{segment}}.{ext}")),
-                codec,
-                segment_frames: Some(*segment_frames),
-            },
-        };
-        let prefix = match naming {
-            Naming::File { stem } => stem,
-            Naming::Live { stamp, .. } => stamp,
-        };
-        let sink = match plan.output {
-            OutputFormat::Mp4 => video("mp4", VideoCodec::H264),
-            OutputFormat::Mkv => video("mkv", VideoCodec::Ffv1),
-            f => Sink::Images {
-                names: FrameNames::Numbered { dir: dir.clone(), stem: prefix.to_string(), ext: f.extension() },
-                format: f,
-                quality: plan.quality,
-            },
-        };
-        views.push(VideoView { sink, spec: serde_json::to_value(vs).unwrap_or_default(), plan });
-    }
-    Ok(views)
-}
-
-/// The video job of one recording or one live session of a camera.
-fn camera_job<'a>(
-    shared: &'a Shared,
-    cam: &CameraRun,
-    source: String,
-    camera: &'a (dyn Fn(u32, u32) -> Result<crate::geometry::Camera> + Sync),
-    views: &'a (dyn Fn(&crate::geometry::Camera) -> Result<Vec<VideoView>> + Sync),
-    open: video::OpenOptions,
-    naming: &Naming<'_>,
-) -> VideoJob<'a> {
-    let frames_dir = shared.output_dir.join(&cam.name).join("frames");
-    let (live, frames) = match naming {
-        Naming::File { stem } => (false, (frames_dir.join(stem), DEFAULT_SEGMENT_FRAMES)),
-        Naming::Live { stamp, segment_frames } => (true, (frames_dir.join(stamp), *segment_frames)),
-    };
-    VideoJob {
-        source,
-        camera,
-        camera_spec: serde_json::to_value(bare(&cam.spec)).unwrap_or_default(),
-        views,
-        every: 1,
-        cache: &shared.cache,
-        ledger: Some(shared.ledger.clone()),
-        progress: false,
-        max_frames: None,
-        open,
-        stop: Some(cam.stop.clone()),
-        live,
-        stats: Some(cam.stats.clone()),
-        frames: Some(frames),
-    }
-}
-
-/// The camera without its name, source and views: what a recipe needs.
-fn bare(c: &CameraSpec) -> CameraSpec {
-    CameraSpec { name: None, source: None, view: Vec::new(), ..c.clone() }
-}
-
-fn secs(v: Option<f64>, default: f64) -> Duration {
-    Duration::from_secs_f64(v.unwrap_or(default))
 }
 
 /// What the ledger says was done before: processed, failed and duplicate files by content.
@@ -175,116 +58,6 @@ fn done_from_ledger(path: &Path) -> Result<HashMap<String, (String, String)>> {
         }
     }
     Ok(done)
-}
-
-/// A camera's stream URL with its credentials (for FFmpeg only), and the same redacted for
-/// logs, the ledger and errors — whether the credentials were given as `username` and
-/// `password` or written inside the URL.
-fn stream_url(spec: &CameraSpec) -> Option<(String, String)> {
-    let src = spec.source.as_ref()?;
-    let url = src.url.clone()?;
-    let full = match (&src.username, &src.password) {
-        (Some(u), p) => {
-            let (scheme, rest) = url.split_once("://")?;
-            let cred = match p {
-                Some(p) => format!("{}:{}@", userinfo(u), userinfo(p)),
-                None => format!("{}@", userinfo(u)),
-            };
-            format!("{scheme}://{cred}{rest}")
-        }
-        _ => url,
-    };
-    let shown = video::redacted(&full);
-    Some((full, shown))
-}
-
-/// Percent-encodes a user name or password for the userinfo part of a URL.
-fn userinfo(s: &str) -> String {
-    s.bytes()
-        .map(|b| match b {
-            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'.' | b'_' | b'~' => (b as char).to_string(),
-            _ => format!("%{b:02X}"),
-        })
-        .collect()
-}
-
-struct Running {
-    fingerprint: String,
-    cam: Arc<CameraRun>,
-    thread: std::thread::JoinHandle<()>,
-}
-
-fn fingerprint(c: &CameraSpec) -> String {
-    serde_json::to_string(c).unwrap_or_default()
-}
-
-fn start_camera(shared: &Arc<Shared>, cfg: &Config, spec: &CameraSpec, once: bool) -> Option<Running> {
-    let name = spec.name.clone()?;
-    let cam = Arc::new(CameraRun {
-        name: name.clone(),
-        spec: spec.clone(),
-        stop: Stop::new(),
-        stats: Arc::new(Stats::default()),
-    });
-    let src = spec.source.clone().unwrap_or_default();
-    let (sh, c) = (shared.clone(), cam.clone());
-    let thread = if let Some(dir) = src.watch.clone() {
-        let pattern = match folder::Pattern::new(src.pattern.as_deref().unwrap_or("*")) {
-            Ok(p) => p,
-            Err(e) => {
-                tracing::error!(camera = %name, error = %e, "not started");
-                return None;
-            }
-        };
-        let watch = folder::Watch {
-            dir,
-            pattern,
-            settle: secs(cfg.daemon.settle_seconds, 5.0),
-            poll: secs(cfg.daemon.poll_seconds, 1.0),
-            once,
-        };
-        std::thread::Builder::new()
-            .name(format!("watch-{name}"))
-            .spawn(move || watch.run(&sh, &c, &clock::RealClock))
-            .ok()?
-    } else if src.url.is_some() && !once {
-        let daemon = cfg.daemon.clone();
-        std::thread::Builder::new().name(format!("stream-{name}")).spawn(move || run_stream(&sh, &c, &daemon)).ok()?
-    } else {
-        return None;
-    };
-    tracing::info!(camera = %name, "started");
-    Some(Running { fingerprint: fingerprint(spec), cam, thread })
-}
-
-/// A stream camera's reconnect loop on the real clock and the real pipeline.
-fn run_stream(shared: &Shared, cam: &CameraRun, daemon: &crate::config::DaemonSpec) {
-    let Some((url, shown)) = stream_url(&cam.spec) else { return };
-    let opener = stream::PipelineOpener {
-        shared,
-        cam,
-        url,
-        timeout_s: cam.spec.source.as_ref().and_then(|s| s.timeout_seconds).unwrap_or(10),
-        segment_seconds: daemon.segment_seconds.unwrap_or(60.0),
-    };
-    let mut backoff = stream::Backoff::new(
-        secs(daemon.reconnect_min_seconds, 1.0),
-        secs(daemon.reconnect_max_seconds, 30.0),
-        std::process::id() as u64 ^ 0x9E37_79B9_7F4A_7C15,
-    );
-    let lp = stream::StreamLoop {
-        ledger: &shared.ledger,
-        camera: &cam.name,
-        shown_url: &shown,
-        stop: &cam.stop,
-        errors: &cam.stats.errors,
-    };
-    lp.run(&opener, &clock::RealClock, &mut backoff);
-}
-
-/// The status file beside the outputs, read by `flat360 status`.
-pub fn status_path(cfg: &Config) -> PathBuf {
-    cfg.daemon.output_dir.clone().unwrap_or_else(|| PathBuf::from("flat360-out")).join(".flat360-status.json")
 }
 
 /// What `run` would refuse about a valid configuration, found without changing anything:
@@ -401,7 +174,11 @@ pub fn run(opts: RunOptions) -> Result<()> {
         .enable_all()
         .build()
         .map_err(|e| Error::system("the async runtime", e))?;
-    let result = rt.block_on(supervise::supervise(opts, cfg, shared.clone()));
+    let result = rt.block_on(supervise::supervise(
+        supervise::Options { config: opts.config.clone(), once: opts.once },
+        cfg,
+        shared.clone(),
+    ));
     drop(shared);
     writer.close()?;
     result

@@ -1,7 +1,7 @@
 //! Retention: outputs older than `retention_days` are deleted, and each deletion is recorded
 //! (before it happens) so that `verify` knows the file was retired, not lost.
 
-use super::Shared;
+use super::camera::Shared;
 use serde_json::json;
 use std::path::Path;
 use std::time::Duration;

@@ -5,8 +5,8 @@
 //!
 //! This module never records a credential: only the redacted URL reaches logs and the ledger.
 
+use super::camera::{camera_job, camera_views, CameraRun, Naming, Shared};
 use super::clock::Clock;
-use super::{camera_job, camera_views, CameraRun, Naming, Shared};
 use crate::media::video;
 use crate::pipeline::video::run as run_video;
 use crate::pipeline::Stop;

@@ -4,8 +4,11 @@
 //! `tokio` runtime; anything that blocks (joining a camera thread, writing a file with fsync)
 //! goes to a blocking thread.
 
+use super::camera::Shared;
+use super::fleet::{fingerprint, start_camera, Running};
+use super::metrics::status_path;
 use super::metrics::{self, Cameras};
-use super::{fingerprint, retention, start_camera, status_path, systemd, RunOptions, Running, Shared};
+use super::{retention, systemd};
 use crate::config::{CameraSpec, Config};
 use crate::error::{Error, Result};
 use serde_json::json;
@@ -15,6 +18,14 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
 use tokio::signal::unix::{signal, Signal, SignalKind};
+
+/// What the supervisor is asked to do.
+pub(super) struct Options {
+    /// The configuration file, read again on reload.
+    pub(super) config: PathBuf,
+    /// Process what the folders hold, then return.
+    pub(super) once: bool,
+}
 
 /// The cameras that run, with their counters published for metrics and status.
 struct Fleet {
@@ -64,7 +75,7 @@ fn signal_of(kind: SignalKind, name: &str) -> Result<Signal> {
 }
 
 /// Runs the cameras until a stop signal (or, with `--once`, until the folders are done).
-pub(super) async fn supervise(opts: RunOptions, cfg: Config, shared: Arc<Shared>) -> Result<()> {
+pub(super) async fn supervise(opts: Options, cfg: Config, shared: Arc<Shared>) -> Result<()> {
     let mut fleet = Fleet { running: HashMap::new(), cameras: Cameras::default() };
     for c in &cfg.camera {
         if let Some(r) = start_camera(&shared, &cfg, c, opts.once) {
@@ -192,7 +203,7 @@ async fn write_status(path: PathBuf, cameras: Cameras, shared: Arc<Shared>) {
 
 /// Applies a changed configuration: cameras whose settings changed restart, new ones start,
 /// removed ones stop; a configuration that does not load leaves everything as it was.
-async fn reload_config(opts: &RunOptions, cfg: &mut Config, shared: &Arc<Shared>, fleet: &mut Fleet) {
+async fn reload_config(opts: &Options, cfg: &mut Config, shared: &Arc<Shared>, fleet: &mut Fleet) {
     let new = match Config::load(&opts.config) {
         Ok(new) => new,
         Err(e) => {
