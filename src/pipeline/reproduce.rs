@@ -41,7 +41,7 @@ pub fn output_bytes(recipe: &Value) -> Result<Vec<u8>> {
         Some("flatten-still") => still_output(recipe),
         Some("extract-frame") => extract_output(recipe),
         Some("flatten-video-frame") => video_frame_output(recipe),
-        other => Err(Error::Unsupported(format!("unknown recipe {other:?}"))),
+        other => Err(Error::param("recipe.op", other.unwrap_or("none"), "not a recipe flat360 knows")),
     }
 }
 
@@ -84,7 +84,7 @@ fn extract_output(recipe: &Value) -> Result<Vec<u8>> {
     let cam = camera.build(rgb.width, rgb.height)?;
     let plan = view.build(&cam, "view")?;
     let rendered = render_views(&LutCache::in_memory(), &cam, std::slice::from_ref(&plan), &rgb)?;
-    let plane = &rendered.first().ok_or_else(|| Error::Unsupported("nothing rendered".into()))?.plane;
+    let plane = &rendered.first().ok_or_else(|| Error::Internal("nothing rendered".into()))?.plane;
     still::encode(plane, format, quality)
 }
 
@@ -97,7 +97,7 @@ fn video_frame_output(recipe: &Value) -> Result<Vec<u8>> {
     let luts = crate::pipeline::video::yuv_luts(&LutCache::in_memory(), &cam, &plan)?;
     let bg = crate::pipeline::video::background_yuv(plan.background, frame.full_range);
     let planes = crate::pipeline::video::render_yuv(&frame, &[(&luts, bg)])?;
-    let first = planes.first().ok_or_else(|| Error::Unsupported("nothing rendered".into()))?;
+    let first = planes.first().ok_or_else(|| Error::Internal("nothing rendered".into()))?;
     let rgb = crate::media::video::to_rgb(first, frame.full_range)?;
     still::encode(&rgb, format, quality)
 }
@@ -122,6 +122,6 @@ fn still_output(recipe: &Value) -> Result<Vec<u8>> {
     let cam = camera.build(src.width, src.height)?;
     let plan = view.build(&cam, "view")?;
     let rendered = render_views(&LutCache::in_memory(), &cam, std::slice::from_ref(&plan), &src)?;
-    let plane = &rendered.first().ok_or_else(|| Error::Unsupported("nothing rendered".into()))?.plane;
+    let plane = &rendered.first().ok_or_else(|| Error::Internal("nothing rendered".into()))?.plane;
     still::encode(plane, format, quality)
 }

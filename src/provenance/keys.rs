@@ -29,7 +29,8 @@ pub fn generate(path: &Path) -> Result<VerifyingKey> {
         return Err(Error::param("FILE", path.display(), "already exists; flat360 never overwrites a key"));
     }
     let mut seed = [0u8; 32];
-    getrandom::getrandom(&mut seed).map_err(|e| Error::Unsupported(format!("no randomness: {e}")))?;
+    getrandom::getrandom(&mut seed)
+        .map_err(|e| Error::system("randomness for a key", std::io::Error::other(e.to_string())))?;
     let key = SigningKey::from_bytes(&seed);
     write_private(path, &format!("{}\n", hex::encode(seed)))?;
     let public = key.verifying_key();

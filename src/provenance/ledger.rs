@@ -72,7 +72,9 @@ impl Ledger {
         let mut file =
             OpenOptions::new().read(true).append(true).create(true).open(path).map_err(|e| Error::io(path, e))?;
         file.try_lock().map_err(|_| {
-            Error::Unsupported(format!("{}: another flat360 process is writing this ledger", path.display()))
+            let busy =
+                std::io::Error::new(std::io::ErrorKind::WouldBlock, "another flat360 process is writing this ledger");
+            Error::io(path, busy)
         })?;
         let mut text = Vec::new();
         file.read_to_end(&mut text).map_err(|e| Error::io(path, e))?;
@@ -226,9 +228,9 @@ impl Ledger {
         K: TryInto<Kind>,
         K::Error: std::fmt::Display,
     {
-        let kind = kind.try_into().map_err(|e| Error::Unsupported(format!("ledger: {e}")))?;
+        let kind = kind.try_into().map_err(|e| Error::param("record kind", "?", e.to_string()))?;
         if kind.is_writer_managed() {
-            return Err(Error::Unsupported(format!("ledger: {kind} records are written by the ledger itself")));
+            return Err(Error::param("record kind", kind, "written by the ledger itself"));
         }
         let seq = self.push(kind, body)?;
         if kind == Kind::Retired && self.key.is_some() {

@@ -32,7 +32,7 @@ pub struct LedgerWriter {
 }
 
 fn gone() -> Error {
-    Error::Unsupported("the ledger writer has stopped".into())
+    Error::Internal("the ledger writer has stopped".into())
 }
 
 impl LedgerWriter {
@@ -65,7 +65,7 @@ impl LedgerWriter {
                     for (ack, r) in acks.drain(..) {
                         let r = match (&committed, r) {
                             (Ok(()), r) => r,
-                            (Err(e), _) => Err(Error::Unsupported(format!("ledger commit failed: {e}"))),
+                            (Err(e), _) => Err(Error::Internal(format!("ledger commit failed: {e}"))),
                         };
                         let _ = ack.send(r);
                     }
@@ -125,7 +125,7 @@ impl LedgerClient {
         K: TryInto<Kind>,
         K::Error: std::fmt::Display,
     {
-        let kind = kind.try_into().map_err(|e| Error::Unsupported(format!("ledger: {e}")))?;
+        let kind = kind.try_into().map_err(|e| Error::param("record kind", "?", e.to_string()))?;
         let (ack, rx) = bounded(1);
         self.tx.send(Msg::Record { kind, body, ack }).map_err(|_| gone())?;
         rx.recv().map_err(|_| gone())?

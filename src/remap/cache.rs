@@ -175,7 +175,7 @@ impl LutCache {
 }
 
 fn poisoned() -> Error {
-    Error::Unsupported("remap table cache lock poisoned".into())
+    Error::Internal("remap table cache lock poisoned".into())
 }
 
 /// Reads a cache file: `Ok(None)` when there is none, `Err(reason)` when it is unusable.

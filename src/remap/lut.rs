@@ -412,13 +412,15 @@ impl Lut {
         let cpu = cpu.clamped();
         let (sw, sh) = (input.width, input.height);
         if sw == 0 || sh == 0 || sw > MAX_SOURCE_SIDE || sh > MAX_SOURCE_SIDE {
-            return Err(Error::Unsupported(format!(
-                "source size {sw}x{sh}: each side must be 1..={MAX_SOURCE_SIDE} pixels"
-            )));
+            return Err(Error::param(
+                "source size",
+                format!("{sw}x{sh}"),
+                format!("each side must be 1..={MAX_SOURCE_SIDE} pixels"),
+            ));
         }
         let (w, h) = (view.width as usize, view.height as usize);
         if w == 0 || h == 0 || (w as u64) * (h as u64) > u32::MAX as u64 / 2 {
-            return Err(Error::Unsupported(format!("output size {w}x{h} is out of range")));
+            return Err(Error::param("size", format!("{w}x{h}"), "out of range for a remap table"));
         }
         let wrap = input.wraps_horizontally();
         let levels_allowed = if antialias == Antialias::Auto { max_level(sw, sh) } else { 0 };
@@ -441,7 +443,7 @@ impl Lut {
             }
         }
         let Some(plan) = best else {
-            return Err(Error::Unsupported("no grid spacing".into()));
+            return Err(Error::Internal("remap table: no grid spacing".into()));
         };
         let nodes: Vec<[i32; 2]> = plan
             .nodes
@@ -494,7 +496,7 @@ impl Lut {
             Some(())
         };
         let packed = Packed::pack_rows(w, h, Packing { src: (sw, sh), interp, cpu }, fill)
-            .ok_or_else(|| Error::Unsupported("remap table: a row could not be made".into()))?;
+            .ok_or_else(|| Error::Internal("remap table: a row could not be made".into()))?;
         Ok(Lut::assemble((view.width, view.height), (sw, sh), interp, wrap, levels, packed, blends))
     }
 

@@ -54,20 +54,20 @@ impl<'a> Pyramid<'a> {
 fn check(lut: &Lut, pyramid: &Pyramid<'_>, background: &[u8]) -> Result<()> {
     let src = pyramid.level(0);
     if src.width != lut.src_width || src.height != lut.src_height {
-        return Err(Error::Unsupported(format!(
+        return Err(Error::Internal(format!(
             "frame is {}x{} but the remap table was built for {}x{}",
             src.width, src.height, lut.src_width, lut.src_height
         )));
     }
     if pyramid.extra() < lut.levels {
-        return Err(Error::Unsupported(format!(
+        return Err(Error::Internal(format!(
             "remap table needs {} pyramid levels, {} given",
             lut.levels,
             pyramid.extra()
         )));
     }
     if background.len() != src.channels as usize {
-        return Err(Error::Unsupported(format!(
+        return Err(Error::Internal(format!(
             "background has {} channels, the frame {}",
             background.len(),
             src.channels
@@ -128,7 +128,7 @@ pub fn remap_planes(lut: &Lut, pyramids: &[&Pyramid<'_>], backgrounds: &[u8]) ->
 pub fn remap_planes_at(lut: &Lut, pyramids: &[&Pyramid<'_>], backgrounds: &[u8], cpu: CpuLevel) -> Result<Vec<Plane>> {
     remap_together_at(&[lut], pyramids, &[backgrounds], cpu)?
         .pop()
-        .ok_or_else(|| Error::Unsupported("no planes rendered".into()))
+        .ok_or_else(|| Error::Internal("no planes rendered".into()))
 }
 
 /// Renders the view of every table of `luts` of the same single-channel sources (`pyramids`:
@@ -153,7 +153,7 @@ pub fn remap_together_at(
 ) -> Result<Vec<Vec<Plane>>> {
     let cpu = cpu.clamped();
     if luts.len() != backgrounds.len() || backgrounds.iter().any(|b| b.len() != pyramids.len()) {
-        return Err(Error::Unsupported(format!(
+        return Err(Error::Internal(format!(
             "{} tables and {} sources, but background values for {} tables",
             luts.len(),
             pyramids.len(),
