@@ -1,15 +1,20 @@
 //! `flat360 extract`: one frame of a recording — a suspect's frame — exactly as decoded and
 //! flattened into the views the examiner asks for, with its provenance.
 
-use crate::config::{Config, ViewPlan};
+use crate::config::{CameraSpec, Config, ViewPlan, ViewSpec};
 use crate::error::{Error, Result};
+use crate::geometry::Camera;
 use crate::media::still;
+use crate::media::video::VideoFrame;
 use crate::media::video::{frame_at, to_rgb, FrameTarget};
 use crate::pipeline::render_views;
+use crate::pipeline::Rendered;
 use crate::provenance::{absolute, keys, Ledger};
 use crate::remap::LutCache;
+use crate::remap::Plane;
 use clap::Args;
 use serde_json::json;
+use std::path::Path;
 use std::path::PathBuf;
 
 /// Arguments of `extract`.
@@ -48,19 +53,7 @@ pub fn run(a: ExtractArgs) -> Result<()> {
         let known: Vec<_> = cfg.camera.iter().filter_map(|c| c.name.clone()).collect();
         Error::param("--camera", &a.camera, format!("not in {} (cameras: {})", a.config.display(), known.join(", ")))
     })?;
-    let specs: Vec<_> = if a.views.is_empty() {
-        cam.view.clone()
-    } else {
-        a.views
-            .iter()
-            .map(|n| {
-                cam.view.iter().find(|v| v.name.as_deref() == Some(n)).cloned().ok_or_else(|| {
-                    let known: Vec<_> = cam.view.iter().filter_map(|v| v.name.clone()).collect();
-                    Error::param("--view", n, format!("camera '{}' has views: {}", a.camera, known.join(", ")))
-                })
-            })
-            .collect::<Result<_>>()?
-    };
+    let specs = chosen_views(&a, &cam)?;
     if let Err(e) = std::fs::metadata(&a.video) {
         return Err(Error::io(&a.video, e));
     }
@@ -82,50 +75,15 @@ pub fn run(a: ExtractArgs) -> Result<()> {
 
     let ledger_path = a.ledger.clone().or(cfg.daemon.ledger.clone());
     let key_path = a.signing_key.clone().or(cfg.daemon.signing_key.clone());
-    let mut ledger = match &ledger_path {
+    let ledger = match &ledger_path {
         Some(p) => Some(Ledger::open(p, key_path.as_deref().map(keys::read_signing).transpose()?)?.0),
         None => None,
     };
     let nnnnnn = format!("{:06}", frame.index);
     let original = a.out.join(format!("frame_{nnnnnn}_original.png"));
-    let original_bytes = still::encode(&rgb, crate::config::OutputFormat::Png, 95)?;
-    let input_abs = absolute(&a.video);
-    let frame_body = json!({
-        "index": frame.index, "pts": frame.pts, "time_base": format!("{}/{}", frame.time_base.0, frame.time_base.1),
-        "time": frame.time, "width": frame.width(), "height": frame.height(),
-        "pixel_format": if frame.full_range { "yuvj420p" } else { "yuv420p" }, "sha256": frame.sha256(),
-    });
-    match ledger.as_mut() {
-        Some(l) => {
-            let (_, input_sha) = l.record_input(&a.video, json!({ "command": "extract" }))?;
-            l.append("frame", frame_body.clone())?;
-            l.append("extract", json!({ "at": a.at, "frame": frame.index, "camera": a.camera, "config": absolute(&a.config).to_string_lossy() }))?;
-            let recipe = |view: serde_json::Value| {
-                json!({ "op": "extract-frame", "input": { "path": input_abs.to_string_lossy(), "sha256": input_sha }, "frame": frame.index,
-                        "camera": cam_spec_json(&cam), "view": view, "format": "png", "quality": 95 })
-            };
-            l.publish(&original, &original_bytes, json!({ "view": "original", "frame": frame.index, "frame_sha256": frame.sha256(), "recipe": recipe(serde_json::Value::Null) }))?;
-            for ((plan, spec), r) in plans.iter().zip(&specs).zip(&rendered) {
-                let path = a.out.join(format!("frame_{nnnnnn}_{}.png", plan.name));
-                let bytes = still::encode(&r.plane, crate::config::OutputFormat::Png, 95)?;
-                l.publish(
-                    &path,
-                    &bytes,
-                    json!({ "view": plan.name, "frame": frame.index, "lut_sha256": r.lut.sha256(), "camera": camera, "plan": plan,
-                            "recipe": recipe(serde_json::to_value(spec).unwrap_or_default()) }),
-                )?;
-            }
-        }
-        None => {
-            still::write_atomic(&original, &original_bytes)?;
-            for (plan, r) in plans.iter().zip(&rendered) {
-                still::write(&a.out.join(format!("frame_{nnnnnn}_{}.png", plan.name)), &r.plane, 95)?;
-            }
-        }
-    }
-    if let Some(l) = ledger {
-        l.close()?;
-    }
+    let written =
+        Extracted { frame: &frame, rgb: &rgb, camera: &camera, plans: &plans, specs: &specs, rendered: &rendered };
+    written.write(&a, &cam, &original, ledger)?;
     let pts = frame.pts.map(|p| format!("pts {p}, ")).unwrap_or_default();
     println!("frame {} ({pts}{}): {}", frame.index, FrameTarget::Seconds(frame.time), original.display());
     for p in &plans {
@@ -135,6 +93,81 @@ pub fn run(a: ExtractArgs) -> Result<()> {
         println!("ledger: {}", p.display());
     }
     Ok(())
+}
+
+/// The views asked for with `--view` (default: all of the camera's).
+fn chosen_views(a: &ExtractArgs, cam: &CameraSpec) -> Result<Vec<ViewSpec>> {
+    if a.views.is_empty() {
+        return Ok(cam.view.clone());
+    }
+    a.views
+        .iter()
+        .map(|n| {
+            cam.view.iter().find(|v| v.name.as_deref() == Some(n)).cloned().ok_or_else(|| {
+                let known: Vec<_> = cam.view.iter().filter_map(|v| v.name.clone()).collect();
+                Error::param("--view", n, format!("camera '{}' has views: {}", a.camera, known.join(", ")))
+            })
+        })
+        .collect()
+}
+
+/// One extracted frame and its rendered views, to be written and recorded.
+struct Extracted<'a> {
+    frame: &'a VideoFrame,
+    rgb: &'a Plane,
+    camera: &'a Camera,
+    plans: &'a [ViewPlan],
+    specs: &'a [ViewSpec],
+    rendered: &'a [Rendered],
+}
+
+impl Extracted<'_> {
+    /// Writes the original and the views; with a ledger, records the input, the frame, the
+    /// extraction and each file with its recipe.
+    fn write(&self, a: &ExtractArgs, cam: &CameraSpec, original: &Path, mut ledger: Option<Ledger>) -> Result<()> {
+        let (frame, rgb, camera, plans, specs, rendered) =
+            (self.frame, self.rgb, self.camera, self.plans, self.specs, self.rendered);
+        let nnnnnn = format!("{:06}", frame.index);
+        let original_bytes = still::encode(rgb, crate::config::OutputFormat::Png, 95)?;
+        let input_abs = absolute(&a.video);
+        let frame_body = json!({
+            "index": frame.index, "pts": frame.pts, "time_base": format!("{}/{}", frame.time_base.0, frame.time_base.1),
+            "time": frame.time, "width": frame.width(), "height": frame.height(),
+            "pixel_format": if frame.full_range { "yuvj420p" } else { "yuv420p" }, "sha256": frame.sha256(),
+        });
+        match ledger.as_mut() {
+            Some(l) => {
+                let (_, input_sha) = l.record_input(&a.video, json!({ "command": "extract" }))?;
+                l.append("frame", frame_body.clone())?;
+                l.append("extract", json!({ "at": a.at, "frame": frame.index, "camera": a.camera, "config": absolute(&a.config).to_string_lossy() }))?;
+                let recipe = |view: serde_json::Value| {
+                    json!({ "op": "extract-frame", "input": { "path": input_abs.to_string_lossy(), "sha256": input_sha }, "frame": frame.index,
+                        "camera": cam_spec_json(cam), "view": view, "format": "png", "quality": 95 })
+                };
+                l.publish(original, &original_bytes, json!({ "view": "original", "frame": frame.index, "frame_sha256": frame.sha256(), "recipe": recipe(serde_json::Value::Null) }))?;
+                for ((plan, spec), r) in plans.iter().zip(specs).zip(rendered) {
+                    let path = a.out.join(format!("frame_{nnnnnn}_{}.png", plan.name));
+                    let bytes = still::encode(&r.plane, crate::config::OutputFormat::Png, 95)?;
+                    l.publish(
+                    &path,
+                    &bytes,
+                    json!({ "view": plan.name, "frame": frame.index, "lut_sha256": r.lut.sha256(), "camera": camera, "plan": plan,
+                            "recipe": recipe(serde_json::to_value(spec).unwrap_or_default()) }),
+                )?;
+                }
+            }
+            None => {
+                still::write_atomic(original, &original_bytes)?;
+                for (plan, r) in plans.iter().zip(rendered) {
+                    still::write(&a.out.join(format!("frame_{nnnnnn}_{}.png", plan.name)), &r.plane, 95)?;
+                }
+            }
+        }
+        if let Some(l) = ledger {
+            l.close()?;
+        }
+        Ok(())
+    }
 }
 
 fn cam_spec_json(cam: &crate::config::CameraSpec) -> serde_json::Value {
