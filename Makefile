@@ -6,7 +6,7 @@ CARGO ?= cargo
 BIN := target/release/flat360
 DEMO := demo-out
 
-.PHONY: all deps build demo test lint fmt clean bench install soak
+.PHONY: all deps build demo test lint fmt clean bench install soak fuzz
 
 all: build
 
@@ -52,3 +52,7 @@ install: build
 
 soak: build
 	@bash bench/soak.sh
+
+# Every parser of outside bytes under AFL++ for a short pass (FUZZ_SECONDS=1200 for long runs).
+fuzz: deps
+	@bash scripts/fuzz.sh

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Coverage-guided fuzzing of every parser of outside bytes with AFL++ (cargo-afl, stable Rust).
+# Each target runs for FUZZ_SECONDS (default 60: `make fuzz` is a short pass; the long runs of
+# the closing notes use FUZZ_SECONDS=1200) from its corpus in fuzz/corpus/<target>/; findings go
+# to fuzz/out/<target>/ (not committed). Prints executions and crashes per target and exits
+# non-zero when any target crashed: turn each crash into a regression test, then add the
+# input to the corpus.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+secs=${FUZZ_SECONDS:-60}
+targets=${FUZZ_TARGETS:-"ledger_line ledger_file proof config lut still sidecar"}
+command -v cargo-afl >/dev/null 2>&1 || cargo install cargo-afl --locked
+cargo afl config --build >/dev/null 2>&1 || true   # the AFL++ runtime, built once per toolchain
+cd fuzz
+cargo afl build --release --locked 2>&1 | tail -1
+crashed=0
+for t in $targets; do
+  rm -rf "out/$t"
+  AFL_NO_UI=1 AFL_SKIP_CPUFREQ=1 AFL_I_DONT_CARE_ABOUT_MISSING_CRASHES=1 AFL_QUIET=1 \
+    cargo afl fuzz -V "$secs" -i "corpus/$t" -o "out/$t" "target/release/$t" >"out-$t.log" 2>&1 || true
+  stats="out/$t/default/fuzzer_stats"
+  execs=$(awk -F' *: *' '/^execs_done/{print $2}' "$stats" 2>/dev/null || echo "?")
+  crashes=$(awk -F' *: *' '/^saved_crashes/{print $2}' "$stats" 2>/dev/null || echo "?")
+  echo "fuzz $t: ${execs} executions in ${secs} s, ${crashes} crashes"
+  if [ "$crashes" != "0" ]; then crashed=1; fi
+done
+exit $crashed
