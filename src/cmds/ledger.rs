@@ -79,9 +79,14 @@ pub struct VerifyArgs {
     /// written); they are counted, not vouched for.
     #[arg(long)]
     pub allow_open_tail: bool,
-    /// Do not re-hash the input and output files.
+    /// Do not re-hash the input and output files (nor check frames sidecars).
     #[arg(long)]
     pub skip_files: bool,
+    /// Look up files recorded by an absolute path outside the ledger's folder under DIR: at
+    /// the longest tail of the recorded path that names a file there (a case folder that was
+    /// moved finds its own files without it).
+    #[arg(long, value_name = "DIR")]
+    pub root: Option<PathBuf>,
 }
 
 /// Runs `verify`.
@@ -91,17 +96,25 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         retained_checkpoint: a.checkpoint.clone(),
         allow_open_tail: a.allow_open_tail,
         skip_files: a.skip_files,
+        root: a.root.clone(),
     };
-    let reproduce = |recipe: &serde_json::Value| crate::pipeline::reproduce::output_bytes(recipe);
+    let reproduce = |recipe: &serde_json::Value, input: &std::path::Path| {
+        crate::pipeline::reproduce::output_bytes(recipe, input)
+    };
     let r = verify(&a.ledger, &opts, if a.reproduce { Some(&reproduce) } else { None })?;
     println!(
-        "ok: {} — {} records, {} checkpoints, {} signatures, {} key rotations, {} files re-hashed{}",
+        "ok: {} — {} records, {} checkpoints, {} signatures, {} key rotations, {} files re-hashed{}{}",
         a.ledger.display(),
         r.records,
         r.checkpoints,
         r.signatures,
         r.rotations,
         r.files,
+        if r.frames_records > 0 {
+            format!(", {} frames in {} frames records checked against their sidecars", r.frames, r.frames_records)
+        } else {
+            String::new()
+        },
         if a.reproduce { format!(", {} outputs re-created bit for bit", r.reproduced) } else { String::new() }
     );
     if let Some(n) = r.kept_checkpoint {
@@ -144,15 +157,29 @@ pub struct LedgerArgs {
 /// Ledger operations.
 #[derive(Debug, Subcommand)]
 pub enum LedgerOp {
-    /// Print an inclusion proof of one record against the latest checkpoint that covers it.
+    /// Print an inclusion proof of one record against the latest checkpoint that covers it,
+    /// or (with --input and --frame) a proof of one decoded frame's hash.
     Prove {
         /// The ledger.
         ledger: PathBuf,
         /// The record's sequence number.
-        #[arg(long)]
-        record: u64,
+        #[arg(long, required_unless_present = "input", conflicts_with_all = ["input", "frame"])]
+        record: Option<u64>,
+        /// The recording whose frame to prove: its path (as recorded, as it is now, or its
+        /// file name) or its SHA-256.
+        #[arg(long, value_name = "PATH|SHA256", requires = "frame")]
+        input: Option<String>,
+        /// The frame's index (from 0, in decoding order).
+        #[arg(long, value_name = "N", requires = "input")]
+        frame: Option<u64>,
+        /// Write the proof to FILE instead of standard output.
+        #[arg(short, long, value_name = "FILE")]
+        output: Option<PathBuf>,
+        /// Look up files recorded outside the ledger's folder under DIR (as for `verify`).
+        #[arg(long, value_name = "DIR")]
+        root: Option<PathBuf>,
     },
-    /// Check an inclusion proof printed by `prove`.
+    /// Check a proof printed by `prove` (of a record or of a frame).
     CheckProof {
         /// The proof (JSON).
         proof: PathBuf,
@@ -186,9 +213,19 @@ pub enum LedgerOp {
 /// Runs `ledger …`.
 pub fn run_ledger(a: LedgerArgs) -> Result<()> {
     match a.op {
-        LedgerOp::Prove { ledger, record: n } => {
-            let p = proof::prove(&ledger, n)?;
-            println!("{}", serde_json::to_string_pretty(&p).unwrap_or_default());
+        LedgerOp::Prove { ledger, record, input, frame, output, root } => {
+            let p = match (record, input, frame) {
+                (Some(n), _, _) => proof::prove(&ledger, n)?,
+                (None, Some(input), Some(frame)) => proof::prove_frame(&ledger, &input, frame, root.as_deref())?,
+                _ => return Err(Error::param("--record", "missing", "give --record N, or --input and --frame")),
+            };
+            let text = format!("{}\n", serde_json::to_string_pretty(&p).unwrap_or_default());
+            match output {
+                Some(file) => {
+                    std::fs::write(&file, text).map_err(|e| Error::encode_from(file.clone(), "cannot write the proof", e))?
+                }
+                None => print!("{text}"),
+            }
             Ok(())
         }
         LedgerOp::CheckProof { proof: file, public_key, trust } => {
@@ -196,14 +233,36 @@ pub fn run_ledger(a: LedgerArgs) -> Result<()> {
             let text = std::fs::read_to_string(&file).map_err(|e| Error::io(&file, e))?;
             let p: serde_json::Value =
                 serde_json::from_str(&text).map_err(|e| Error::decode(file.clone(), e.to_string()))?;
-            let c = proof::check(&p, &trusted).map_err(|reason| Error::decode(file.clone(), reason))?;
-            let signed = match &c.signed_by {
+            let signed = |by: &Option<String>| match by {
                 Some(fp) => format!(" and the checkpoint's signature verifies with trusted key {fp}"),
                 None => "; integrity only: no trusted key given, the checkpoint's signature is not checked".into(),
             };
+            if p.get("format").and_then(serde_json::Value::as_str) == Some(proof::FRAME_FORMAT) {
+                let c = proof::check_frame(&p, &trusted).map_err(|reason| Error::decode(file.clone(), reason))?;
+                let (f, i) = (&c.frames_record, &c.input_record);
+                println!(
+                    "ok: frame {} of {}{} has SHA-256 {}: it is in the Merkle root of frames record {}; records {} and \
+                     {} are included in the tree of {} records with head {}{}",
+                    c.index,
+                    c.input,
+                    c.input_sha256.as_deref().map(|s| format!(" (SHA-256 {s})")).unwrap_or_default(),
+                    c.sha256,
+                    f.seq,
+                    i.seq,
+                    f.seq,
+                    f.tree_size,
+                    f.root,
+                    signed(&f.signed_by)
+                );
+                return Ok(());
+            }
+            let c = proof::check(&p, &trusted).map_err(|reason| Error::decode(file.clone(), reason))?;
             println!(
-                "ok: record {} is included in the tree of {} records with head {}{signed}",
-                c.seq, c.tree_size, c.root
+                "ok: record {} is included in the tree of {} records with head {}{}",
+                c.seq,
+                c.tree_size,
+                c.root,
+                signed(&c.signed_by)
             );
             Ok(())
         }

@@ -18,8 +18,8 @@ use serde_json::json;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
-/// The sidecar's first line.
-pub const SIDECAR_HEADER: &str = "# flat360 frames 1: index pts sha256";
+/// The sidecar's format is provenance's (it checks sidecars); this module writes it.
+pub use crate::provenance::frames::{parse_sidecar, SIDECAR_HEADER};
 
 /// Frames per sidecar when a recording is longer (one hour at 30 fps).
 pub const DEFAULT_SEGMENT_FRAMES: u64 = 108_000;
@@ -102,49 +102,5 @@ impl FrameLog {
         }
         ledger.publish(&path, body.as_bytes(), record)?;
         Ok(())
-    }
-}
-
-/// One line of a sidecar: (index, pts, sha256 hex).
-pub fn parse_sidecar(text: &str) -> std::result::Result<Vec<(u64, Option<i64>, String)>, String> {
-    let mut lines = text.lines();
-    if lines.next() != Some(SIDECAR_HEADER) {
-        return Err(format!("the first line is not \"{SIDECAR_HEADER}\""));
-    }
-    lines
-        .enumerate()
-        .map(|(k, l)| {
-            let bad = || format!("line {}: expected \"index pts sha256\", got {l:?}", k + 2);
-            let mut parts = l.split(' ');
-            let (Some(i), Some(p), Some(h), None) = (parts.next(), parts.next(), parts.next(), parts.next()) else {
-                return Err(bad());
-            };
-            let index = i.parse::<u64>().map_err(|_| bad())?;
-            let pts = if p == "-" { None } else { Some(p.parse::<i64>().map_err(|_| bad())?) };
-            if h.len() != 64 || !h.bytes().all(|b| b.is_ascii_hexdigit() && !b.is_ascii_uppercase()) {
-                return Err(bad());
-            }
-            Ok((index, pts, h.to_string()))
-        })
-        .collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn sidecars_parse_and_reject_damage() {
-        let h = "ab".repeat(32);
-        let text = format!("{SIDECAR_HEADER}\n0 512 {h}\n1 - {h}\n");
-        assert_eq!(parse_sidecar(&text).unwrap(), vec![(0, Some(512), h.clone()), (1, None, h.clone())]);
-        for bad in [
-            format!("0 512 {h}\n"),
-            format!("{SIDECAR_HEADER}\n0 512 {}\n", &h[..63]),
-            format!("{SIDECAR_HEADER}\nx - {h}\n"),
-            format!("{SIDECAR_HEADER}\n0 - {h} extra\n"),
-        ] {
-            assert!(parse_sidecar(&bad).is_err(), "{bad}");
-        }
     }
 }

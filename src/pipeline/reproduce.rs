@@ -35,12 +35,14 @@ fn field<'a>(recipe: &'a Value, key: &str) -> Result<&'a Value> {
     recipe.get(key).ok_or_else(|| Error::param("recipe", key, "missing from the record"))
 }
 
-/// The bytes the recipe produces.
-pub fn output_bytes(recipe: &Value) -> Result<Vec<u8>> {
+/// The bytes the recipe produces from its input, which is at `input` now: the verifier
+/// resolves the recipe's recorded input as it resolves every recorded path (relative to the
+/// ledger's folder, or under `--root`), so a moved case folder re-creates its outputs.
+pub fn output_bytes(recipe: &Value, input: &Path) -> Result<Vec<u8>> {
     match recipe["op"].as_str() {
-        Some("flatten-still") => still_output(recipe),
-        Some("extract-frame") => extract_output(recipe),
-        Some("flatten-video-frame") => video_frame_output(recipe),
+        Some("flatten-still") => still_output(recipe, input),
+        Some("extract-frame") => extract_output(recipe, input),
+        Some("flatten-video-frame") => video_frame_output(recipe, input),
         other => Err(Error::Unsupported(format!("unknown recipe {other:?}"))),
     }
 }
@@ -63,9 +65,8 @@ fn specs(recipe: &Value) -> Result<(CameraSpec, Option<ViewSpec>, OutputFormat, 
 }
 
 /// The recorded frame of a recorded video, checked against the input's hash when recorded.
-fn recorded_frame(recipe: &Value) -> Result<crate::media::video::VideoFrame> {
+fn recorded_frame(recipe: &Value, path: &Path) -> Result<crate::media::video::VideoFrame> {
     let input = field(recipe, "input")?;
-    let path = Path::new(input["path"].as_str().unwrap_or(""));
     if let Some(sum) = input["sha256"].as_str() {
         let (got, _) = record::sha256_file(path).map_err(|e| Error::io(path, e))?;
         if got != sum {
@@ -76,8 +77,8 @@ fn recorded_frame(recipe: &Value) -> Result<crate::media::video::VideoFrame> {
     crate::media::video::frame_at(&path.to_string_lossy(), crate::media::video::FrameTarget::Index(index))
 }
 
-fn extract_output(recipe: &Value) -> Result<Vec<u8>> {
-    let frame = recorded_frame(recipe)?;
+fn extract_output(recipe: &Value, input: &Path) -> Result<Vec<u8>> {
+    let frame = recorded_frame(recipe, input)?;
     let rgb = crate::media::video::to_rgb(&frame.planes, frame.full_range)?;
     let (camera, view, format, quality) = specs(recipe)?;
     let Some(view) = view else { return still::encode(&rgb, format, quality) };
@@ -88,8 +89,8 @@ fn extract_output(recipe: &Value) -> Result<Vec<u8>> {
     still::encode(plane, format, quality)
 }
 
-fn video_frame_output(recipe: &Value) -> Result<Vec<u8>> {
-    let frame = recorded_frame(recipe)?;
+fn video_frame_output(recipe: &Value, input: &Path) -> Result<Vec<u8>> {
+    let frame = recorded_frame(recipe, input)?;
     let (camera, view, format, quality) = specs(recipe)?;
     let view = view.ok_or_else(|| Error::param("recipe.view", "missing", "needed"))?;
     let cam = camera.build(frame.width(), frame.height())?;
@@ -102,9 +103,8 @@ fn video_frame_output(recipe: &Value) -> Result<Vec<u8>> {
     still::encode(&rgb, format, quality)
 }
 
-fn still_output(recipe: &Value) -> Result<Vec<u8>> {
+fn still_output(recipe: &Value, path: &Path) -> Result<Vec<u8>> {
     let input = field(recipe, "input")?;
-    let path = Path::new(input["path"].as_str().unwrap_or(""));
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     if Some(record::sha256_hex(&bytes).as_str()) != input["sha256"].as_str() {
         return Err(Error::decode(path.to_path_buf(), "input no longer matches its recorded SHA-256"));

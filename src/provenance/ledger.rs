@@ -14,11 +14,13 @@
 
 use super::keys;
 use super::merkle::{leaf_hash, Frontier};
+use super::paths::{self, Base};
 use super::record::{self, encode, sha256_hex, Kind, GENESIS};
 use super::time;
 use crate::error::{Error, Result};
 use ed25519_dalek::SigningKey;
 use serde_json::{json, Value};
+use std::collections::HashMap;
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
@@ -40,6 +42,11 @@ pub fn program() -> Value {
 /// An open ledger with its single writer.
 pub struct Ledger {
     path: PathBuf,
+    /// The ledger's folder: paths inside it are recorded relative to it.
+    base: Base,
+    /// Every output path the ledger records (in recorded form), with the record that first
+    /// holds it and the file's SHA-256: a recorded output is never overwritten.
+    outputs: HashMap<PathBuf, (u64, String)>,
     file: File,
     seq: u64,
     prev: String,
@@ -84,6 +91,8 @@ impl Ledger {
         let mut last_kinds: (Option<Kind>, Option<Kind>) = (None, None);
         let mut outputs_since_start: Vec<Value> = Vec::new();
         let mut since_checkpoint = 0;
+        let base = Base::of_ledger(path);
+        let mut outputs = HashMap::new();
         // The fingerprint of the key the ledger is signed with now: the last signed checkpoint's,
         // or the new key of a rotation recorded after it.
         let mut signed_by: Option<String> = None;
@@ -98,6 +107,7 @@ impl Ledger {
             prev = r.hash.clone();
             seq += 1;
             since_checkpoint = if r.kind() == Kind::Checkpoint { 0 } else { since_checkpoint + 1 };
+            index_outputs(&mut outputs, &base, r.seq, r.kind(), &r.body);
             match r.kind() {
                 Kind::Start => outputs_since_start.clear(),
                 Kind::Output => outputs_since_start.push(r.body.clone()),
@@ -125,24 +135,30 @@ impl Ledger {
         rec.unclean = seq > 0 && !clean;
         if rec.unclean || rec.truncated_bytes > 0 {
             for o in &outputs_since_start {
-                let field = |k: &str| o.get(k).and_then(Value::as_str);
-                let (Some(p), Some(tmp), Some(sum)) = (field("path"), field("tmp"), field("sha256")) else {
+                let (Some(p), Some(tmp), Some(sum)) =
+                    (paths::get(o, "path"), paths::get(o, "tmp"), o.get("sha256").and_then(Value::as_str))
+                else {
                     continue;
                 };
-                if Path::new(p).exists() {
+                let (at, tmp_at) = (base.resolve(&p), base.resolve(&tmp));
+                if at.exists() {
                     continue;
                 }
-                match std::fs::read(tmp) {
+                // The record's own text for the path, so that verify matches the claim to it.
+                let named = o.get("path").and_then(Value::as_str).unwrap_or_default().to_string();
+                match std::fs::read(&tmp_at) {
                     Ok(bytes) if sha256_hex(&bytes) == sum => {
-                        std::fs::rename(tmp, p).map_err(|e| Error::io(Path::new(p), e))?;
-                        rec.completed.push(p.to_string());
+                        std::fs::rename(&tmp_at, &at).map_err(|e| Error::io(&at, e))?;
+                        rec.completed.push(named);
                     }
-                    _ => rec.lost.push(p.to_string()),
+                    _ => rec.lost.push(named),
                 }
             }
         }
         let mut ledger = Ledger {
             path: path.to_path_buf(),
+            base,
+            outputs,
             file,
             seq,
             prev,
@@ -221,7 +237,14 @@ impl Ledger {
     /// `kind` is a [`Kind`] or its name; the kinds the ledger writes itself (start, stop,
     /// checkpoint, rotation, recovery) are refused. A `retired` record is followed at once by
     /// a checkpoint (signed when a key is configured): the files it names are deleted after it.
-    pub fn append<K>(&mut self, kind: K, body: Value) -> Result<u64>
+    ///
+    /// Paths the caller wrote as text (an input's or output's `path`, an output's `tmp`, its
+    /// recipe's input and the recording of a frames record, a retired record's `paths`;
+    /// relative ones to the current folder) are recorded in the ledger's form: relative to
+    /// the ledger's folder inside it, absolute elsewhere, with `abs_path` keeping the absolute
+    /// name (docs/ledger.md "Paths"). An output record naming a path the ledger already
+    /// records with other content is refused (see [`Ledger::publish`]).
+    pub fn append<K>(&mut self, kind: K, mut body: Value) -> Result<u64>
     where
         K: TryInto<Kind>,
         K::Error: std::fmt::Display,
@@ -230,6 +253,15 @@ impl Ledger {
         if kind.is_writer_managed() {
             return Err(Error::Unsupported(format!("ledger: {kind} records are written by the ledger itself")));
         }
+        self.localise(kind, &mut body, true);
+        if kind == Kind::Output {
+            return Ok(self.append_output(body)?.0);
+        }
+        self.append_localised(kind, body)
+    }
+
+    /// [`Ledger::append`] of a body whose paths are already in recorded form.
+    fn append_localised(&mut self, kind: Kind, body: Value) -> Result<u64> {
         let seq = self.push(kind, body)?;
         if kind == Kind::Retired && self.key.is_some() {
             self.checkpoint()?;
@@ -237,9 +269,112 @@ impl Ledger {
         Ok(seq)
     }
 
+    /// Rewrites the paths a caller wrote as text into the recorded form; `own` includes the
+    /// record's own `path` (and an output's `tmp`), which publishing writes itself.
+    fn localise(&self, kind: Kind, body: &mut Value, own: bool) {
+        let base = &self.base;
+        let text = |v: Option<&mut Value>| {
+            if let Some(v) = v {
+                if let Some(s) = v.as_str() {
+                    *v = Value::String(base.recorded_str(s));
+                }
+            }
+        };
+        let own_path = |body: &mut Value| {
+            let Some(o) = body.as_object_mut() else { return };
+            if o.contains_key("path_bytes") {
+                return;
+            }
+            let Some(p) = o.get("path").and_then(Value::as_str).map(String::from) else { return };
+            if p.contains("://") {
+                return;
+            }
+            let rec = base.recorded_str(&p);
+            if Path::new(&rec).is_relative() {
+                let abs = absolute(Path::new(&p));
+                o.entry("abs_path").or_insert_with(|| Value::String(abs.to_string_lossy().into_owned()));
+            }
+            o.insert("path".into(), Value::String(rec));
+        };
+        match kind {
+            Kind::Input if own => own_path(body),
+            Kind::Output => {
+                if own {
+                    own_path(body);
+                    text(body.get_mut("tmp"));
+                }
+                text(body.get_mut("recipe").and_then(|r| r.get_mut("input")).and_then(|i| i.get_mut("path")));
+                text(body.get_mut("frames").and_then(|f| f.get_mut("input")));
+            }
+            Kind::Retired => {
+                if let Some(list) = body.get_mut("paths").and_then(Value::as_array_mut) {
+                    for p in list {
+                        text(Some(p));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// The record that holds the output path `key` (recorded form), with the file's SHA-256.
+    fn recorded_output(&self, key: &Path) -> Option<&(u64, String)> {
+        self.outputs.get(key)
+    }
+
+    /// Checks that an output may be recorded at `key` with content `sum`: refused when the
+    /// ledger records other content there; Some(record) when it records the same content.
+    fn claim(&self, key: &Path, shown: &Path, sum: &str) -> Result<Option<u64>> {
+        match self.recorded_output(key) {
+            None => Ok(None),
+            Some((seq, old)) if old == sum => Ok(Some(*seq)),
+            Some((seq, old)) => Err(Error::encode(
+                shown.to_path_buf(),
+                format!(
+                    "refused: already recorded by record {seq} of {} with other content (SHA-256 {}…, this one {}…); \
+                     a recorded output is never overwritten: write it under another name",
+                    self.path.display(),
+                    old.get(..12).unwrap_or(old),
+                    sum.get(..12).unwrap_or(sum),
+                ),
+            )),
+        }
+    }
+
+    /// Appends an output record whose `path` is in recorded form: refused when the path is
+    /// recorded with other content; when it is recorded with the same content the record
+    /// names the earlier one in `same_as` (and the file is not written again).
+    fn append_output(&mut self, mut body: Value) -> Result<(u64, Option<u64>)> {
+        let key = paths::get(&body, "path").map(|p| self.key_of(&p));
+        let sum = body.get("sha256").and_then(Value::as_str).unwrap_or_default().to_string();
+        let same_as = match &key {
+            Some(k) => self.claim(k, &self.base.resolve(k), &sum)?,
+            None => None,
+        };
+        if let (Some(seq), Some(o)) = (same_as, body.as_object_mut()) {
+            o.insert("same_as".into(), json!(seq));
+            o.remove("tmp");
+            o.remove("tmp_bytes");
+        }
+        let seq = self.push(Kind::Output, body)?;
+        if let Some(k) = key {
+            self.outputs.entry(k).or_insert((seq, sum));
+        }
+        Ok((seq, same_as))
+    }
+
+    /// The index key of a recorded path: its recorded form as this ledger's folder sees it
+    /// (an absolute path inside the folder, as older ledgers wrote them, becomes relative).
+    fn key_of(&self, recorded: &Path) -> PathBuf {
+        key_of(&self.base, recorded)
+    }
+
     /// Appends any record; a checkpoint follows when `checkpoint_every` records have passed
     /// since the last one.
     fn push(&mut self, kind: Kind, body: Value) -> Result<u64> {
+        if matches!(kind, Kind::Retired | Kind::Recovery) {
+            index_outputs(&mut self.outputs, &self.base, self.seq, kind, &body);
+        }
         let seq = self.write(kind, body, false);
         self.since_checkpoint += 1;
         if self.since_checkpoint >= self.checkpoint_every {
@@ -292,22 +427,87 @@ impl Ledger {
     /// Records `bytes` as an output at `path` and makes both visible together: the file is
     /// written under a temporary name and flushed, its record committed, then it is renamed
     /// into place. After a crash the next writer finishes or records any rename left undone.
-    pub fn publish(&mut self, path: &Path, bytes: &[u8], mut body: Value) -> Result<u64> {
+    ///
+    /// A recorded output is never overwritten: when the ledger already records `path` (in
+    /// this session or an earlier one) with other content, nothing is written and the error
+    /// names the path and the record that holds it. With the same content the file is left
+    /// as it is and the new record names the earlier one in `same_as`.
+    pub fn publish(&mut self, path: &Path, bytes: &[u8], body: Value) -> Result<u64> {
         let abs = absolute(path);
-        let tmp = write_temp(&abs, bytes)?;
-        describe_output(&mut body, &abs, &tmp, bytes);
-        let seq = self.append(Kind::Output, body)?;
-        self.commit()?;
-        rename_into_place(&tmp, &abs)?;
+        let sum = sha256_hex(bytes);
+        let same = self.claim(&self.key_of(&self.base.recorded(&abs)), &abs, &sum)?;
+        let tmp = match same {
+            Some(_) => None,
+            None => Some(write_temp(&abs, bytes)?),
+        };
+        let recorded = self.record_output(&abs, tmp.as_deref(), &sum, bytes.len() as u64, body);
+        let (seq, same_as) = match recorded.and_then(|r| self.commit().map(|_| r)) {
+            Ok(r) => r,
+            Err(e) => {
+                if let Some(tmp) = &tmp {
+                    let _ = std::fs::remove_file(tmp);
+                }
+                return Err(e);
+            }
+        };
+        match (tmp, same_as) {
+            (Some(tmp), None) => rename_into_place(&tmp, &abs)?,
+            (Some(tmp), Some(_)) => {
+                let _ = std::fs::remove_file(tmp);
+            }
+            (None, _) => {}
+        }
         Ok(seq)
     }
 
-    /// Records an input file: its absolute path, size and SHA-256 (read without modifying it).
+    /// Appends the record of an output file at `abs` (written under `tmp` until it is renamed;
+    /// None when nothing is to be written) with its SHA-256 and size. Returns the record's
+    /// number, and the earlier record of the same path and content if there is one (then the
+    /// caller must not rename `tmp` over the file). Refused as [`Ledger::publish`] says.
+    pub(crate) fn record_output(
+        &mut self,
+        abs: &Path,
+        tmp: Option<&Path>,
+        sum: &str,
+        size: u64,
+        mut body: Value,
+    ) -> Result<(u64, Option<u64>)> {
+        self.localise(Kind::Output, &mut body, false);
+        if let Some(o) = body.as_object_mut() {
+            self.put_path(o, abs);
+            if let Some(tmp) = tmp {
+                paths::put(o, "tmp", &self.base.recorded(tmp));
+            }
+            o.insert("size".into(), json!(size));
+            o.insert("sha256".into(), json!(sum));
+        }
+        self.append_output(body)
+    }
+
+    /// Writes `path` (recorded form, lossless) and, when that is relative, `abs_path`.
+    fn put_path(&self, o: &mut serde_json::Map<String, Value>, p: &Path) {
+        let rec = self.base.recorded(p);
+        if rec.is_relative() {
+            paths::put(o, "abs_path", &clean_abs(p));
+        }
+        paths::put(o, "path", &rec);
+    }
+
+    /// Records an input file: its path (relative to the ledger's folder when inside it, with
+    /// `abs_path`; absolute otherwise), size and SHA-256 (read without modifying it).
     pub fn record_input(&mut self, path: &Path, extra: Value) -> Result<(u64, String)> {
         let (sum, size) = record::sha256_file(path).map_err(|e| Error::io(path, e))?;
-        let mut body = json!({ "path": absolute(path).to_string_lossy(), "size": size, "sha256": sum });
+        let mut body = json!({ "size": size, "sha256": sum });
+        if let Some(o) = body.as_object_mut() {
+            self.put_path(o, path);
+        }
         merge(&mut body, extra);
-        Ok((self.append(Kind::Input, body)?, sum))
+        Ok((self.append_localised(Kind::Input, body)?, sum))
+    }
+
+    /// The ledger's folder, against which its relative paths are recorded.
+    pub fn base(&self) -> &Base {
+        &self.base
     }
 
     /// Ends the session: a stop record and a final checkpoint, committed.
@@ -330,17 +530,43 @@ pub(crate) fn write_temp(abs: &Path, bytes: &[u8]) -> Result<PathBuf> {
 /// The temporary name an output is written under before its record is durable.
 pub fn temp_name(abs: &Path) -> PathBuf {
     let dir = abs.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
-    let name = abs.file_name().and_then(|n| n.to_str()).unwrap_or("out");
-    dir.join(format!(".{name}.tmp.{}", std::process::id()))
+    let mut name = std::ffi::OsString::from(".");
+    name.push(abs.file_name().unwrap_or_else(|| std::ffi::OsStr::new("out")));
+    name.push(format!(".tmp.{}", std::process::id()));
+    dir.join(name)
 }
 
-/// Adds the output's path, temporary name, size and SHA-256 to its record body.
-pub(crate) fn describe_output(body: &mut Value, abs: &Path, tmp: &Path, bytes: &[u8]) {
-    if let Some(o) = body.as_object_mut() {
-        o.insert("path".into(), json!(abs.to_string_lossy()));
-        o.insert("tmp".into(), json!(tmp.to_string_lossy()));
-        o.insert("size".into(), json!(bytes.len()));
-        o.insert("sha256".into(), json!(sha256_hex(bytes)));
+/// `p` absolute, without `.` components.
+fn clean_abs(p: &Path) -> PathBuf {
+    absolute(p).components().filter(|c| !matches!(c, std::path::Component::CurDir)).collect()
+}
+
+/// The index key of a recorded path (see [`Ledger::key_of`]).
+fn key_of(base: &Base, recorded: &Path) -> PathBuf {
+    if recorded.is_relative() {
+        recorded.to_path_buf()
+    } else {
+        base.recorded(recorded)
+    }
+}
+
+/// Keeps the index of recorded outputs up to date with record `seq`: an output adds its path
+/// (the first record of a path holds it); a `retired` or `recovery` record frees the paths it
+/// says are deleted or lost, which may then be written again.
+fn index_outputs(index: &mut HashMap<PathBuf, (u64, String)>, base: &Base, seq: u64, kind: Kind, body: &Value) {
+    let freed = match kind {
+        Kind::Output => {
+            if let (Some(p), Some(sum)) = (paths::get(body, "path"), body.get("sha256").and_then(Value::as_str)) {
+                index.entry(key_of(base, &p)).or_insert((seq, sum.to_string()));
+            }
+            return;
+        }
+        Kind::Retired => body.get("paths"),
+        Kind::Recovery => body.get("lost_outputs"),
+        _ => return,
+    };
+    for p in freed.and_then(Value::as_array).into_iter().flatten().filter_map(Value::as_str) {
+        index.remove(&key_of(base, Path::new(p)));
     }
 }
 

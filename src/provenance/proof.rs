@@ -2,9 +2,16 @@
 //! line, the audit path of RFC 9162 §2.1.3.1 to the tree head of a later checkpoint, that
 //! checkpoint's stored line, and the key rotation lines that connect a trusted key to the
 //! checkpoint's key. Everything is carried as the exact bytes of the ledger, never re-encoded.
+//!
+//! Frame proofs (docs/ledger.md "Frame proofs") prove one decoded frame's hash in two levels:
+//! its RFC 6962 audit path to the Merkle root of the frames record that commits its recording,
+//! and that record's inclusion proof in a checkpoint; the input record of the recording is
+//! proven alongside, so the proof names the file (by its SHA-256) the frame was decoded from.
 
+use super::frames;
 use super::keys;
 use super::merkle::{inclusion_path, leaf_hash, verify_inclusion, Hash};
+use super::paths::{self, Resolver};
 use super::read_records;
 use super::record::{self, is_hex, sha256_hex, Kind, Record};
 use crate::error::{Error, Result};
@@ -16,10 +23,18 @@ use std::path::Path;
 /// The proof format's name.
 pub const FORMAT: &str = "flat360-inclusion-proof-v1";
 
+/// The frame proof format's name.
+pub const FRAME_FORMAT: &str = "flat360-frame-proof-v1";
+
 /// The proof of record `n` against the latest checkpoint that covers it (preferring a signed
 /// one), as a JSON document.
 pub fn prove(ledger: &Path, n: u64) -> Result<Value> {
     let recs = read_records(ledger)?;
+    prove_in(&recs, n)
+}
+
+/// [`prove`] over records already read.
+fn prove_in(recs: &[Record], n: u64) -> Result<Value> {
     let target = recs
         .get(n as usize)
         .ok_or_else(|| Error::param("--record", n, format!("the ledger has {} records", recs.len())))?;
@@ -154,4 +169,207 @@ pub fn check(proof: &Value, trusted: &[VerifyingKey]) -> std::result::Result<Che
     }
     checked.signed_by = Some(fp.to_string());
     Ok(checked)
+}
+
+/// The input records `input` names: a SHA-256 (64 hex digits) names those with that content;
+/// otherwise a path names those whose recorded path, `abs_path` or URL is it, whose file is
+/// it (resolved against the current folder), or that end with it by whole components
+/// (`clip.mp4` names `/cctv/cam1/clip.mp4`).
+fn named_inputs<'a>(recs: &'a [Record], input: &str, resolver: &Resolver) -> Vec<&'a Record> {
+    let wanted = Path::new(input);
+    let here = super::absolute(wanted);
+    recs.iter()
+        .filter(|r| r.kind() == Kind::Input)
+        .filter(|r| {
+            let s = |k: &str| r.body.get(k).and_then(Value::as_str);
+            if is_hex(input, 64) {
+                return s("sha256") == Some(input);
+            }
+            if s("url") == Some(input) || s("path") == Some(input) || s("abs_path") == Some(input) {
+                return true;
+            }
+            let Some(p) = paths::get(&r.body, "path") else { return false };
+            resolver.resolve(&p) == here
+                || paths::get(&r.body, "abs_path").is_some_and(|a| a == here)
+                || paths::same_tail(&p, wanted)
+        })
+        .collect()
+}
+
+/// True when the frames record's `input` (the recording as recorded) names input record `r`:
+/// the same text as its path, `abs_path` or URL, or the same tail by whole components.
+fn frames_name(input: &Value, frames_input: &str) -> bool {
+    let s = |k: &str| input.get(k).and_then(Value::as_str);
+    if frames_input.is_empty() {
+        return false;
+    }
+    if [s("path"), s("abs_path"), s("url")].contains(&Some(frames_input)) {
+        return true;
+    }
+    paths::get(input, "path").is_some_and(|p| paths::same_tail(&p, Path::new(frames_input)))
+}
+
+/// The input record that frames record `f` commits frames of: the latest input record of the
+/// same writer session (no `start` record between them) that the frames record names.
+fn input_of<'a>(recs: &'a [Record], f: &Record, s: &frames::Summary) -> Option<&'a Record> {
+    recs.get(..f.seq as usize)?
+        .iter()
+        .rev()
+        .take_while(|r| r.kind() != Kind::Start)
+        .find(|r| r.kind() == Kind::Input && frames_name(&r.body, &s.input))
+}
+
+/// The proof of frame `frame` of the recording `input` names (a path or a SHA-256; see
+/// [`named_inputs`]) in the ledger at `ledger`: the frame's index and hash from the sidecar of
+/// the latest frames record covering it, the sidecar checked against that record (its SHA-256,
+/// count, indices and Merkle root), the frame's audit path to the record's root, and the
+/// inclusion proofs of the frames record and of its input record. `root` re-bases recorded
+/// absolute paths as `verify --root` does.
+pub fn prove_frame(ledger: &Path, input: &str, frame: u64, root: Option<&Path>) -> Result<Value> {
+    let recs = read_records(ledger)?;
+    let resolver = Resolver::new(ledger, root);
+    let named = named_inputs(&recs, input, &resolver);
+    if named.is_empty() {
+        return Err(Error::param(
+            "--input",
+            input,
+            format!("no input record of {} has that path or SHA-256", ledger.display()),
+        ));
+    }
+    let mut covering = Vec::new();
+    let mut seen = Vec::new();
+    for f in recs.iter().filter(|r| r.kind() == Kind::Output && frames::is_frames_record(&r.body)) {
+        let Ok(s) = frames::summary(&f.body) else { continue };
+        let Some(i) = input_of(&recs, f, &s) else { continue };
+        if !named.iter().any(|n| n.seq == i.seq) {
+            continue;
+        }
+        seen.push(format!("{}..={} in record {}", s.first, s.last, f.seq));
+        if (s.first..=s.last).contains(&frame) {
+            covering.push((f, i, s));
+        }
+    }
+    // The latest frames record covering the frame that a checkpoint covers too.
+    let Some((f, i, s)) = covering
+        .iter()
+        .rev()
+        .find(|(f, _, _)| recs.iter().any(|c| c.kind() == Kind::Checkpoint && c.seq > f.seq))
+        .or(covering.last())
+        .cloned()
+    else {
+        let recorded = if seen.is_empty() { "none".to_string() } else { seen.join(", ") };
+        return Err(Error::param(
+            "--frame",
+            frame,
+            format!("no frames record of {input} covers frame {frame} (frames recorded: {recorded})"),
+        ));
+    };
+    let sidecar = paths::get(&f.body, "path")
+        .map(|p| resolver.resolve(&p))
+        .ok_or_else(|| Error::decode(ledger.to_path_buf(), format!("record {}: the frames record names no file", f.seq)))?;
+    let bytes = std::fs::read(&sidecar).map_err(|e| Error::io(&sidecar, e))?;
+    if f.body.get("sha256").and_then(Value::as_str) != Some(sha256_hex(&bytes).as_str()) {
+        return Err(Error::decode(
+            sidecar.clone(),
+            format!("frames sidecar: SHA-256 does not match record {} of {}", f.seq, ledger.display()),
+        ));
+    }
+    let text = std::str::from_utf8(&bytes).map_err(|_| Error::decode(sidecar.clone(), "frames sidecar: not UTF-8"))?;
+    let (list, leaves) = frames::check_sidecar(&s, text)
+        .map_err(|e| Error::decode(sidecar.clone(), format!("frames sidecar of record {}: {e}", f.seq)))?;
+    let k = (frame - s.first) as usize;
+    let (index, sha) = list.get(k).cloned().ok_or_else(|| Error::Internal("frame outside its sidecar".into()))?;
+    let path = inclusion_path(k, &leaves);
+    Ok(json!({
+        "format": FRAME_FORMAT,
+        "frame": { "index": index, "sha256": sha },
+        "leaf_index": k,
+        "frame_count": s.count,
+        "merkle_root": s.merkle_root,
+        "audit_path": path.iter().map(hex::encode).collect::<Vec<_>>(),
+        "frames_record": prove_in(&recs, f.seq)?,
+        "input_record": prove_in(&recs, i.seq)?,
+    }))
+}
+
+/// What a frame proof showed.
+#[derive(Debug, Clone)]
+pub struct CheckedFrame {
+    /// The frame's index in its recording.
+    pub index: u64,
+    /// The SHA-256 of its decoded pixels (hex).
+    pub sha256: String,
+    /// The recording as its input record names it (path or URL).
+    pub input: String,
+    /// The recording's SHA-256 (hex), when its input record has one (a stream has not).
+    pub input_sha256: Option<String>,
+    /// The frames record's check.
+    pub frames_record: Checked,
+    /// The input record's check.
+    pub input_record: Checked,
+}
+
+/// Checks a frame proof: both record proofs as [`check`] does (with trusted keys, each
+/// checkpoint signed by one), the frames record an `output` with a valid `frames` summary
+/// whose `input` names the proof's input record (an earlier `input` record), the frame's
+/// index within first..=last at `leaf_index` = index − first, `frame_count` and
+/// `merkle_root` the record's, and the RFC 9162 audit path from the frame's leaf to that root.
+pub fn check_frame(proof: &Value, trusted: &[VerifyingKey]) -> std::result::Result<CheckedFrame, String> {
+    if proof.get("format").and_then(Value::as_str) != Some(FRAME_FORMAT) {
+        return Err(format!("not a {FRAME_FORMAT} document"));
+    }
+    let sub = |k: &str| proof.get(k).ok_or_else(|| format!("{k} missing"));
+    let frames_proof = sub("frames_record")?;
+    let input_proof = sub("input_record")?;
+    let frames_record = check(frames_proof, trusted).map_err(|e| format!("frames_record: {e}"))?;
+    let input_record = check(input_proof, trusted).map_err(|e| format!("input_record: {e}"))?;
+    let f = member_line(frames_proof, "record")?;
+    let i = member_line(input_proof, "record")?;
+    if f.kind() != Kind::Output || !frames::is_frames_record(&f.body) {
+        return Err(format!("frames_record: record {} is not a frames record", f.seq));
+    }
+    let s = frames::summary(&f.body).map_err(|e| format!("frames_record: {e}"))?;
+    if i.kind() != Kind::Input || i.seq >= f.seq || !frames_name(&i.body, &s.input) {
+        return Err(format!(
+            "input_record: record {} is not an earlier input record of the recording {:?} that record {} commits",
+            i.seq, s.input, f.seq
+        ));
+    }
+    let frame = sub("frame")?;
+    let index = frame.get("index").and_then(Value::as_u64).ok_or("frame.index is not a whole number")?;
+    let sha = frame
+        .get("sha256")
+        .and_then(Value::as_str)
+        .filter(|h| is_hex(h, 64))
+        .ok_or("frame.sha256 is not 64 lower-case hex digits")?;
+    if !(s.first..=s.last).contains(&index) {
+        return Err(format!("frame.index {index} is outside the record's frames {}..={}", s.first, s.last));
+    }
+    let leaf_index = proof.get("leaf_index").and_then(Value::as_u64).ok_or("leaf_index is not a whole number")?;
+    if leaf_index != index - s.first {
+        return Err(format!("leaf_index {leaf_index} is not frame.index − first = {}", index - s.first));
+    }
+    if proof.get("frame_count").and_then(Value::as_u64) != Some(s.count)
+        || proof.get("merkle_root").and_then(Value::as_str) != Some(s.merkle_root.as_str())
+    {
+        return Err("frame_count or merkle_root differ from the frames record's".into());
+    }
+    let root = hex32(&s.merkle_root).ok_or("merkle_root is not 64 hex digits")?;
+    let mut path = Vec::new();
+    for h in proof.get("audit_path").and_then(Value::as_array).ok_or("audit_path missing")? {
+        path.push(h.as_str().and_then(hex32).ok_or("audit_path holds something other than 64 hex digits")?);
+    }
+    let leaf = frames::frame_leaf(sha).ok_or("frame.sha256 is not a SHA-256")?;
+    if !verify_inclusion(leaf_index, s.count, &leaf, &path, &root) {
+        return Err("the frame's hash is not included in the frames record's Merkle root".into());
+    }
+    let s_of = |k: &str| i.body.get(k).and_then(Value::as_str).map(String::from);
+    Ok(CheckedFrame {
+        index,
+        sha256: sha.to_string(),
+        input: s_of("path").or_else(|| s_of("url")).unwrap_or_default(),
+        input_sha256: s_of("sha256"),
+        frames_record,
+        input_record,
+    })
 }

@@ -13,9 +13,11 @@
 //! allowed. Claims that excuse a missing output (`recovery`, `retired`) count only when such a
 //! checkpoint covers them.
 
+use super::frames;
 use super::keys::{self, Rotation};
 use super::ledger::ends_cleanly;
 use super::merkle::{leaf_hash, Frontier};
+use super::paths::{self, Resolver};
 use super::record::{self, is_hex, sha256_hex, Kind, Record, GENESIS};
 use crate::error::{Error, Result};
 use ed25519_dalek::VerifyingKey;
@@ -33,19 +35,23 @@ pub struct Options {
     /// Accept records after the last checkpoint signed by a trusted key (a ledger still being
     /// written), counting them in the report.
     pub allow_open_tail: bool,
-    /// Skip re-hashing the files the records name.
+    /// Skip re-hashing the files the records name (and checking frames sidecars).
     pub skip_files: bool,
+    /// Where to look for files recorded by an absolute path outside the ledger's folder
+    /// (`--root`; docs/ledger.md "Paths").
+    pub root: Option<PathBuf>,
 }
 
 /// Re-creates an output's bytes from the recipe its record holds.
 pub trait Reproducer {
-    /// The bytes `recipe` produces.
-    fn reproduce(&self, recipe: &Value) -> Result<Vec<u8>>;
+    /// The bytes `recipe` produces from its input, which is at `input` now (the recipe's
+    /// recorded input resolved as the ledger's paths are: see docs/ledger.md "Paths").
+    fn reproduce(&self, recipe: &Value, input: &Path) -> Result<Vec<u8>>;
 }
 
-impl<F: Fn(&Value) -> Result<Vec<u8>>> Reproducer for F {
-    fn reproduce(&self, recipe: &Value) -> Result<Vec<u8>> {
-        self(recipe)
+impl<F: Fn(&Value, &Path) -> Result<Vec<u8>>> Reproducer for F {
+    fn reproduce(&self, recipe: &Value, input: &Path) -> Result<Vec<u8>> {
+        self(recipe, input)
     }
 }
 
@@ -80,6 +86,10 @@ pub struct Report {
     pub rotations: u64,
     /// Files re-hashed.
     pub files: u64,
+    /// Frames records checked against their sidecars, and the frames they commit.
+    pub frames_records: u64,
+    /// Frames committed by those records.
+    pub frames: u64,
     /// Outputs re-created bit for bit.
     pub reproduced: u64,
     /// Fingerprints of the keys whose signatures verified, in order of first use.
@@ -347,41 +357,62 @@ pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) 
         }
     }
 
-    // A claim excuses outputs recorded before it; with trusted keys only a covered claim.
+    // A claim excuses outputs recorded before it; with trusted keys only a covered claim. It
+    // names the output as its record does (`path`, or the absolute `abs_path`).
     let excused = |r: &Record, p: &str| {
+        let abs = r.body.get("abs_path").and_then(Value::as_str);
         r.kind() == Kind::Output
-            && claims.iter().any(|(c, q)| *c > r.seq && q == p && (!ring.trusted_mode || *c < covered))
+            && claims
+                .iter()
+                .any(|(c, q)| *c > r.seq && (q == p || Some(q.as_str()) == abs) && (!ring.trusted_mode || *c < covered))
     };
-    let named = |r: &Record| {
-        let s = |k: &str| r.body.get(k).and_then(Value::as_str);
-        match (s("path"), s("sha256")) {
-            (Some(p), Some(sum)) => Some((p.to_string(), sum.to_string())),
-            _ => None,
-        }
-    };
+    let text = |r: &Record| r.body.get("path").and_then(Value::as_str).unwrap_or_default().to_string();
+    let resolver = Resolver::new(path, opts.root.as_deref());
     if !opts.skip_files {
         for r in records.iter().filter(|r| matches!(r.kind(), Kind::Input | Kind::Output)) {
-            let Some((p, sum)) = named(r) else { continue };
-            if excused(r, &p) {
+            let (Some(recorded), Some(sum)) = (paths::get(&r.body, "path"), r.body.get("sha256").and_then(Value::as_str))
+            else {
+                continue;
+            };
+            if excused(r, &text(r)) {
                 continue;
             }
-            let (got, size) =
-                record::sha256_file(Path::new(&p)).map_err(|e| bad(path, r.seq, format!("{} {p}: {e}", r.kind())))?;
-            if got != sum || r.body.get("size").and_then(Value::as_u64) != Some(size) {
+            let found = resolver.resolve(&recorded);
+            let bytes = std::fs::read(&found).map_err(|e| {
+                let words = match e.kind() {
+                    std::io::ErrorKind::NotFound => "not found".to_string(),
+                    _ => e.to_string(),
+                };
+                bad(path, r.seq, format!("{} {}{}: {words}", r.kind(), found.display(), resolver.hint(&recorded, &found)))
+            })?;
+            if sha256_hex(&bytes) != sum || r.body.get("size").and_then(Value::as_u64) != Some(bytes.len() as u64) {
                 let what = if r.kind() == Kind::Input { "replaced or altered" } else { "altered" };
-                return Err(bad(path, r.seq, format!("{} {p}: SHA-256 does not match ({what})", r.kind())));
+                return Err(bad(path, r.seq, format!("{} {}: SHA-256 does not match ({what})", r.kind(), found.display())));
             }
             rep.files += 1;
+            if r.kind() == Kind::Output && frames::is_frames_record(&r.body) {
+                let fail = |why: String| bad(path, r.seq, format!("frames sidecar {}: {why}", found.display()));
+                let s = frames::summary(&r.body).map_err(|e| bad(path, r.seq, e))?;
+                let text = std::str::from_utf8(&bytes).map_err(|_| fail("not UTF-8".into()))?;
+                frames::check_sidecar(&s, text).map_err(fail)?;
+                rep.frames_records += 1;
+                rep.frames += s.count;
+            }
         }
     }
     if let Some(repro) = reproducer {
         for r in records.iter().filter(|r| r.kind() == Kind::Output) {
             let Some(recipe) = r.body.get("recipe") else { continue };
-            let (p, sum) = named(r).unwrap_or_default();
+            let p = text(r);
             if excused(r, &p) {
                 continue;
             }
-            let got = repro.reproduce(recipe).map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
+            let sum = r.body.get("sha256").and_then(Value::as_str).unwrap_or_default();
+            let input = recipe_input(&records, r.seq, recipe, &resolver)
+                .map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
+            let got = repro
+                .reproduce(recipe, &input)
+                .map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
             if sha256_hex(&got) != sum {
                 return Err(bad(path, r.seq, format!("re-created {p} differs from the recorded output")));
             }
@@ -389,6 +420,30 @@ pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) 
         }
     }
     Ok(rep)
+}
+
+/// Where the input of the recipe in record `seq` is now: the file of the latest input record
+/// before it with the recipe's `sha256` (or, for recipes without one, with the recipe's path
+/// as its `path` or `abs_path`), resolved as every recorded path is; else the recipe's own
+/// path, resolved the same way.
+fn recipe_input(records: &[Record], seq: u64, recipe: &Value, resolver: &Resolver) -> std::result::Result<PathBuf, String> {
+    let input = recipe.get("input").ok_or("the recipe names no input")?;
+    let sum = input.get("sha256").and_then(Value::as_str);
+    let text = input.get("path").and_then(Value::as_str);
+    let matches = |r: &&Record| {
+        let s = |k: &str| r.body.get(k).and_then(Value::as_str);
+        r.kind() == Kind::Input
+            && r.seq < seq
+            && match sum {
+                Some(sum) => s("sha256") == Some(sum),
+                None => text.is_some() && (s("path") == text || s("abs_path") == text),
+            }
+    };
+    if let Some(p) = records.iter().rev().find(matches).and_then(|r| paths::get(&r.body, "path")) {
+        return Ok(resolver.resolve(&p));
+    }
+    let text = text.ok_or("the recipe's input has no path")?;
+    Ok(resolver.resolve(Path::new(text)))
 }
 
 /// Checks a checkpoint line kept apart from the ledger: the ledger holds it (same record,

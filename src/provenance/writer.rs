@@ -3,20 +3,34 @@
 //! waiting, writes them, makes them durable with one `fsync` (group commit) and only then
 //! acknowledges each one. An acknowledged record survives a crash.
 
-use super::record::Kind;
+use super::record::{sha256_hex, Kind};
 use super::Ledger;
 use crate::error::{Error, Result};
 use crossbeam_channel::{bounded, Receiver, Sender};
 use serde_json::Value;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::thread::JoinHandle;
 
 /// Most records one group commit takes.
 const MAX_GROUP: usize = 4096;
 
+/// What the writer answers for an output: recorded (with the earlier record of the same path
+/// and content, if any), refused before anything was recorded, or not made durable.
+enum Reply {
+    Recorded(u64, Option<u64>),
+    Refused(Error),
+    Failed(Error),
+}
+
 enum Msg {
     Record { kind: Kind, body: Value, ack: Sender<Result<u64>> },
+    Output { abs: PathBuf, tmp: PathBuf, sha256: String, size: u64, body: Value, ack: Sender<Reply> },
     Close { ack: Sender<Result<()>> },
+}
+
+enum Ack {
+    Record(Sender<Result<u64>>, Result<u64>),
+    Output(Sender<Reply>, Result<(u64, Option<u64>)>),
 }
 
 /// A handle to the writer thread; cheap to clone, one per producer.
@@ -42,7 +56,7 @@ impl LedgerWriter {
         let thread = std::thread::Builder::new()
             .name("ledger-writer".into())
             .spawn(move || {
-                let mut acks: Vec<(Sender<Result<u64>>, Result<u64>)> = Vec::new();
+                let mut acks: Vec<Ack> = Vec::new();
                 while let Ok(first) = rx.recv() {
                     let mut next = Some(first);
                     let mut close = None;
@@ -50,7 +64,11 @@ impl LedgerWriter {
                         match msg {
                             Msg::Record { kind, body, ack } => {
                                 let r = ledger.append(kind, body);
-                                acks.push((ack, r));
+                                acks.push(Ack::Record(ack, r));
+                            }
+                            Msg::Output { abs, tmp, sha256, size, body, ack } => {
+                                let r = ledger.record_output(&abs, Some(&tmp), &sha256, size, body);
+                                acks.push(Ack::Output(ack, r));
                             }
                             Msg::Close { ack } => {
                                 close = Some(ack);
@@ -62,12 +80,25 @@ impl LedgerWriter {
                         }
                     }
                     let committed = ledger.commit();
-                    for (ack, r) in acks.drain(..) {
-                        let r = match (&committed, r) {
-                            (Ok(()), r) => r,
-                            (Err(e), _) => Err(Error::Unsupported(format!("ledger commit failed: {e}"))),
-                        };
-                        let _ = ack.send(r);
+                    let failed = |e: &Error| Error::Unsupported(format!("ledger commit failed: {e}"));
+                    for a in acks.drain(..) {
+                        match (a, &committed) {
+                            (Ack::Record(ack, r), Ok(())) => {
+                                let _ = ack.send(r);
+                            }
+                            (Ack::Record(ack, _), Err(e)) => {
+                                let _ = ack.send(Err(failed(e)));
+                            }
+                            (Ack::Output(ack, Err(e)), _) => {
+                                let _ = ack.send(Reply::Refused(e));
+                            }
+                            (Ack::Output(ack, Ok((seq, same_as))), Ok(())) => {
+                                let _ = ack.send(Reply::Recorded(seq, same_as));
+                            }
+                            (Ack::Output(ack, Ok(_)), Err(e)) => {
+                                let _ = ack.send(Reply::Failed(failed(e)));
+                            }
+                        }
                     }
                     if let Some(ack) = close {
                         let _ = ack.send(ledger.close());
@@ -98,17 +129,40 @@ impl LedgerWriter {
 
 impl LedgerClient {
     /// Records the finished file `tmp` as the output `path` and renames it into place once its
-    /// record is durable (see [`Ledger::publish`]).
-    pub fn publish_file(&self, path: &Path, tmp: &Path, mut body: Value) -> Result<u64> {
+    /// record is durable (see [`Ledger::publish`]). Refused, with `tmp` removed, when the
+    /// ledger records `path` with other content; with the same content `tmp` is removed and
+    /// the file left as it is.
+    pub fn publish_file(&self, path: &Path, tmp: &Path, body: Value) -> Result<u64> {
         let bytes = std::fs::read(tmp).map_err(|e| Error::io(tmp, e))?;
         if let Ok(f) = std::fs::File::open(tmp) {
             let _ = f.sync_all();
         }
         let abs = super::absolute(path);
-        super::ledger::describe_output(&mut body, &abs, tmp, &bytes);
-        let seq = self.append(Kind::Output, body)?;
-        super::ledger::rename_into_place(tmp, &abs)?;
-        Ok(seq)
+        let (ack, rx) = bounded(1);
+        let msg = Msg::Output {
+            abs: abs.clone(),
+            tmp: tmp.to_path_buf(),
+            sha256: sha256_hex(&bytes),
+            size: bytes.len() as u64,
+            body,
+            ack,
+        };
+        self.tx.send(msg).map_err(|_| gone())?;
+        match rx.recv().map_err(|_| gone())? {
+            Reply::Recorded(seq, None) => {
+                super::ledger::rename_into_place(tmp, &abs)?;
+                Ok(seq)
+            }
+            Reply::Recorded(seq, Some(_)) => {
+                let _ = std::fs::remove_file(tmp);
+                Ok(seq)
+            }
+            Reply::Refused(e) => {
+                let _ = std::fs::remove_file(tmp);
+                Err(e)
+            }
+            Reply::Failed(e) => Err(e),
+        }
     }
 
     /// Writes `bytes` under a temporary name beside `path`, records it and renames it.

@@ -1,0 +1,173 @@
+//! The frames sidecar (docs/ledger.md "Frames"): the SHA-256 of every decoded frame of a
+//! recording (or of a segment of one), committed by one `output` record whose `frames` member
+//! holds an RFC 6962 Merkle root over them, instead of one ledger record per frame.
+//!
+//! Sidecar format (UTF-8 text, `\n` after every line): the header
+//! `# flat360 frames 1: index pts sha256`, then one line per frame in decoding order:
+//! `{index} {pts or -} {sha256}` (decimal index, decimal pts in the record's `time_base` or
+//! `-`, 64 lower-case hex digits). A frame's hash is the SHA-256 of its Y, U and V planes,
+//! each packed row after row without padding — what `ffmpeg -i … -f framehash -hash sha256
+//! -pix_fmt yuv420p` prints for it. Merkle leaf i is `SHA-256(0x00 ‖ 32 raw bytes of frame
+//! i's hash)`, interior nodes as for the ledger's checkpoints.
+
+use super::merkle::{leaf_hash, root, Hash};
+use super::record::is_hex;
+use serde_json::Value;
+
+/// The sidecar's first line.
+pub const SIDECAR_HEADER: &str = "# flat360 frames 1: index pts sha256";
+
+/// The `tree` member of a frames record.
+pub const TREE: &str = "rfc6962-sha256";
+
+/// The lines of a sidecar after its header: (index, pts, sha256 hex).
+pub fn parse_sidecar(text: &str) -> std::result::Result<Vec<(u64, Option<i64>, String)>, String> {
+    let mut lines = text.lines();
+    if lines.next() != Some(SIDECAR_HEADER) {
+        return Err(format!("the first line is not \"{SIDECAR_HEADER}\""));
+    }
+    lines
+        .enumerate()
+        .map(|(k, l)| {
+            let bad = || format!("line {}: expected \"index pts sha256\", got {l:?}", k + 2);
+            let mut parts = l.split(' ');
+            let (Some(i), Some(p), Some(h), None) = (parts.next(), parts.next(), parts.next(), parts.next()) else {
+                return Err(bad());
+            };
+            let index = i.parse::<u64>().map_err(|_| bad())?;
+            let pts = if p == "-" { None } else { Some(p.parse::<i64>().map_err(|_| bad())?) };
+            if !is_hex(h, 64) {
+                return Err(bad());
+            }
+            Ok((index, pts, h.to_string()))
+        })
+        .collect()
+}
+
+/// The members of a frames record's `frames` object that its checks use.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Summary {
+    /// The recording as recorded (its path, or a stream's URL).
+    pub input: String,
+    /// The first frame's index.
+    pub first: u64,
+    /// The last frame's index.
+    pub last: u64,
+    /// How many frames.
+    pub count: u64,
+    /// The Merkle root over them (hex).
+    pub merkle_root: String,
+}
+
+/// True for an output record body that commits frames (it has a `frames` object).
+pub fn is_frames_record(body: &Value) -> bool {
+    body.get("frames").is_some_and(Value::is_object)
+}
+
+/// Reads and checks the `frames` object of an output record's body: whole numbers with
+/// `last − first + 1 = count`, a 64-hex-digit root, the tree named [`TREE`].
+pub fn summary(body: &Value) -> std::result::Result<Summary, String> {
+    let f = body.get("frames").filter(|f| f.is_object()).ok_or("frames: not an object")?;
+    let num = |k: &str| f.get(k).and_then(Value::as_u64).ok_or_else(|| format!("frames.{k}: not a whole number"));
+    let (first, last, count) = (num("first")?, num("last")?, num("count")?);
+    let merkle_root = f
+        .get("merkle_root")
+        .and_then(Value::as_str)
+        .filter(|r| is_hex(r, 64))
+        .ok_or("frames.merkle_root: not 64 lower-case hex digits")?
+        .to_string();
+    let tree = f.get("tree").and_then(Value::as_str).unwrap_or("");
+    if tree != TREE {
+        return Err(format!("frames.tree = {tree:?}: only {TREE:?} is known"));
+    }
+    if count == 0 || last < first || last - first != count - 1 {
+        return Err(format!("frames: first = {first}, last = {last} and count = {count} do not agree"));
+    }
+    let input = f.get("input").and_then(Value::as_str).unwrap_or("").to_string();
+    Ok(Summary { input, first, last, count, merkle_root })
+}
+
+/// The Merkle leaf of a frame's hash (hex).
+pub fn frame_leaf(sha256_hex: &str) -> Option<Hash> {
+    let mut raw: Hash = [0; 32];
+    hex::decode_to_slice(sha256_hex, &mut raw).ok()?;
+    Some(leaf_hash(&raw))
+}
+
+/// Checks a sidecar's text against its record's summary — as many lines as `count`, indices
+/// running `first..=last` one by one, the Merkle root recomputed equal to `merkle_root` — and
+/// returns the frames (index, sha256 hex) and their leaves. The error names the member at
+/// fault and both values.
+pub fn check_sidecar(s: &Summary, text: &str) -> std::result::Result<(Vec<(u64, String)>, Vec<Hash>), String> {
+    let lines = parse_sidecar(text)?;
+    if lines.len() as u64 != s.count {
+        return Err(format!("the sidecar holds {} frames, the record's count is {}", lines.len(), s.count));
+    }
+    let mut frames = Vec::with_capacity(lines.len());
+    let mut leaves = Vec::with_capacity(lines.len());
+    for (k, (index, _, h)) in lines.into_iter().enumerate() {
+        let want = s.first + k as u64;
+        if index != want {
+            return Err(format!(
+                "line {} of the sidecar has index {index} where {want} was expected (indices run first..=last, {}..={})",
+                k + 2,
+                s.first,
+                s.last
+            ));
+        }
+        leaves.push(frame_leaf(&h).ok_or_else(|| format!("line {}: not a SHA-256", k + 2))?);
+        frames.push((index, h));
+    }
+    let got = hex::encode(root(&leaves));
+    if got != s.merkle_root {
+        return Err(format!(
+            "the Merkle root recomputed from the sidecar is {got}, the record's merkle_root is {}",
+            s.merkle_root
+        ));
+    }
+    Ok((frames, leaves))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn sidecars_parse_and_reject_damage() {
+        let h = "ab".repeat(32);
+        let text = format!("{SIDECAR_HEADER}\n0 512 {h}\n1 - {h}\n");
+        assert_eq!(parse_sidecar(&text).unwrap(), vec![(0, Some(512), h.clone()), (1, None, h.clone())]);
+        for bad in [
+            format!("0 512 {h}\n"),
+            format!("{SIDECAR_HEADER}\n0 512 {}\n", &h[..63]),
+            format!("{SIDECAR_HEADER}\nx - {h}\n"),
+            format!("{SIDECAR_HEADER}\n0 - {h} extra\n"),
+            format!("{SIDECAR_HEADER}\n0 - {}\n", "AB".repeat(32)),
+        ] {
+            assert!(parse_sidecar(&bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_sidecar_is_checked_against_its_summary() {
+        let hs: Vec<String> = (0..5).map(|i| super::super::record::sha256_hex(&[i])).collect();
+        let text = format!(
+            "{SIDECAR_HEADER}\n{}",
+            hs.iter().enumerate().map(|(i, h)| format!("{} - {h}\n", i + 3)).collect::<String>()
+        );
+        let leaves: Vec<Hash> = hs.iter().map(|h| frame_leaf(h).unwrap()).collect();
+        let body = json!({ "frames": { "input": "x", "first": 3, "last": 7, "count": 5,
+            "merkle_root": hex::encode(root(&leaves)), "tree": TREE } });
+        let s = summary(&body).unwrap();
+        assert_eq!(check_sidecar(&s, &text).unwrap().1, leaves);
+        let mut wrong = s.clone();
+        wrong.count = 4;
+        assert!(check_sidecar(&wrong, &text).unwrap_err().contains("count"));
+        let shifted = Summary { first: 2, ..s.clone() };
+        assert!(check_sidecar(&shifted, &text).unwrap_err().contains("index"));
+        let other = Summary { merkle_root: "00".repeat(32), ..s };
+        assert!(check_sidecar(&other, &text).unwrap_err().contains("merkle_root"));
+        assert!(summary(&json!({ "frames": { "first": 3, "last": 7, "count": 4 } })).is_err());
+    }
+}
