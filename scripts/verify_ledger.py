@@ -8,8 +8,14 @@ docs/ledger.md ("Trust"), and the SHA-256 of every input and output file a recor
 Exit status 0 when all holds; otherwise 1 with the first problem on stderr.
 
     verify_ledger.py LEDGER [--public-key FILE.pub]... [--trust FILE]... [--checkpoint FILE]
-                            [--allow-open-tail] [--skip-files]
+                            [--allow-open-tail] [--skip-files] [--root DIR]
     verify_ledger.py --check-proof PROOF [--public-key FILE.pub]... [--trust FILE]...
+
+Paths (docs/ledger.md "Paths"): a relative path is relative to the ledger's folder; an
+absolute one is looked up, with --root DIR, at the longest tail of it that names a file under
+DIR, else where it was recorded; `<member>_bytes` (hex) holds a name that is not UTF-8. Each
+frames record is checked against its sidecar (line count, indices first..=last, Merkle root).
+A proof is a record's inclusion proof or a frame proof (docs/ledger.md "Frame proofs").
 
 Without --public-key or --trust: integrity only (signatures are checked against the keys the
 ledger announces itself, which proves nothing about who wrote it). With trusted keys: every
@@ -20,6 +26,7 @@ import argparse
 import hashlib
 import json
 import math
+import os
 import re
 import sys
 
@@ -289,6 +296,97 @@ def clean(last_two):
     return last_two[1] == "stop" or last_two == ("stop", "checkpoint")
 
 
+# --- paths (docs/ledger.md "Paths") ------------------------------------------------------------
+
+def recorded_path(body, key):
+    """The path `key` of a body as bytes: `key_bytes` (hex) when present, else the text."""
+    hx = body.get(key + "_bytes")
+    if isinstance(hx, str):
+        try:
+            return bytes.fromhex(hx)
+        except ValueError:
+            return None
+    p = body.get(key)
+    return os.fsencode(p) if isinstance(p, str) else None
+
+
+def resolve(recorded, base, root):
+    """Where a recorded path is now: a relative one in the ledger's folder `base`; an
+    absolute one at the longest tail of it naming a file under `root`, else as recorded."""
+    if not recorded.startswith(b"/"):
+        return os.path.join(base, recorded)
+    if root is not None:
+        parts = [c for c in recorded.split(b"/") if c and c != b"."]
+        for k in range(len(parts)):
+            candidate = os.path.join(root, *parts[k:])
+            if os.path.isfile(candidate):
+                return candidate
+    return recorded
+
+
+def show(p):
+    return os.fsdecode(p)
+
+
+# --- frames sidecars (docs/ledger.md "Frames") -------------------------------------------------
+
+SIDECAR_HEADER = "# flat360 frames 1: index pts sha256"
+SIDECAR_LINE = re.compile(r"(0|[1-9][0-9]*) (-|-?(?:0|[1-9][0-9]*)) ([0-9a-f]{64})\Z", re.ASCII)
+
+
+def frames_summary(body):
+    f = body.get("frames")
+    if not isinstance(f, dict):
+        raise Bad("frames: not an object")
+    out = {}
+    for k in ("first", "last", "count"):
+        v = f.get(k)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+            raise Bad(f"frames.{k}: not a whole number")
+        out[k] = v
+    root = f.get("merkle_root")
+    if not isinstance(root, str) or not HEX64.match(root):
+        raise Bad("frames.merkle_root: not 64 lower-case hex digits")
+    if f.get("tree") != "rfc6962-sha256":
+        raise Bad("frames.tree: only rfc6962-sha256 is known")
+    if out["count"] == 0 or out["last"] < out["first"] or out["last"] - out["first"] != out["count"] - 1:
+        raise Bad("frames: first, last and count do not agree")
+    out["merkle_root"] = root
+    out["input"] = f.get("input") if isinstance(f.get("input"), str) else ""
+    return out
+
+
+def frame_leaf(sha_hex):
+    return leaf(bytes.fromhex(sha_hex))
+
+
+def check_sidecar(s, content):
+    """The frames' leaves; raises Bad naming the member at fault."""
+    try:
+        text = content.decode("utf-8")
+    except UnicodeDecodeError:
+        raise Bad("the sidecar is not UTF-8")
+    if not text.endswith("\n"):
+        raise Bad("the sidecar does not end with a newline")
+    lines = text[:-1].split("\n")
+    if lines[0] != SIDECAR_HEADER:
+        raise Bad(f"the sidecar's first line is not {SIDECAR_HEADER!r}")
+    lines = lines[1:]
+    if len(lines) != s["count"]:
+        raise Bad(f"the sidecar holds {len(lines)} frames, the record's count is {s['count']}")
+    leaves = []
+    for k, line in enumerate(lines):
+        m = SIDECAR_LINE.match(line)
+        if not m or int(m.group(1)) >= 2 ** 64 or (m.group(2) != "-" and not -(2 ** 63) <= int(m.group(2)) < 2 ** 63):
+            raise Bad(f"line {k + 2} of the sidecar is not \"index pts sha256\"")
+        if int(m.group(1)) != s["first"] + k:
+            raise Bad(f"line {k + 2} of the sidecar has index {m.group(1)} where {s['first'] + k} was expected")
+        leaves.append(frame_leaf(m.group(3)))
+    if mth(leaves).hex() != s["merkle_root"]:
+        raise Bad("the Merkle root recomputed from the sidecar differs from the record's merkle_root")
+    return leaves
+
+
 # --- the ledger -------------------------------------------------------------------------------
 
 def fail(seq, why):
@@ -407,30 +505,45 @@ def verify(args):
     if trusted_mode and covered < n and not args.allow_open_tail:
         fail(covered, f"not covered by a checkpoint signed by a trusted key ({n - covered} after the last one)")
 
-    def excused(seq, path):
-        return any(c > seq and p == path and (not trusted_mode or c < covered) for c, p in claims)
+    def excused(rec, path):
+        abs_path = rec["body"].get("abs_path")
+        return any(c > rec["seq"] and (p == path or p == abs_path) and (not trusted_mode or c < covered)
+                   for c, p in claims)
 
-    checked = 0
+    base = os.fsencode(os.path.dirname(os.path.abspath(args.ledger)))
+    root = os.fsencode(args.root) if args.root else None
+    checked = frames_checked = 0
     if not args.skip_files:
         for rec in records:
             body = rec["body"]
             if rec["kind"] not in ("input", "output"):
                 continue
-            path, digest = body.get("path"), body.get("sha256")
-            if not isinstance(path, str) or not isinstance(digest, str):
+            recorded, digest = recorded_path(body, "path"), body.get("sha256")
+            if recorded is None or not isinstance(digest, str):
                 continue
-            if rec["kind"] == "output" and excused(rec["seq"], path):
+            if rec["kind"] == "output" and excused(rec, body.get("path")):
                 continue
+            found = resolve(recorded, base, root)
             try:
-                with open(path, "rb") as f:
+                with open(found, "rb") as f:
                     content = f.read()
             except OSError as e:
-                fail(rec["seq"], f"{rec['kind']} {path}: {e}")
+                hint = ""
+                if recorded.startswith(b"/"):
+                    hint = (f"; not found under --root {args.root} either" if root is not None
+                            else "; recorded outside the ledger's folder: if it was moved, give --root DIR")
+                fail(rec["seq"], f"{rec['kind']} {show(found)}: {e.strerror}{hint}")
             if hashlib.sha256(content).hexdigest() != digest or body.get("size") != len(content):
-                fail(rec["seq"], f"{rec['kind']} {path}: SHA-256 does not match")
+                fail(rec["seq"], f"{rec['kind']} {show(found)}: SHA-256 does not match")
             checked += 1
+            if rec["kind"] == "output" and isinstance(body.get("frames"), dict):
+                try:
+                    check_sidecar(frames_summary(body), content)
+                except Bad as e:
+                    fail(rec["seq"], f"frames sidecar {show(found)}: {e}")
+                frames_checked += 1
     print(f"ok: {n} records, {checkpoints} checkpoints, {signatures} signatures, {rotations} key rotations, "
-          f"{checked} files")
+          f"{checked} files, {frames_checked} frames records")
     keys = ", ".join(signers) or "none"
     if not trusted_mode:
         print(f"integrity only: no trusted key given; authenticity not checked (keys the ledger announces: {keys})")
@@ -450,64 +563,130 @@ def check_proof(args):
         print(f"verify_ledger: {args.check_proof}: {why}", file=sys.stderr)
         sys.exit(1)
 
-    def line(text, what):
-        if not isinstance(text, str):
-            bad(f"{what} missing")
-        try:
-            rec, canonical = parse_line(text.encode("utf-8"))
-        except (Bad, UnicodeEncodeError) as e:
-            bad(f"{what}: {e}")
-        if hashlib.sha256(canonical).hexdigest() != rec["hash"]:
-            bad(f"{what}: its hash does not match its content")
-        return rec, canonical
-
     try:
         proof = json.load(open(args.check_proof))
     except Exception as e:
         bad(f"not JSON: {e}")
+    if isinstance(proof, dict) and proof.get("format") == "flat360-frame-proof-v1":
+        check_frame_proof(proof, trusted, bad)
+        return
+    rec, size, fp = check_record_proof(proof, trusted, bad, "")
+    if trusted:
+        print(f"ok: record {rec['seq']} is included in the tree of {size} records; signed by trusted key {fp}")
+    else:
+        print(f"ok: record {rec['seq']} is included in the tree of {size} records; integrity only")
+
+
+def check_record_proof(proof, trusted, bad, where):
+    """Checks a flat360-inclusion-proof-v1 document; returns (record, tree size, signer)."""
+    def line(text, what):
+        if not isinstance(text, str):
+            bad(f"{where}{what} missing")
+        try:
+            rec, canonical = parse_line(text.encode("utf-8"))
+        except (Bad, UnicodeEncodeError) as e:
+            bad(f"{where}{what}: {e}")
+        if hashlib.sha256(canonical).hexdigest() != rec["hash"]:
+            bad(f"{where}{what}: its hash does not match its content")
+        return rec, canonical
+
     if not isinstance(proof, dict) or proof.get("format") != "flat360-inclusion-proof-v1":
-        bad("not a flat360-inclusion-proof-v1 document")
+        bad(f"{where}not a flat360-inclusion-proof-v1 document")
     rec, canonical = line(proof.get("record"), "record")
     cp, _ = line(proof.get("checkpoint"), "checkpoint")
     if cp["kind"] != "checkpoint":
-        bad("checkpoint: not a checkpoint record")
+        bad(f"{where}checkpoint: not a checkpoint record")
     try:
         size, root, fp = checkpoint_body(cp["body"])
     except Bad as e:
-        bad(str(e))
+        bad(f"{where}{e}")
     if size != cp["seq"] or proof.get("tree_size") != size or proof.get("root") != root:
-        bad("tree_size or root differ from the checkpoint's")
+        bad(f"{where}tree_size or root differ from the checkpoint's")
     if proof.get("leaf_index") != rec["seq"]:
-        bad("leaf_index does not match the record's sequence number")
+        bad(f"{where}leaf_index does not match the record's sequence number")
     path = proof.get("audit_path")
     if not isinstance(path, list) or not all(isinstance(h, str) and HEX64.match(h) for h in path):
-        bad("audit_path must be a list of 64 hex digits")
+        bad(f"{where}audit_path must be a list of 64 hex digits")
     if not verify_inclusion(rec["seq"], size, leaf(canonical), [bytes.fromhex(h) for h in path], bytes.fromhex(root)):
-        bad("the record is not included in the checkpoint's tree")
+        bad(f"{where}the record is not included in the checkpoint's tree")
     if trusted:
         known = dict(trusted)
         rots = proof.get("rotations", [])
         if not isinstance(rots, list):
-            bad("rotations is not a list")
+            bad(f"{where}rotations is not a list")
         for i, text in enumerate(rots):
             r, _ = line(text, f"rotation {i}")
             if r["kind"] != "rotation" or r["seq"] >= cp["seq"]:
-                bad(f"rotation {i}: not a rotation record before the checkpoint")
+                bad(f"{where}rotation {i}: not a rotation record before the checkpoint")
             try:
                 old_fp, _, new_fp, new = rotation(r["body"])
             except Bad as e:
-                bad(f"rotation {i}: {e}")
+                bad(f"{where}rotation {i}: {e}")
             if old_fp in known:
                 known[new_fp] = new
         if cp["sig"] is None or fp is None:
-            bad("the checkpoint is not signed")
+            bad(f"{where}the checkpoint is not signed")
         if fp not in known:
-            bad(f"the checkpoint is signed by key {fp}, which is not trusted")
+            bad(f"{where}the checkpoint is signed by key {fp}, which is not trusted")
         if not signature_ok(known[fp], cp["sig"], bytes.fromhex(cp["hash"])):
-            bad("the checkpoint's signature does not verify")
-        print(f"ok: record {rec['seq']} is included in the tree of {size} records; signed by trusted key {fp}")
-    else:
-        print(f"ok: record {rec['seq']} is included in the tree of {size} records; integrity only")
+            bad(f"{where}the checkpoint's signature does not verify")
+    return rec, size, fp
+
+
+def same_tail(a, b):
+    a = [c for c in a.split("/") if c and c not in (".", "..")]
+    b = [c for c in b.split("/") if c and c not in (".", "..")]
+    n = min(len(a), len(b))
+    return n > 0 and a[-n:] == b[-n:]
+
+
+def names_recording(body, frames_input):
+    """True when the frames record's `input` names input record `body` (docs/ledger.md)."""
+    if not frames_input:
+        return False
+    if frames_input in (body.get("path"), body.get("abs_path"), body.get("url")):
+        return True
+    p = recorded_path(body, "path")
+    return p is not None and same_tail(os.fsdecode(p), frames_input)
+
+
+def check_frame_proof(proof, trusted, bad):
+    """docs/ledger.md "Frame proofs": both record proofs, then the frame in the record's root."""
+    frec, size, fp = check_record_proof(proof.get("frames_record"), trusted, bad, "frames_record: ")
+    irec, _, _ = check_record_proof(proof.get("input_record"), trusted, bad, "input_record: ")
+    if frec["kind"] != "output" or not isinstance(frec["body"].get("frames"), dict):
+        bad(f"frames_record: record {frec['seq']} is not a frames record")
+    try:
+        s = frames_summary(frec["body"])
+    except Bad as e:
+        bad(f"frames_record: {e}")
+    if irec["kind"] != "input" or irec["seq"] >= frec["seq"] or not names_recording(irec["body"], s["input"]):
+        bad(f"input_record: record {irec['seq']} is not an earlier input record of the recording that record "
+            f"{frec['seq']} commits")
+    frame = proof.get("frame")
+    if not isinstance(frame, dict):
+        bad("frame missing")
+    index, sha = frame.get("index"), frame.get("sha256")
+    if not isinstance(index, int) or isinstance(index, bool) or index < 0:
+        bad("frame.index is not a whole number")
+    if not isinstance(sha, str) or not HEX64.match(sha):
+        bad("frame.sha256 is not 64 lower-case hex digits")
+    if not s["first"] <= index <= s["last"]:
+        bad(f"frame.index {index} is outside the record's frames {s['first']}..={s['last']}")
+    if proof.get("leaf_index") != index - s["first"]:
+        bad("leaf_index is not frame.index - first")
+    if proof.get("frame_count") != s["count"] or proof.get("merkle_root") != s["merkle_root"]:
+        bad("frame_count or merkle_root differ from the frames record's")
+    path = proof.get("audit_path")
+    if not isinstance(path, list) or not all(isinstance(h, str) and HEX64.match(h) for h in path):
+        bad("audit_path must be a list of 64 hex digits")
+    if not verify_inclusion(index - s["first"], s["count"], frame_leaf(sha), [bytes.fromhex(h) for h in path],
+                            bytes.fromhex(s["merkle_root"])):
+        bad("the frame's hash is not included in the frames record's Merkle root")
+    recording = irec["body"].get("path") or irec["body"].get("url")
+    signed = f"signed by trusted key {fp}" if trusted else "integrity only"
+    print(f"ok: frame {index} of {recording} (SHA-256 {irec['body'].get('sha256')}) has SHA-256 {sha}; "
+          f"records {irec['seq']} and {frec['seq']} are included in the tree of {size} records; {signed}")
 
 
 def main():
@@ -518,6 +697,7 @@ def main():
     ap.add_argument("--checkpoint")
     ap.add_argument("--allow-open-tail", action="store_true")
     ap.add_argument("--skip-files", action="store_true")
+    ap.add_argument("--root")
     ap.add_argument("--check-proof", metavar="PROOF")
     args = ap.parse_args()
     if args.check_proof:

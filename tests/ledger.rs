@@ -270,8 +270,12 @@ fn kill_dash_nine_during_heavy_writing_loses_nothing_acknowledged() {
     let text = std::fs::read_to_string(&ledger).unwrap();
     let records: Vec<flat360::provenance::record::Record> =
         text.lines().map(|l| flat360::provenance::record::parse(l).unwrap()).collect();
-    let recorded: std::collections::BTreeSet<String> =
-        records.iter().filter(|r| r.kind == "output").map(|r| r.body["path"].as_str().unwrap().to_string()).collect();
+    // Paths inside the ledger's folder are recorded relative to it.
+    let recorded: std::collections::BTreeSet<String> = records
+        .iter()
+        .filter(|r| r.kind == "output")
+        .map(|r| dir.path().join(r.body["path"].as_str().unwrap()).to_string_lossy().into_owned())
+        .collect();
     let lost: usize =
         records.iter().filter(|r| r.kind == "recovery").map(|r| r.body["lost_outputs"].as_array().unwrap().len()).sum();
     let completed: usize = records

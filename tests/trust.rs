@@ -428,7 +428,7 @@ fn lines_not_in_canonical_form_are_rejected_by_both_verifiers() {
         (
             "unsorted keys",
             Box::new(|s: String| {
-                s.replacen("{\"command\":\"flatten\",\"path\"", "{\"path\"", 1).replacen(
+                s.replacen(",\"command\":\"flatten\",\"path\"", ",\"path\"", 1).replacen(
                     ",\"sha256\"",
                     ",\"command\":\"flatten\",\"sha256\"",
                     1,
@@ -444,12 +444,12 @@ fn lines_not_in_canonical_form_are_rejected_by_both_verifiers() {
                 format!("{}{}{}{}", &s[..t], &s[k..p], &s[t..k], &s[p..])
             }),
         ),
-        ("a duplicate key", Box::new(|s: String| s.replacen("{\"command\":", "{\"command\":\"x\",\"command\":", 1))),
+        ("a duplicate key", Box::new(|s: String| s.replacen(",\"command\":", ",\"command\":\"x\",\"command\":", 1))),
         ("an exponent in capitals", Box::new(|s: String| s.replacen("\"size\":", "\"size\":1E0,\"sizf\":", 1))),
         ("a number with a trailing zero", Box::new(|s: String| s.replacen("\"size\":", "\"size\":1.50,\"sizf\":", 1))),
         ("an integer written as a float", Box::new(|s: String| s.replacen("\"seq\":1,", "\"seq\":1.0,", 1))),
         ("a negative zero integer", Box::new(|s: String| s.replacen("\"size\":", "\"size\":-0,\"sizf\":", 1))),
-        ("an escaped slash", Box::new(|s: String| s.replacen("\"path\":\"/", "\"path\":\"\\/", 1))),
+        ("an escaped slash", Box::new(|s: String| s.replacen("\"abs_path\":\"/", "\"abs_path\":\"\\/", 1))),
         ("a needless unicode escape", Box::new(|s: String| s.replacen("\"command\":\"f", "\"command\":\"\\u0066", 1))),
         (
             "an upper-case unicode escape",

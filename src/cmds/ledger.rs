@@ -98,9 +98,8 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         skip_files: a.skip_files,
         root: a.root.clone(),
     };
-    let reproduce = |recipe: &serde_json::Value, input: &std::path::Path| {
-        crate::pipeline::reproduce::output_bytes(recipe, input)
-    };
+    let reproduce =
+        |recipe: &serde_json::Value, input: &std::path::Path| crate::pipeline::reproduce::output_bytes(recipe, input);
     let r = verify(&a.ledger, &opts, if a.reproduce { Some(&reproduce) } else { None })?;
     println!(
         "ok: {} — {} records, {} checkpoints, {} signatures, {} key rotations, {} files re-hashed{}{}",
@@ -221,9 +220,8 @@ pub fn run_ledger(a: LedgerArgs) -> Result<()> {
             };
             let text = format!("{}\n", serde_json::to_string_pretty(&p).unwrap_or_default());
             match output {
-                Some(file) => {
-                    std::fs::write(&file, text).map_err(|e| Error::encode_from(file.clone(), "cannot write the proof", e))?
-                }
+                Some(file) => std::fs::write(&file, text)
+                    .map_err(|e| Error::encode_from(file.clone(), "cannot write the proof", e))?,
                 None => print!("{text}"),
             }
             Ok(())

@@ -20,9 +20,16 @@ pub const SIDECAR_HEADER: &str = "# flat360 frames 1: index pts sha256";
 /// The `tree` member of a frames record.
 pub const TREE: &str = "rfc6962-sha256";
 
-/// The lines of a sidecar after its header: (index, pts, sha256 hex).
+/// A decimal number as the writer writes it: digits, no sign, no leading zero.
+fn plain_decimal(s: &str) -> bool {
+    !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()) && (s == "0" || !s.starts_with('0'))
+}
+
+/// The lines of a sidecar after its header: (index, pts, sha256 hex). Every line, the header
+/// included, ends with `\n`; numbers are plain decimal (a pts may have a `-` sign).
 pub fn parse_sidecar(text: &str) -> std::result::Result<Vec<(u64, Option<i64>, String)>, String> {
-    let mut lines = text.lines();
+    let body = text.strip_suffix('\n').ok_or("the sidecar does not end with a newline")?;
+    let mut lines = body.split('\n');
     if lines.next() != Some(SIDECAR_HEADER) {
         return Err(format!("the first line is not \"{SIDECAR_HEADER}\""));
     }
@@ -34,6 +41,9 @@ pub fn parse_sidecar(text: &str) -> std::result::Result<Vec<(u64, Option<i64>, S
             let (Some(i), Some(p), Some(h), None) = (parts.next(), parts.next(), parts.next(), parts.next()) else {
                 return Err(bad());
             };
+            if !plain_decimal(i) || !(p == "-" || plain_decimal(p.strip_prefix('-').unwrap_or(p))) {
+                return Err(bad());
+            }
             let index = i.parse::<u64>().map_err(|_| bad())?;
             let pts = if p == "-" { None } else { Some(p.parse::<i64>().map_err(|_| bad())?) };
             if !is_hex(h, 64) {
@@ -94,11 +104,14 @@ pub fn frame_leaf(sha256_hex: &str) -> Option<Hash> {
     Some(leaf_hash(&raw))
 }
 
+/// A sidecar that agrees with its record: the frames (index, sha256 hex) and their leaves.
+pub type Checked = (Vec<(u64, String)>, Vec<Hash>);
+
 /// Checks a sidecar's text against its record's summary — as many lines as `count`, indices
 /// running `first..=last` one by one, the Merkle root recomputed equal to `merkle_root` — and
 /// returns the frames (index, sha256 hex) and their leaves. The error names the member at
 /// fault and both values.
-pub fn check_sidecar(s: &Summary, text: &str) -> std::result::Result<(Vec<(u64, String)>, Vec<Hash>), String> {
+pub fn check_sidecar(s: &Summary, text: &str) -> std::result::Result<Checked, String> {
     let lines = parse_sidecar(text)?;
     if lines.len() as u64 != s.count {
         return Err(format!("the sidecar holds {} frames, the record's count is {}", lines.len(), s.count));
@@ -144,6 +157,11 @@ mod tests {
             format!("{SIDECAR_HEADER}\nx - {h}\n"),
             format!("{SIDECAR_HEADER}\n0 - {h} extra\n"),
             format!("{SIDECAR_HEADER}\n0 - {}\n", "AB".repeat(32)),
+            format!("{SIDECAR_HEADER}\n0 - {h}"),
+            format!("{SIDECAR_HEADER}\n0 - {h}\r\n"),
+            format!("{SIDECAR_HEADER}\n01 - {h}\n"),
+            format!("{SIDECAR_HEADER}\n+1 - {h}\n"),
+            format!("{SIDECAR_HEADER}\n1 +5 {h}\n"),
         ] {
             assert!(parse_sidecar(&bad).is_err(), "{bad}");
         }

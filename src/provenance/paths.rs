@@ -126,11 +126,7 @@ impl Resolver {
 
     /// Words for an error about a recorded file that cannot be read at `found`.
     pub fn hint(&self, recorded: &Path, found: &Path) -> String {
-        let shown = if recorded == found {
-            String::new()
-        } else {
-            format!(" (recorded as {})", recorded.display())
-        };
+        let shown = if recorded == found { String::new() } else { format!(" (recorded as {})", recorded.display()) };
         let advice = match (recorded.is_absolute(), &self.root) {
             (true, None) => "; recorded outside the ledger's folder: if it was moved, give --root DIR".to_string(),
             (true, Some(r)) => format!("; not found under --root {} either", r.display()),

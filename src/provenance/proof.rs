@@ -264,9 +264,9 @@ pub fn prove_frame(ledger: &Path, input: &str, frame: u64, root: Option<&Path>) 
             format!("no frames record of {input} covers frame {frame} (frames recorded: {recorded})"),
         ));
     };
-    let sidecar = paths::get(&f.body, "path")
-        .map(|p| resolver.resolve(&p))
-        .ok_or_else(|| Error::decode(ledger.to_path_buf(), format!("record {}: the frames record names no file", f.seq)))?;
+    let sidecar = paths::get(&f.body, "path").map(|p| resolver.resolve(&p)).ok_or_else(|| {
+        Error::decode(ledger.to_path_buf(), format!("record {}: the frames record names no file", f.seq))
+    })?;
     let bytes = std::fs::read(&sidecar).map_err(|e| Error::io(&sidecar, e))?;
     if f.body.get("sha256").and_then(Value::as_str) != Some(sha256_hex(&bytes).as_str()) {
         return Err(Error::decode(

@@ -370,7 +370,8 @@ pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) 
     let resolver = Resolver::new(path, opts.root.as_deref());
     if !opts.skip_files {
         for r in records.iter().filter(|r| matches!(r.kind(), Kind::Input | Kind::Output)) {
-            let (Some(recorded), Some(sum)) = (paths::get(&r.body, "path"), r.body.get("sha256").and_then(Value::as_str))
+            let (Some(recorded), Some(sum)) =
+                (paths::get(&r.body, "path"), r.body.get("sha256").and_then(Value::as_str))
             else {
                 continue;
             };
@@ -383,11 +384,19 @@ pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) 
                     std::io::ErrorKind::NotFound => "not found".to_string(),
                     _ => e.to_string(),
                 };
-                bad(path, r.seq, format!("{} {}{}: {words}", r.kind(), found.display(), resolver.hint(&recorded, &found)))
+                bad(
+                    path,
+                    r.seq,
+                    format!("{} {}{}: {words}", r.kind(), found.display(), resolver.hint(&recorded, &found)),
+                )
             })?;
             if sha256_hex(&bytes) != sum || r.body.get("size").and_then(Value::as_u64) != Some(bytes.len() as u64) {
                 let what = if r.kind() == Kind::Input { "replaced or altered" } else { "altered" };
-                return Err(bad(path, r.seq, format!("{} {}: SHA-256 does not match ({what})", r.kind(), found.display())));
+                return Err(bad(
+                    path,
+                    r.seq,
+                    format!("{} {}: SHA-256 does not match ({what})", r.kind(), found.display()),
+                ));
             }
             rep.files += 1;
             if r.kind() == Kind::Output && frames::is_frames_record(&r.body) {
@@ -410,9 +419,8 @@ pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) 
             let sum = r.body.get("sha256").and_then(Value::as_str).unwrap_or_default();
             let input = recipe_input(&records, r.seq, recipe, &resolver)
                 .map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
-            let got = repro
-                .reproduce(recipe, &input)
-                .map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
+            let got =
+                repro.reproduce(recipe, &input).map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
             if sha256_hex(&got) != sum {
                 return Err(bad(path, r.seq, format!("re-created {p} differs from the recorded output")));
             }
@@ -426,7 +434,12 @@ pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) 
 /// before it with the recipe's `sha256` (or, for recipes without one, with the recipe's path
 /// as its `path` or `abs_path`), resolved as every recorded path is; else the recipe's own
 /// path, resolved the same way.
-fn recipe_input(records: &[Record], seq: u64, recipe: &Value, resolver: &Resolver) -> std::result::Result<PathBuf, String> {
+fn recipe_input(
+    records: &[Record],
+    seq: u64,
+    recipe: &Value,
+    resolver: &Resolver,
+) -> std::result::Result<PathBuf, String> {
     let input = recipe.get("input").ok_or("the recipe names no input")?;
     let sum = input.get("sha256").and_then(Value::as_str);
     let text = input.get("path").and_then(Value::as_str);
