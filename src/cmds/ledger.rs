@@ -114,7 +114,14 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         } else {
             String::new()
         },
-        if a.reproduce { format!(", {} outputs re-created bit for bit", r.reproduced) } else { String::new() }
+        match (a.reproduce, r.not_reproducible) {
+            (false, _) => String::new(),
+            (true, 0) => format!(", {} outputs re-created bit for bit", r.reproduced),
+            (true, n) => format!(
+                ", {} outputs re-created bit for bit ({n} of a live stream cannot be: their recipes say so)",
+                r.reproduced
+            ),
+        }
     );
     if let Some(n) = r.kept_checkpoint {
         println!(

@@ -14,7 +14,7 @@
 
 use super::keys;
 use super::merkle::{leaf_hash, Frontier};
-use super::paths::{self, Base};
+use super::paths::{self, absolute, Base};
 use super::record::{self, encode, sha256_hex, Kind, GENESIS};
 use super::time;
 use crate::error::{Error, Result};
@@ -291,19 +291,35 @@ impl Ledger {
             }
             let rec = base.recorded_str(&p);
             if Path::new(&rec).is_relative() {
-                let abs = absolute(Path::new(&p));
+                let abs = clean_abs(Path::new(&p));
                 o.entry("abs_path").or_insert_with(|| Value::String(abs.to_string_lossy().into_owned()));
             }
             o.insert("path".into(), Value::String(rec));
         };
+        let url = |v: Option<&mut Value>| {
+            if let Some(v) = v {
+                if let Some(s) = v.as_str() {
+                    *v = Value::String(paths::redacted_url(s));
+                }
+            }
+        };
         match kind {
-            Kind::Input if own => own_path(body),
+            Kind::Input => {
+                if own {
+                    own_path(body);
+                }
+                url(body.get_mut("url"));
+            }
             Kind::Output => {
                 if own {
                     own_path(body);
                     text(body.get_mut("tmp"));
                 }
-                text(body.get_mut("recipe").and_then(|r| r.get_mut("input")).and_then(|i| i.get_mut("path")));
+                let recipe_input = body.get_mut("recipe").and_then(|r| r.get_mut("input"));
+                if let Some(i) = recipe_input {
+                    text(i.get_mut("path"));
+                    url(i.get_mut("url"));
+                }
                 text(body.get_mut("frames").and_then(|f| f.get_mut("input")));
             }
             Kind::Retired => {
@@ -585,15 +601,6 @@ pub(crate) fn rename_into_place(tmp: &Path, abs: &Path) -> Result<()> {
 pub fn merge(body: &mut Value, extra: Value) {
     if let (Some(b), Value::Object(e)) = (body.as_object_mut(), extra) {
         b.extend(e);
-    }
-}
-
-/// `path` made absolute against the current directory (without resolving links).
-pub fn absolute(path: &Path) -> PathBuf {
-    if path.is_absolute() {
-        path.to_path_buf()
-    } else {
-        std::env::current_dir().map(|d| d.join(path)).unwrap_or_else(|_| path.to_path_buf())
     }
 }
 

@@ -29,7 +29,8 @@ pub mod time;
 mod verify;
 mod writer;
 
-pub use ledger::{absolute, merge, program, temp_name, Ledger, Recovery, DEFAULT_CHECKPOINT_EVERY};
+pub use ledger::{merge, program, temp_name, Ledger, Recovery, DEFAULT_CHECKPOINT_EVERY};
+pub use paths::absolute;
 pub use record::Kind;
 pub use verify::{read_records, verify, Options, Report, Reproducer, Trust};
 pub use writer::{LedgerClient, LedgerWriter};

@@ -6,11 +6,19 @@
 //! string without loss, so it also gets a `<member>_bytes` member holding its bytes in hex,
 //! which readers prefer: a name is never recorded lossily.
 
-use super::ledger::absolute;
 use serde_json::{Map, Value};
 use std::ffi::OsString;
 use std::os::unix::ffi::{OsStrExt, OsStringExt};
 use std::path::{Component, Path, PathBuf};
+
+/// `path` made absolute against the current directory (without resolving links).
+pub fn absolute(path: &Path) -> PathBuf {
+    if path.is_absolute() {
+        path.to_path_buf()
+    } else {
+        std::env::current_dir().map(|d| d.join(path)).unwrap_or_else(|_| path.to_path_buf())
+    }
+}
 
 /// The folder a ledger's relative paths are relative to: the ledger file's own folder.
 #[derive(Debug, Clone)]
@@ -62,10 +70,14 @@ impl Base {
         abs
     }
 
-    /// The recorded form of a path written as text by a caller (a URL is left as it is).
+    /// The recorded form of a path written as text by a caller; a URL is kept without the
+    /// password of its user information ([`redacted_url`]).
     pub fn recorded_str(&self, s: &str) -> String {
-        if s.contains("://") || s.is_empty() {
-            return s.to_string();
+        if s.contains("://") {
+            return redacted_url(s);
+        }
+        if s.is_empty() {
+            return String::new();
         }
         self.recorded(Path::new(s)).to_string_lossy().into_owned()
     }
@@ -136,6 +148,22 @@ impl Resolver {
     }
 }
 
+/// A URL without the password of its user information (`rtsp://user:***@host/…`; a user
+/// name alone gets `:***` too, as the configuration's redaction does): a ledger never records
+/// a stream's credentials. Text that is not a URL is returned as it is.
+pub fn redacted_url(src: &str) -> String {
+    let Some((scheme, rest)) = src.split_once("://") else { return src.to_string() };
+    let authority_end = rest.find(['/', '?', '#']).unwrap_or(rest.len());
+    let (authority, tail) = rest.split_at(authority_end);
+    match authority.rsplit_once('@') {
+        Some((userinfo, host)) => {
+            let user = userinfo.split_once(':').map_or(userinfo, |(u, _)| u);
+            format!("{scheme}://{user}:***@{host}{tail}")
+        }
+        None => src.to_string(),
+    }
+}
+
 /// Writes `p` as `key` (text) and, when it is not UTF-8, as `key_bytes` (hex of its bytes).
 pub fn put(obj: &mut Map<String, Value>, key: &str, p: &Path) {
     obj.insert(key.into(), Value::String(p.to_string_lossy().into_owned()));
@@ -180,6 +208,8 @@ mod tests {
         assert_eq!(b.recorded(&dir.path().join("x.png")), dir.path().join("x.png"));
         assert_eq!(b.recorded(&case), case);
         assert_eq!(b.recorded_str("rtsp://cam/1"), "rtsp://cam/1");
+        assert_eq!(b.recorded_str("rtsp://admin:s3cr%40t@10.0.0.5:554/live"), "rtsp://admin:***@10.0.0.5:554/live");
+        assert_eq!(redacted_url("rtsp://cam/a@b"), "rtsp://cam/a@b");
         // Through a link to the case folder.
         let link = dir.path().join("link");
         std::os::unix::fs::symlink(&case, &link).unwrap();

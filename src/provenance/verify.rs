@@ -92,6 +92,9 @@ pub struct Report {
     pub frames: u64,
     /// Outputs re-created bit for bit.
     pub reproduced: u64,
+    /// Outputs whose recipe says they cannot be re-created (`"reproducible": false`: a live
+    /// stream's, whose source was not kept).
+    pub not_reproducible: u64,
     /// Fingerprints of the keys whose signatures verified, in order of first use.
     pub signing_keys: Vec<String>,
     /// What the signatures show.
@@ -414,6 +417,11 @@ pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) 
             let Some(recipe) = r.body.get("recipe") else { continue };
             let p = text(r);
             if excused(r, &p) {
+                continue;
+            }
+            // A live stream's outputs: nothing but the outputs was kept.
+            if recipe.get("reproducible") == Some(&Value::Bool(false)) {
+                rep.not_reproducible += 1;
                 continue;
             }
             let sum = r.body.get("sha256").and_then(Value::as_str).unwrap_or_default();
