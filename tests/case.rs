@@ -312,6 +312,17 @@ fn the_library_refuses_a_second_write_to_a_recorded_path_across_sessions() {
     w.close().unwrap();
     assert_eq!(std::fs::read(&out).unwrap(), b"first");
     flat360::provenance::verify(&ledger, &Default::default(), None).unwrap();
+    // A retired output (deleted past its retention) frees its path for a new file.
+    let (mut l, _) = Ledger::open(&ledger, None).unwrap();
+    l.append("retired", json!({ "paths": [out.to_str().unwrap()], "reason": "retention" })).unwrap();
+    std::fs::remove_file(&out).unwrap();
+    l.publish(&out, b"after retirement", json!({ "view": "t" })).unwrap();
+    l.close().unwrap();
+    let text = std::fs::read_to_string(&ledger).unwrap();
+    assert!(text.contains("\"paths\":[\"o.bin\"]"), "the retired path is not in recorded form");
+    flat360::provenance::verify(&ledger, &Default::default(), None).unwrap();
+    let py = python(&[s(&ledger)]);
+    assert!(py.status.success(), "independent verifier: {}", stderr(&py));
 }
 
 /// Case 6: one frame's hash is proven (frame level: its Merkle path in the frames record's
