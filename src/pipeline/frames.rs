@@ -24,6 +24,33 @@ pub use crate::provenance::frames::{parse_sidecar, SIDECAR_HEADER};
 /// Frames per sidecar when a recording is longer (one hour at 30 fps).
 pub const DEFAULT_SEGMENT_FRAMES: u64 = 108_000;
 
+/// A decoded frame as its commitment needs it.
+#[derive(Debug, Clone)]
+pub struct Hashed {
+    /// 0-based index in presentation order.
+    pub index: u64,
+    /// Presentation timestamp.
+    pub pts: Option<i64>,
+    /// SHA-256 of the packed planes, hex.
+    pub sha256: String,
+    /// Size, pixel format and time base, as recorded.
+    pub format: serde_json::Value,
+}
+
+impl Hashed {
+    /// Hashes a decoded frame.
+    pub fn of(f: &VideoFrame) -> Hashed {
+        Hashed {
+            index: f.index,
+            pts: f.pts,
+            sha256: f.sha256(),
+            format: json!({ "width": f.width(), "height": f.height(),
+                            "pixel_format": if f.full_range { "yuvj420p" } else { "yuv420p" },
+                            "time_base": format!("{}/{}", f.time_base.0, f.time_base.1) }),
+        }
+    }
+}
+
 /// Frame hashes gathered for one recording, committed in segments.
 pub struct FrameLog {
     /// Sidecar files are `{prefix}.{first frame:09}.frames`.
@@ -55,19 +82,21 @@ impl FrameLog {
 
     /// Adds a decoded frame; commits a full segment.
     pub fn push(&mut self, f: &VideoFrame, ledger: &LedgerClient) -> Result<()> {
-        let hex = f.sha256();
+        self.push_hash(&Hashed::of(f), ledger)
+    }
+
+    /// Adds a frame known by its hash (a frame a live source dropped before its views were
+    /// rendered: it was decoded, so it is committed too); commits a full segment.
+    pub fn push_hash(&mut self, f: &Hashed, ledger: &LedgerClient) -> Result<()> {
+        let hex = &f.sha256;
         let mut raw: Hash = [0; 32];
-        hex::decode_to_slice(&hex, &mut raw).map_err(|e| Error::Internal(format!("frame hash: {e}")))?;
+        hex::decode_to_slice(hex, &mut raw).map_err(|e| Error::Internal(format!("frame hash: {e}")))?;
         self.frontier.push(leaf_hash(&raw));
         let pts = f.pts.map_or("-".to_string(), |p| p.to_string());
         let _ = writeln!(self.text, "{} {pts} {hex}", f.index);
         self.first.get_or_insert(f.index);
         self.last = f.index;
-        self.format.get_or_insert_with(|| {
-            json!({ "width": f.width(), "height": f.height(),
-                    "pixel_format": if f.full_range { "yuvj420p" } else { "yuv420p" },
-                    "time_base": format!("{}/{}", f.time_base.0, f.time_base.1) })
-        });
+        self.format.get_or_insert_with(|| f.format.clone());
         if self.frontier.size() >= self.segment_frames {
             self.commit(ledger)?;
         }

@@ -3,7 +3,7 @@
 //! slow. Frames are remapped in planar YUV 4:2:0 — luma at full and chroma at half
 //! resolution, each plane with its own table — straight from the decoder's planes.
 
-use super::frames::FrameLog;
+use super::frames::{FrameLog, Hashed};
 use crate::config::{OutputFormat, ViewPlan};
 use crate::error::{Error, Result};
 use crate::geometry::Camera;
@@ -396,6 +396,8 @@ struct DecodeStage {
     live: bool,
     dropped: Arc<AtomicU64>,
     stats: Option<Arc<Stats>>,
+    /// Where the hashes of frames dropped behind a live source go (when frames are committed).
+    dropped_hashes: Option<Sender<Hashed>>,
 }
 
 impl DecodeStage {
@@ -426,7 +428,10 @@ impl DecodeStage {
             if self.live && f.index > 0 {
                 match frames.try_send((f, Instant::now())) {
                     Ok(()) => {}
-                    Err(crossbeam_channel::TrySendError::Full(_)) => {
+                    Err(crossbeam_channel::TrySendError::Full((f, _))) => {
+                        if let Some(tx) = &self.dropped_hashes {
+                            let _ = tx.send(Hashed::of(&f));
+                        }
                         self.dropped.fetch_add(1, Ordering::Relaxed);
                         if let Some(s) = &self.stats {
                             s.dropped.fetch_add(1, Ordering::Relaxed);
@@ -507,7 +512,10 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
         live: job.live,
         dropped: dropped.clone(),
         stats: job.stats.clone(),
+        dropped_hashes: None,
     };
+    let (drop_tx, drop_rx) = crossbeam_channel::unbounded::<Hashed>();
+    let stage = DecodeStage { dropped_hashes: (job.live && job.frames.is_some()).then_some(drop_tx), ..stage };
     let mut summary = VideoSummary::default();
     // The views live outside the thread scope so the writer threads can borrow them.
     let views_cell: std::sync::OnceLock<Vec<VideoView>> = std::sync::OnceLock::new();
@@ -548,7 +556,8 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
         }
         // Remap stage (this thread; each remap runs on rayon).
         let frames = std::iter::once((first, first_at)).chain(frx.iter());
-        let remapped = remap_frames(&job, views, (&luts, &bgs), &senders, frames, bar.as_ref(), &mut summary);
+        let remapped =
+            remap_frames(&job, views, (&luts, &bgs), &senders, (frames, &drop_rx), bar.as_ref(), &mut summary);
         drop(frx);
         drop(senders);
         if let Some(b) = bar {
@@ -586,11 +595,12 @@ fn remap_frames(
     views: &[VideoView],
     (luts, bgs): (&[YuvLuts], &[[u8; 3]]),
     senders: &[Sender<Rendered>],
-    decoded: impl Iterator<Item = (VideoFrame, Instant)>,
+    (decoded, dropped): (impl Iterator<Item = (VideoFrame, Instant)>, &Receiver<Hashed>),
     bar: Option<&indicatif::ProgressBar>,
     summary: &mut VideoSummary,
 ) -> Result<()> {
     let mut frames = job.frames.as_ref().map(|(prefix, n)| FrameLog::new(prefix.clone(), &job.source, *n));
+    let mut pending: std::collections::VecDeque<Hashed> = std::collections::VecDeque::new();
     for (f, decoded_at) in decoded {
         summary.frames += 1;
         if let Some(s) = &job.stats {
@@ -599,10 +609,26 @@ fn remap_frames(
         if let Some(b) = bar {
             b.inc(1);
         }
+        // Frames dropped before this one were decoded too: committed in their place (a frame
+        // is dropped when the queue is full, so the queued ones before it come first).
+        if let (Some(l), Some(log)) = (&job.ledger, frames.as_mut()) {
+            pending.extend(dropped.try_iter());
+            while pending.front().is_some_and(|h| h.index < f.index) {
+                if let Some(h) = pending.pop_front() {
+                    log.push_hash(&h, l)?;
+                }
+            }
+        }
         process_frame(job, views, (luts, bgs), senders, &f, frames.as_mut(), summary)?;
     }
     match (&job.ledger, frames.as_mut()) {
-        (Some(l), Some(log)) => log.commit(l),
+        (Some(l), Some(log)) => {
+            pending.extend(dropped.try_iter());
+            for h in pending {
+                log.push_hash(&h, l)?;
+            }
+            log.commit(l)
+        }
         _ => Ok(()),
     }
 }
