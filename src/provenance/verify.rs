@@ -211,104 +211,111 @@ fn strings(v: Option<&Value>) -> impl Iterator<Item = &str> {
 /// Verifies the ledger at `path`; re-creates every output with `reproducer` when given.
 pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) -> Result<Report> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let mut ring = KeyRing::new(&opts.trusted);
-    let mut rep = Report::default();
-    let mut frontier = Frontier::default();
-    let mut prev = GENESIS.to_string();
-    let mut seq = 0u64;
+    let mut chain = Chain::new(path, KeyRing::new(&opts.trusted));
     let mut at = 0usize;
-    let mut kinds: (Option<Kind>, Option<Kind>) = (None, None);
-    // (record that makes the claim, path): outputs said to be lost or deleted.
-    let mut claims: Vec<(u64, String)> = Vec::new();
-    // One past the last record covered by a checkpoint signed by an accepted key.
-    let mut covered = 0u64;
-    let mut records: Vec<Record> = Vec::new();
     while at < bytes.len() {
         let rest = bytes.get(at..).unwrap_or_default();
         let Some(nl) = rest.iter().position(|b| *b == b'\n') else {
-            return Err(bad(path, seq, format!("torn last line ({} bytes without a newline)", rest.len())));
+            return Err(bad(path, chain.seq, format!("torn last line ({} bytes without a newline)", rest.len())));
         };
-        let r = record::parse_bytes(rest.get(..nl).unwrap_or_default()).map_err(|e| bad(path, seq, e))?;
-        if r.seq != seq {
-            return Err(bad(
-                path,
-                seq,
-                format!("sequence number {} where {seq} was expected (deleted, inserted or reordered records)", r.seq),
-            ));
+        let r = record::parse_bytes(rest.get(..nl).unwrap_or_default()).map_err(|e| bad(path, chain.seq, e))?;
+        chain.push(r)?;
+        at += nl + 1;
+    }
+    chain.rep.records = chain.seq;
+    chain.rep.clean_end = ends_cleanly(chain.kinds);
+    if let Some(cp) = &opts.retained_checkpoint {
+        chain.rep.kept_checkpoint = Some(kept_checkpoint(path, cp, &chain.records, &chain.ring)?);
+    }
+    chain.check_tail(opts.allow_open_tail)?;
+    let checks = Checks { chain: &chain, resolver: Resolver::new(path, opts.root.as_deref()) };
+    let mut rep = chain.rep.clone();
+    if !opts.skip_files {
+        checks.files(&mut rep)?;
+    }
+    if let Some(repro) = reproducer {
+        checks.reproduce(repro, &mut rep)?;
+    }
+    Ok(rep)
+}
+
+/// The walk along the chain: each record checked against the one before it, checkpoints
+/// against the tree of the records before them, signatures against the keys accepted so far.
+struct Chain<'a> {
+    path: &'a Path,
+    ring: KeyRing,
+    rep: Report,
+    frontier: Frontier,
+    prev: String,
+    seq: u64,
+    kinds: (Option<Kind>, Option<Kind>),
+    /// (record that makes the claim, path): outputs said to be lost or deleted.
+    claims: Vec<(u64, String)>,
+    /// One past the last record covered by a checkpoint signed by an accepted key.
+    covered: u64,
+    records: Vec<Record>,
+}
+
+impl<'a> Chain<'a> {
+    fn new(path: &'a Path, ring: KeyRing) -> Chain<'a> {
+        Chain {
+            path,
+            ring,
+            rep: Report::default(),
+            frontier: Frontier::default(),
+            prev: GENESIS.to_string(),
+            seq: 0,
+            kinds: (None, None),
+            claims: Vec::new(),
+            covered: 0,
+            records: Vec::new(),
         }
-        if r.prev != prev {
-            return Err(bad(path, seq, "prev does not match the previous record's hash (the chain is broken)"));
+    }
+
+    fn bad(&self, why: impl std::fmt::Display) -> Error {
+        bad(self.path, self.seq, why)
+    }
+
+    /// Checks the next record and adds it to the chain.
+    fn push(&mut self, r: Record) -> Result<()> {
+        let seq = self.seq;
+        if r.seq != seq {
+            return Err(self.bad(format!(
+                "sequence number {} where {seq} was expected (deleted, inserted or reordered records)",
+                r.seq
+            )));
+        }
+        if r.prev != self.prev {
+            return Err(self.bad("prev does not match the previous record's hash (the chain is broken)"));
         }
         if sha256_hex(&r.canonical) != r.hash {
-            return Err(bad(path, seq, "hash does not match the record's content (edited)"));
+            return Err(self.bad("hash does not match the record's content (edited)"));
         }
         if r.sig.is_some() && r.kind() != Kind::Checkpoint {
-            return Err(bad(
-                path,
-                seq,
-                format!("a {} record carries a signature; only checkpoints are signed", r.kind()),
-            ));
+            return Err(self.bad(format!("a {} record carries a signature; only checkpoints are signed", r.kind())));
         }
         match r.kind() {
-            Kind::Checkpoint => {
-                let (size, root, fp) = checkpoint_body(&r.body).map_err(|e| bad(path, seq, e))?;
-                if size != frontier.size() {
-                    return Err(bad(
-                        path,
-                        seq,
-                        format!("checkpoint covers {size} records, {} precede it", frontier.size()),
-                    ));
-                }
-                if root != hex::encode(frontier.root()) {
-                    return Err(bad(path, seq, "checkpoint tree head does not match the records before it"));
-                }
-                match (fp, &r.sig) {
-                    (Some(_), None) => return Err(bad(path, seq, "checkpoint names a key but carries no signature")),
-                    (None, Some(_)) => return Err(bad(path, seq, "signature without a key fingerprint")),
-                    (None, None) if ring.trusted_mode => {
-                        return Err(bad(
-                            path,
-                            seq,
-                            "checkpoint is not signed; with a trusted key every checkpoint must be signed by one",
-                        ))
-                    }
-                    (Some(fp), Some(sig)) => {
-                        let key = ring.key(fp).map_err(|e| bad(path, seq, e))?;
-                        if !keys::verify(key, &r.hash_bytes(), sig) {
-                            return Err(bad(path, seq, format!("wrong signature (key {fp})")));
-                        }
-                        rep.signatures += 1;
-                        if !rep.signing_keys.iter().any(|k| k == fp) {
-                            rep.signing_keys.push(fp.to_string());
-                        }
-                        covered = seq + 1;
-                    }
-                    (None, None) => {}
-                }
-                rep.checkpoints += 1;
-            }
+            Kind::Checkpoint => self.checkpoint(&r)?,
             Kind::Rotation => {
-                ring.rotate(&r.body).map_err(|e| bad(path, seq, e))?;
-                rep.rotations += 1;
+                self.ring.rotate(&r.body).map_err(|e| self.bad(e))?;
+                self.rep.rotations += 1;
             }
             Kind::Start => {
-                let k = start_key(&r.body).map_err(|e| bad(path, seq, e))?;
-                if let (Some(k), false) = (k, ring.trusted_mode) {
-                    ring.add(k);
+                let k = start_key(&r.body).map_err(|e| self.bad(e))?;
+                if let (Some(k), false) = (k, self.ring.trusted_mode) {
+                    self.ring.add(k);
                 }
             }
             Kind::Recovery => {
                 let truncated = r.body.get("truncated_bytes").and_then(Value::as_u64).unwrap_or(0);
-                if ends_cleanly(kinds) && truncated == 0 {
-                    return Err(bad(
-                        path,
-                        seq,
-                        "a recovery record after a clean stop (flat360 writes one only after an unclean end)",
-                    ));
+                if ends_cleanly(self.kinds) && truncated == 0 {
+                    return Err(
+                        self.bad("a recovery record after a clean stop (flat360 writes one only after an unclean end)")
+                    );
                 }
-                claims.extend(strings(r.body.get("lost_outputs")).map(|p| (seq, p.to_string())));
+                self.claims.extend(strings(r.body.get("lost_outputs")).map(|p| (seq, p.to_string())));
             }
-            Kind::Retired => claims.extend(strings(r.body.get("paths")).map(|p| (seq, p.to_string()))),
+            Kind::Retired => self.claims.extend(strings(r.body.get("paths")).map(|p| (seq, p.to_string()))),
             Kind::Input
             | Kind::Frame
             | Kind::Output
@@ -327,73 +334,122 @@ pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) 
             | Kind::Summary
             | Kind::Stop => {}
         }
-        frontier.push(leaf_hash(&r.canonical));
-        prev = r.hash.clone();
-        kinds = (kinds.1, Some(r.kind()));
-        records.push(r);
-        seq += 1;
-        at += nl + 1;
+        self.frontier.push(leaf_hash(&r.canonical));
+        self.prev = r.hash.clone();
+        self.kinds = (self.kinds.1, Some(r.kind()));
+        self.records.push(r);
+        self.seq += 1;
+        Ok(())
     }
-    rep.records = seq;
-    rep.clean_end = ends_cleanly(kinds);
 
-    if let Some(cp) = &opts.retained_checkpoint {
-        rep.kept_checkpoint = Some(kept_checkpoint(path, cp, &records, &ring)?);
-    }
-    if ring.trusted_mode {
-        let uncovered = seq - covered;
-        rep.trust = if uncovered == 0 { Trust::Authentic } else { Trust::OpenTail { covered, uncovered } };
-        if uncovered > 0 && !opts.allow_open_tail {
-            let after = match covered {
-                0 => "no checkpoint is signed by a trusted key".to_string(),
-                c => format!("the last one is record {}", c - 1),
-            };
-            return Err(bad(
-                path,
-                covered,
-                format!(
-                    "not covered by a checkpoint signed by a trusted key ({uncovered} record{} after the last signed \
-                     checkpoint; {after}); --allow-open-tail accepts a ledger still being written",
-                    if uncovered == 1 { "" } else { "s" }
-                ),
-            ));
+    /// A checkpoint: its tree head against the records before it, its signature against an
+    /// accepted key (required with trusted keys).
+    fn checkpoint(&mut self, r: &Record) -> Result<()> {
+        let (size, root, fp) = checkpoint_body(&r.body).map_err(|e| self.bad(e))?;
+        if size != self.frontier.size() {
+            return Err(self.bad(format!("checkpoint covers {size} records, {} precede it", self.frontier.size())));
         }
+        if root != hex::encode(self.frontier.root()) {
+            return Err(self.bad("checkpoint tree head does not match the records before it"));
+        }
+        match (fp, &r.sig) {
+            (Some(_), None) => return Err(self.bad("checkpoint names a key but carries no signature")),
+            (None, Some(_)) => return Err(self.bad("signature without a key fingerprint")),
+            (None, None) if self.ring.trusted_mode => {
+                return Err(
+                    self.bad("checkpoint is not signed; with a trusted key every checkpoint must be signed by one")
+                )
+            }
+            (Some(fp), Some(sig)) => {
+                let key = self.ring.key(fp).map_err(|e| self.bad(e))?;
+                if !keys::verify(key, &r.hash_bytes(), sig) {
+                    return Err(self.bad(format!("wrong signature (key {fp})")));
+                }
+                self.rep.signatures += 1;
+                if !self.rep.signing_keys.iter().any(|k| k == fp) {
+                    self.rep.signing_keys.push(fp.to_string());
+                }
+                self.covered = self.seq + 1;
+            }
+            (None, None) => {}
+        }
+        self.rep.checkpoints += 1;
+        Ok(())
     }
 
-    // A claim excuses outputs recorded before it; with trusted keys only a covered claim. It
-    // names the output as its record does (`path`, or the absolute `abs_path`).
-    let excused = |r: &Record, p: &str| {
+    /// With trusted keys: every record covered by a signed checkpoint, or an open tail that
+    /// was allowed.
+    fn check_tail(&mut self, allow_open_tail: bool) -> Result<()> {
+        if !self.ring.trusted_mode {
+            return Ok(());
+        }
+        let (covered, uncovered) = (self.covered, self.seq - self.covered);
+        self.rep.trust = if uncovered == 0 { Trust::Authentic } else { Trust::OpenTail { covered, uncovered } };
+        if uncovered == 0 || allow_open_tail {
+            return Ok(());
+        }
+        let after = match covered {
+            0 => "no checkpoint is signed by a trusted key".to_string(),
+            c => format!("the last one is record {}", c - 1),
+        };
+        Err(bad(
+            self.path,
+            covered,
+            format!(
+                "not covered by a checkpoint signed by a trusted key ({uncovered} record{} after the last signed \
+                 checkpoint; {after}); --allow-open-tail accepts a ledger still being written",
+                if uncovered == 1 { "" } else { "s" }
+            ),
+        ))
+    }
+
+    /// A claim excuses outputs recorded before it; with trusted keys only a covered claim. It
+    /// names the output as its record does (`path`, or the absolute `abs_path`).
+    fn excused(&self, r: &Record, p: &str) -> bool {
         let abs = r.body.get("abs_path").and_then(Value::as_str);
         r.kind() == Kind::Output
-            && claims
-                .iter()
-                .any(|(c, q)| *c > r.seq && (q == p || Some(q.as_str()) == abs) && (!ring.trusted_mode || *c < covered))
-    };
-    let text = |r: &Record| r.body.get("path").and_then(Value::as_str).unwrap_or_default().to_string();
-    let resolver = Resolver::new(path, opts.root.as_deref());
-    if !opts.skip_files {
-        for r in records.iter().filter(|r| matches!(r.kind(), Kind::Input | Kind::Output)) {
+            && self.claims.iter().any(|(c, q)| {
+                *c > r.seq && (q == p || Some(q.as_str()) == abs) && (!self.ring.trusted_mode || *c < self.covered)
+            })
+    }
+}
+
+/// The checks of the files a verified chain names: inputs and outputs against their hashes,
+/// frames sidecars against their records, outputs re-created from their recipes.
+struct Checks<'a> {
+    chain: &'a Chain<'a>,
+    resolver: Resolver,
+}
+
+fn path_text(r: &Record) -> String {
+    r.body.get("path").and_then(Value::as_str).unwrap_or_default().to_string()
+}
+
+impl Checks<'_> {
+    /// Every input and output not excused: present, the recorded size and SHA-256. Only a
+    /// regular file is read, and never more than its recorded size.
+    fn files(&self, rep: &mut Report) -> Result<()> {
+        let path = self.chain.path;
+        for r in self.chain.records.iter().filter(|r| matches!(r.kind(), Kind::Input | Kind::Output)) {
             let (Some(recorded), Some(sum)) =
                 (paths::get(&r.body, "path"), r.body.get("sha256").and_then(Value::as_str))
             else {
                 continue;
             };
-            if excused(r, &text(r)) {
+            if self.chain.excused(r, &path_text(r)) {
                 continue;
             }
-            let found = resolver.resolve(&recorded);
-            let bytes = std::fs::read(&found).map_err(|e| {
-                let words = match e.kind() {
-                    std::io::ErrorKind::NotFound => "not found".to_string(),
-                    _ => e.to_string(),
-                };
+            let found = self.resolver.resolve(&recorded);
+            let size = r.body.get("size").and_then(Value::as_u64);
+            let fail = |words: String| {
                 bad(
                     path,
                     r.seq,
-                    format!("{} {}{}: {words}", r.kind(), found.display(), resolver.hint(&recorded, &found)),
+                    format!("{} {}{}: {words}", r.kind(), found.display(), self.resolver.hint(&recorded, &found)),
                 )
-            })?;
-            if sha256_hex(&bytes) != sum || r.body.get("size").and_then(Value::as_u64) != Some(bytes.len() as u64) {
+            };
+            let bytes = read_recorded(&found, size).map_err(fail)?;
+            if sha256_hex(&bytes) != sum || size != Some(bytes.len() as u64) {
                 let what = if r.kind() == Kind::Input { "replaced or altered" } else { "altered" };
                 return Err(bad(
                     path,
@@ -411,21 +467,26 @@ pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) 
                 rep.frames += s.count;
             }
         }
+        Ok(())
     }
-    if let Some(repro) = reproducer {
-        for r in records.iter().filter(|r| r.kind() == Kind::Output) {
+
+    /// Every output with a recipe, re-created and compared byte for byte.
+    fn reproduce(&self, repro: &dyn Reproducer, rep: &mut Report) -> Result<()> {
+        let path = self.chain.path;
+        for r in self.chain.records.iter().filter(|r| r.kind() == Kind::Output) {
             let Some(recipe) = r.body.get("recipe") else { continue };
-            let p = text(r);
-            if excused(r, &p) {
+            let p = path_text(r);
+            if self.chain.excused(r, &p) {
                 continue;
             }
             // A live stream's outputs: nothing but the outputs was kept.
-            if recipe.get("reproducible") == Some(&Value::Bool(false)) {
+            let marked = |v: &Value| v.get("reproducible") == Some(&Value::Bool(false));
+            if marked(recipe) || recipe.get("input").is_some_and(marked) {
                 rep.not_reproducible += 1;
                 continue;
             }
             let sum = r.body.get("sha256").and_then(Value::as_str).unwrap_or_default();
-            let input = recipe_input(&records, r.seq, recipe, &resolver)
+            let input = recipe_input(&self.chain.records, r.seq, recipe, &self.resolver)
                 .map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
             let got =
                 repro.reproduce(recipe, &input).map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
@@ -434,8 +495,26 @@ pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) 
             }
             rep.reproduced += 1;
         }
+        Ok(())
     }
-    Ok(rep)
+}
+
+/// A recorded file's bytes: a regular file only (a device such as `/dev/zero` named by a
+/// hostile ledger is never read), and at most one byte past its recorded size.
+fn read_recorded(path: &Path, size: Option<u64>) -> std::result::Result<Vec<u8>, String> {
+    use std::io::Read;
+    let words = |e: std::io::Error| match e.kind() {
+        std::io::ErrorKind::NotFound => "not found".to_string(),
+        _ => e.to_string(),
+    };
+    let meta = std::fs::metadata(path).map_err(words)?;
+    if !meta.is_file() {
+        return Err("not a regular file; only regular files are read".into());
+    }
+    let limit = size.unwrap_or(meta.len()).saturating_add(1);
+    let mut bytes = Vec::new();
+    std::fs::File::open(path).map_err(words)?.take(limit).read_to_end(&mut bytes).map_err(words)?;
+    Ok(bytes)
 }
 
 /// Where the input of the recipe in record `seq` is now: the file of the latest input record
