@@ -349,7 +349,7 @@ def frames_summary(body):
         raise Bad("frames.merkle_root: not 64 lower-case hex digits")
     if f.get("tree") != "rfc6962-sha256":
         raise Bad("frames.tree: only rfc6962-sha256 is known")
-    if out["count"] == 0 or out["last"] < out["first"] or out["last"] - out["first"] != out["count"] - 1:
+    if out["count"] == 0 or out["last"] < out["first"] or out["count"] - 1 > out["last"] - out["first"]:
         raise Bad("frames: first, last and count do not agree")
     out["merkle_root"] = root
     out["input"] = f.get("input") if isinstance(f.get("input"), str) else ""
@@ -374,14 +374,19 @@ def check_sidecar(s, content):
     lines = lines[1:]
     if len(lines) != s["count"]:
         raise Bad(f"the sidecar holds {len(lines)} frames, the record's count is {s['count']}")
-    leaves = []
+    leaves, prev = [], None
     for k, line in enumerate(lines):
         m = SIDECAR_LINE.match(line)
         if not m or int(m.group(1)) >= 2 ** 64 or (m.group(2) != "-" and not -(2 ** 63) <= int(m.group(2)) < 2 ** 63):
             raise Bad(f"line {k + 2} of the sidecar is not \"index pts sha256\"")
-        if int(m.group(1)) != s["first"] + k:
-            raise Bad(f"line {k + 2} of the sidecar has index {m.group(1)} where {s['first'] + k} was expected")
+        index = int(m.group(1))
+        # Increasing from first to last; one by one unless a live source's frames were dropped.
+        if (k == 0 and index != s["first"]) or (prev is not None and index <= prev) or index > s["last"]:
+            raise Bad(f"line {k + 2} of the sidecar has index {index}: indices must increase from first to last")
+        prev = index
         leaves.append(frame_leaf(m.group(3)))
+    if prev != s["last"]:
+        raise Bad(f"the sidecar's last index is {prev}, the record's last is {s['last']}")
     if mth(leaves).hex() != s["merkle_root"]:
         raise Bad("the Merkle root recomputed from the sidecar differs from the record's merkle_root")
     return leaves
@@ -673,20 +678,29 @@ def check_frame_proof(proof, trusted, bad):
         bad("frame.sha256 is not 64 lower-case hex digits")
     if not s["first"] <= index <= s["last"]:
         bad(f"frame.index {index} is outside the record's frames {s['first']}..={s['last']}")
-    if proof.get("leaf_index") != index - s["first"]:
+    leaf_index = proof.get("leaf_index")
+    if not isinstance(leaf_index, int) or isinstance(leaf_index, bool) or not 0 <= leaf_index < s["count"]:
+        bad("leaf_index is not a place in the frames record's tree")
+    contiguous = s["last"] - s["first"] == s["count"] - 1
+    if contiguous and leaf_index != index - s["first"]:
         bad("leaf_index is not frame.index - first")
+    if leaf_index > index - s["first"] or s["count"] - 1 - leaf_index > s["last"] - index:
+        bad(f"leaf_index {leaf_index} cannot hold frame {index}")
     if proof.get("frame_count") != s["count"] or proof.get("merkle_root") != s["merkle_root"]:
         bad("frame_count or merkle_root differ from the frames record's")
     path = proof.get("audit_path")
     if not isinstance(path, list) or not all(isinstance(h, str) and HEX64.match(h) for h in path):
         bad("audit_path must be a list of 64 hex digits")
-    if not verify_inclusion(index - s["first"], s["count"], frame_leaf(sha), [bytes.fromhex(h) for h in path],
+    if not verify_inclusion(leaf_index, s["count"], frame_leaf(sha), [bytes.fromhex(h) for h in path],
                             bytes.fromhex(s["merkle_root"])):
         bad("the frame's hash is not included in the frames record's Merkle root")
     recording = irec["body"].get("path") or irec["body"].get("url")
     signed = f"signed by trusted key {fp}" if trusted else "integrity only"
     print(f"ok: frame {index} of {recording} (SHA-256 {irec['body'].get('sha256')}) has SHA-256 {sha}; "
           f"records {irec['seq']} and {frec['seq']} are included in the tree of {size} records; {signed}")
+    if not contiguous:
+        print("note: frames of this live recording were dropped: the tree fixes the frame's place among the committed "
+              "frames, not its index (the sidecar gives the index)")
 
 
 def main():

@@ -507,3 +507,59 @@ fn names_that_are_not_utf8_are_recorded_without_loss() {
     assert!(!run(&["verify", s(&ledger)]).status.success());
     assert!(!python(&[s(&ledger)]).status.success());
 }
+
+/// A live source drops frames behind a slow stage: the indices of its frames record increase
+/// with gaps. Both verifiers accept that; a frame proof fixes the frame's hash and its place
+/// among the committed frames (and says the index is the sidecar's), and a dropped frame
+/// cannot be proven.
+#[test]
+fn frames_dropped_by_a_live_source_verify_and_prove_with_a_note() {
+    use flat360::provenance::merkle::{leaf_hash, root};
+    use flat360::provenance::record::sha256_hex;
+    use flat360::provenance::Ledger;
+    use serde_json::json;
+    let dir = tempdir();
+    let ledger = dir.path().join("ledger.jsonl");
+    let rec = dir.path().join("rec.mp4");
+    std::fs::write(&rec, b"a recording").unwrap();
+    let indices = [0u64, 1, 2, 5, 6];
+    let hashes: Vec<String> = indices.iter().map(|i| sha256_hex(format!("frame {i}").as_bytes())).collect();
+    let leaves: Vec<[u8; 32]> = hashes.iter().map(|h| leaf_hash(&hex::decode(h).unwrap())).collect();
+    let mut sidecar = String::from("# flat360 frames 1: index pts sha256\n");
+    for (i, h) in indices.iter().zip(&hashes) {
+        sidecar.push_str(&format!("{i} - {h}\n"));
+    }
+    std::fs::create_dir_all(dir.path().join("ledger.jsonl.frames")).unwrap();
+    let (mut l, _) = Ledger::open(&ledger, None).unwrap();
+    let (_, sha) = l.record_input(&rec, json!({ "command": "run" })).unwrap();
+    l.publish(
+        &dir.path().join("ledger.jsonl.frames/rec.mp4.000000000.frames"),
+        sidecar.as_bytes(),
+        json!({ "view": "frame hashes", "frames": {
+            "input": rec.to_str().unwrap(), "first": 0, "last": 6, "count": 5,
+            "merkle_root": hex::encode(root(&leaves)), "tree": "rfc6962-sha256", "leaf": "…",
+            "width": 2, "height": 2, "pixel_format": "yuv420p", "time_base": "1/30" } }),
+    )
+    .unwrap();
+    l.close().unwrap();
+    let ok = run_ok(&["verify", s(&ledger)]);
+    assert!(stdout(&ok).contains("5 frames in 1 frames records"), "{}", stdout(&ok));
+    assert!(python(&[s(&ledger)]).status.success());
+    let proof = dir.path().join("p.json");
+    run_ok(&["ledger", "prove", s(&ledger), "--input", &sha, "--frame", "5", "-o", s(&proof)]);
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&proof).unwrap()).unwrap();
+    assert_eq!(doc["leaf_index"], 3);
+    assert_eq!(doc["frame"]["sha256"], hashes[3].as_str());
+    let out = run_ok(&["ledger", "check-proof", s(&proof)]);
+    assert!(stdout(&out).contains(&hashes[3]) && stdout(&out).contains("dropped"), "{}", stdout(&out));
+    let py = python(&["--check-proof", s(&proof)]);
+    assert!(py.status.success() && stdout(&py).contains("dropped"), "{}{}", stdout(&py), stderr(&py));
+    // The place bounds the index: leaf 3 cannot be frame 2 (three frames come before it).
+    let mut bad = doc.clone();
+    bad["frame"]["index"] = json!(2);
+    std::fs::write(&proof, bad.to_string()).unwrap();
+    assert!(!run(&["ledger", "check-proof", s(&proof)]).status.success());
+    assert!(!python(&["--check-proof", s(&proof)]).status.success());
+    let o = run(&["ledger", "prove", s(&ledger), "--input", "rec.mp4", "--frame", "3"]);
+    assert!(!o.status.success() && stderr(&o).contains("dropped"), "{}", stderr(&o));
+}

@@ -259,6 +259,13 @@ pub fn run_ledger(a: LedgerArgs) -> Result<()> {
                     f.root,
                     signed(&f.signed_by)
                 );
+                if !c.index_proven {
+                    println!(
+                        "note: frames of this live recording were dropped, so the tree fixes the frame's hash and its \
+                         place among the committed frames, not its index: the sidecar (whose SHA-256 the record holds) \
+                         gives the index"
+                    );
+                }
                 return Ok(());
             }
             let c = proof::check(&p, &trusted).map_err(|reason| Error::decode(file.clone(), reason))?;

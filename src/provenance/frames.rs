@@ -69,13 +69,22 @@ pub struct Summary {
     pub merkle_root: String,
 }
 
+impl Summary {
+    /// True when every index from first to last is there (no frame was dropped): then a
+    /// frame's place in the tree fixes its index.
+    pub fn contiguous(&self) -> bool {
+        self.last - self.first == self.count - 1
+    }
+}
+
 /// True for an output record body that commits frames (it has a `frames` object).
 pub fn is_frames_record(body: &Value) -> bool {
     body.get("frames").is_some_and(Value::is_object)
 }
 
 /// Reads and checks the `frames` object of an output record's body: whole numbers with
-/// `last − first + 1 = count`, a 64-hex-digit root, the tree named [`TREE`].
+/// `1 ≤ count ≤ last − first + 1` (fewer when a live source's frames were dropped), a
+/// 64-hex-digit root, the tree named [`TREE`].
 pub fn summary(body: &Value) -> std::result::Result<Summary, String> {
     let f = body.get("frames").filter(|f| f.is_object()).ok_or("frames: not an object")?;
     let num = |k: &str| f.get(k).and_then(Value::as_u64).ok_or_else(|| format!("frames.{k}: not a whole number"));
@@ -90,7 +99,7 @@ pub fn summary(body: &Value) -> std::result::Result<Summary, String> {
     if tree != TREE {
         return Err(format!("frames.tree = {tree:?}: only {TREE:?} is known"));
     }
-    if count == 0 || last < first || last - first != count - 1 {
+    if count == 0 || last < first || count - 1 > last - first {
         return Err(format!("frames: first = {first}, last = {last} and count = {count} do not agree"));
     }
     let input = f.get("input").and_then(Value::as_str).unwrap_or("").to_string();
@@ -108,28 +117,36 @@ pub fn frame_leaf(sha256_hex: &str) -> Option<Hash> {
 pub type Checked = (Vec<(u64, String)>, Vec<Hash>);
 
 /// Checks a sidecar's text against its record's summary — as many lines as `count`, indices
-/// running `first..=last` one by one, the Merkle root recomputed equal to `merkle_root` — and
-/// returns the frames (index, sha256 hex) and their leaves. The error names the member at
-/// fault and both values.
+/// increasing from `first` to `last` (one by one unless frames of a live source were
+/// dropped), the Merkle root recomputed equal to `merkle_root` — and returns the frames
+/// (index, sha256 hex) and their leaves. The error names the member at fault and both values.
 pub fn check_sidecar(s: &Summary, text: &str) -> std::result::Result<Checked, String> {
     let lines = parse_sidecar(text)?;
     if lines.len() as u64 != s.count {
         return Err(format!("the sidecar holds {} frames, the record's count is {}", lines.len(), s.count));
     }
-    let mut frames = Vec::with_capacity(lines.len());
+    let mut frames: Vec<(u64, String)> = Vec::with_capacity(lines.len());
     let mut leaves = Vec::with_capacity(lines.len());
     for (k, (index, _, h)) in lines.into_iter().enumerate() {
-        let want = s.first + k as u64;
-        if index != want {
+        let line = k + 2;
+        let after = frames.last().map(|(i, _)| *i);
+        let wrong = match (k, after) {
+            (0, _) if index != s.first => Some(format!("the record's first is {}", s.first)),
+            (_, Some(prev)) if index <= prev => Some(format!("the line before has index {prev}")),
+            _ if index > s.last => Some(format!("the record's last is {}", s.last)),
+            _ => None,
+        };
+        if let Some(why) = wrong {
             return Err(format!(
-                "line {} of the sidecar has index {index} where {want} was expected (indices run first..=last, {}..={})",
-                k + 2,
-                s.first,
-                s.last
+                "line {line} of the sidecar has index {index}, {why} (indices increase from first to last, {}..={})",
+                s.first, s.last
             ));
         }
-        leaves.push(frame_leaf(&h).ok_or_else(|| format!("line {}: not a SHA-256", k + 2))?);
+        leaves.push(frame_leaf(&h).ok_or_else(|| format!("line {line}: not a SHA-256"))?);
         frames.push((index, h));
+    }
+    if let Some((i, _)) = frames.last().filter(|(i, _)| *i != s.last) {
+        return Err(format!("the sidecar's last index is {i}, the record's last is {}", s.last));
     }
     let got = hex::encode(root(&leaves));
     if got != s.merkle_root {
@@ -184,6 +201,16 @@ mod tests {
         assert!(check_sidecar(&wrong, &text).unwrap_err().contains("count"));
         let shifted = Summary { first: 2, ..s.clone() };
         assert!(check_sidecar(&shifted, &text).unwrap_err().contains("index"));
+        let longer = Summary { last: 8, count: 5, ..s.clone() };
+        assert!(check_sidecar(&longer, &text).unwrap_err().contains("last"));
+        // A live source's dropped frames: indices with gaps, still increasing.
+        let gaps = format!("{SIDECAR_HEADER}\n3 - {}\n5 - {}\n9 - {}\n", hs[0], hs[1], hs[2]);
+        let three: Vec<Hash> = hs[..3].iter().map(|h| frame_leaf(h).unwrap()).collect();
+        let g = Summary { first: 3, last: 9, count: 3, merkle_root: hex::encode(root(&three)), ..s.clone() };
+        assert!(!g.contiguous() && s.contiguous());
+        assert_eq!(check_sidecar(&g, &gaps).unwrap().0.len(), 3);
+        let back = format!("{SIDECAR_HEADER}\n3 - {}\n5 - {}\n5 - {}\n", hs[0], hs[1], hs[2]);
+        assert!(check_sidecar(&Summary { last: 5, ..g.clone() }, &back).unwrap_err().contains("index"));
         let other = Summary { merkle_root: "00".repeat(32), ..s };
         assert!(check_sidecar(&other, &text).unwrap_err().contains("merkle_root"));
         assert!(summary(&json!({ "frames": { "first": 3, "last": 7, "count": 4 } })).is_err());

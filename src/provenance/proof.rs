@@ -277,7 +277,17 @@ pub fn prove_frame(ledger: &Path, input: &str, frame: u64, root: Option<&Path>) 
     let text = std::str::from_utf8(&bytes).map_err(|_| Error::decode(sidecar.clone(), "frames sidecar: not UTF-8"))?;
     let (list, leaves) = frames::check_sidecar(&s, text)
         .map_err(|e| Error::decode(sidecar.clone(), format!("frames sidecar of record {}: {e}", f.seq)))?;
-    let k = (frame - s.first) as usize;
+    let Some(k) = list.iter().position(|(i, _)| *i == frame) else {
+        return Err(Error::param(
+            "--frame",
+            frame,
+            format!(
+                "frame {frame} is not in record {} ({} of frames {}..={} were committed: a live source's frames were \
+                 dropped)",
+                f.seq, s.count, s.first, s.last
+            ),
+        ));
+    };
     let (index, sha) = list.get(k).cloned().ok_or_else(|| Error::Internal("frame outside its sidecar".into()))?;
     let path = inclusion_path(k, &leaves);
     Ok(json!({
@@ -303,6 +313,10 @@ pub struct CheckedFrame {
     pub input: String,
     /// The recording's SHA-256 (hex), when its input record has one (a stream has not).
     pub input_sha256: Option<String>,
+    /// True when the frames record has every index from first to last, so the frame's place
+    /// in the tree fixes its index; false when a live source's frames were dropped (then the
+    /// place only bounds the index, and the sidecar, whose SHA-256 the record holds, fixes it).
+    pub index_proven: bool,
     /// The frames record's check.
     pub frames_record: Checked,
     /// The input record's check.
@@ -346,8 +360,15 @@ pub fn check_frame(proof: &Value, trusted: &[VerifyingKey]) -> std::result::Resu
         return Err(format!("frame.index {index} is outside the record's frames {}..={}", s.first, s.last));
     }
     let leaf_index = proof.get("leaf_index").and_then(Value::as_u64).ok_or("leaf_index is not a whole number")?;
-    if leaf_index != index - s.first {
+    if s.contiguous() && leaf_index != index - s.first {
         return Err(format!("leaf_index {leaf_index} is not frame.index − first = {}", index - s.first));
+    }
+    // With dropped frames the indices increase but skip: the frame's place bounds its index.
+    if leaf_index >= s.count || leaf_index > index - s.first || s.count - 1 - leaf_index > s.last - index {
+        return Err(format!(
+            "leaf_index {leaf_index} cannot hold frame {index} of the record's {} frames {}..={}",
+            s.count, s.first, s.last
+        ));
     }
     if proof.get("frame_count").and_then(Value::as_u64) != Some(s.count)
         || proof.get("merkle_root").and_then(Value::as_str) != Some(s.merkle_root.as_str())
@@ -369,6 +390,7 @@ pub fn check_frame(proof: &Value, trusted: &[VerifyingKey]) -> std::result::Resu
         sha256: sha.to_string(),
         input: s_of("path").or_else(|| s_of("url")).unwrap_or_default(),
         input_sha256: s_of("sha256"),
+        index_proven: s.contiguous(),
         frames_record,
         input_record,
     })
