@@ -14,6 +14,7 @@ cargo afl config --build >/dev/null 2>&1 || true   # the AFL++ runtime, built on
 cd fuzz
 cargo afl build --release --locked 2>&1 | tail -1
 crashed=0
+mkdir -p out
 for t in $targets; do
   rm -rf "out/$t"
   AFL_NO_UI=1 AFL_SKIP_CPUFREQ=1 AFL_I_DONT_CARE_ABOUT_MISSING_CRASHES=1 AFL_QUIET=1 \
