@@ -578,3 +578,20 @@ fn interpolated_cells_stay_within_their_tolerance_of_the_exact_positions() {
         }
     }
 }
+
+/// Inputs AFL++ found (`make fuzz`, target `lut`): a length that overflowed and sizes that made
+/// the reader allocate 34 GB. Each is refused, never a panic or an abort. The first byte picks
+/// the kernel, as in the fuzz target.
+#[test]
+fn remap_tables_found_by_the_fuzzer_are_refused() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/bad/lut");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let data = std::fs::read(e.unwrap().path()).unwrap();
+        let (k, body) = data.split_first().unwrap();
+        let interp = Interp::ALL[*k as usize % Interp::ALL.len()];
+        assert!(Lut::from_bytes(body, interp).is_none());
+        n += 1;
+    }
+    assert!(n >= 2);
+}

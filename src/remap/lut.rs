@@ -587,7 +587,16 @@ impl Lut {
         if src_width == 0 || src_height == 0 || src_width > MAX_SOURCE_SIDE || src_height > MAX_SOURCE_SIDE {
             return None;
         }
-        if bytes.len() != HEADER_BYTES + n.checked_mul(8)? + nb.checked_mul(14)? {
+        // The sizes a table can be built for (see `build_at`); nothing is allocated for more.
+        if width == 0
+            || height == 0
+            || width > MAX_SOURCE_SIDE
+            || height > MAX_SOURCE_SIDE
+            || n as u64 > u32::MAX as u64 / 2
+        {
+            return None;
+        }
+        if bytes.len() != HEADER_BYTES.checked_add(n.checked_mul(8)?)?.checked_add(nb.checked_mul(14)?)? {
             return None;
         }
         let m = Maker::of_sizes(src_width, src_height, interp, wrap);
