@@ -250,20 +250,8 @@ impl SourceSpec {
     }
 }
 
-/// A source as it may be shown (logs, errors, the ledger): a URL's password replaced by
-/// `***` (`rtsp://user:***@host/…`); a file path unchanged.
-pub fn redacted_url(src: &str) -> String {
-    let Some((scheme, rest)) = src.split_once("://") else { return src.to_string() };
-    let authority_end = rest.find(['/', '?', '#']).unwrap_or(rest.len());
-    let (authority, tail) = rest.split_at(authority_end);
-    match authority.rsplit_once('@') {
-        Some((userinfo, host)) => {
-            let user = userinfo.split_once(':').map_or(userinfo, |(u, _)| u);
-            format!("{scheme}://{user}:***@{host}{tail}")
-        }
-        None => src.to_string(),
-    }
-}
+/// A source as it may be shown (logs, errors, the ledger): the ledger's own redaction.
+pub use crate::provenance::paths::redacted_url;
 
 #[cfg(test)]
 mod redaction_tests {
