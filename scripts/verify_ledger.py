@@ -28,6 +28,7 @@ import json
 import math
 import os
 import re
+import stat
 import sys
 
 from cryptography.exceptions import InvalidSignature
@@ -36,7 +37,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 GENESIS = "0" * 64
 KINDS = {
     "start", "input", "frame", "output", "extract", "measure", "error", "recovery", "retired",
-    "duplicate", "processed", "failed", "interrupted", "connect", "gap", "disconnect", "reload",
+    "duplicate", "superseded", "processed", "failed", "interrupted", "connect", "gap", "disconnect", "reload",
     "config", "summary", "rotation", "checkpoint", "stop",
 }
 MEMBERS = {"seq", "time", "kind", "prev", "body", "hash", "sig"}
@@ -408,7 +409,10 @@ def verify(args):
     if lines[-1]:
         fail(len(lines) - 1, "torn last line")
     lines = lines[:-1]
+    if not lines:
+        fail(0, "the ledger holds no record (every ledger begins with a start record)")
     prev, leaves, records = GENESIS, [], []
+    superseded = []  # (record, path, abs_path, SHA-256 before) of watched files replaced
     checkpoints = signatures = rotations = 0
     covered, last_two, claims, signers = 0, (None, None), [], []
     for seq, raw in enumerate(lines):
@@ -471,6 +475,11 @@ def verify(args):
             elif kind == "retired":
                 paths = body.get("paths")
                 claims += [(seq, p) for p in (paths if isinstance(paths, list) else []) if isinstance(p, str)]
+            elif kind == "superseded":
+                before = body.get("previous_sha256")
+                if not isinstance(before, str) or not HEX64.match(before):
+                    raise Bad("a superseded record without the previous_sha256 it replaces")
+                superseded.append((seq, recorded_path(body, "path"), recorded_path(body, "abs_path"), before))
         except Bad as e:
             fail(seq, str(e))
         records.append(rec)
@@ -515,6 +524,25 @@ def verify(args):
         return any(c > rec["seq"] and (p == path or p == abs_path) and (not trusted_mode or c < covered)
                    for c, p in claims)
 
+    def superseded_by(rec):
+        """A later superseded record saying the file of input `rec` was replaced (covered by a
+        trusted checkpoint in trusted mode)."""
+        body = rec["body"]
+        p, a = recorded_path(body, "path"), recorded_path(body, "abs_path")
+        names = {x for x in (p, a) if x is not None}
+        return any(c > rec["seq"] and before == body.get("sha256") and names & {q, qa}
+                   and (not trusted_mode or c < covered) for c, q, qa, before in superseded)
+
+    def read_recorded(path, size):
+        """A regular file's bytes, at most one past its recorded size (a device named by a
+        hostile ledger is never read)."""
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise OSError(0, "not a regular file; only regular files are read")
+        limit = size + 1 if isinstance(size, int) and size >= 0 else st.st_size + 1
+        with open(path, "rb") as f:
+            return f.read(limit)
+
     base = os.fsencode(os.path.dirname(os.path.abspath(args.ledger)))
     root = os.fsencode(args.root) if args.root else None
     checked = frames_checked = 0
@@ -529,16 +557,20 @@ def verify(args):
             if rec["kind"] == "output" and excused(rec, body.get("path")):
                 continue
             found = resolve(recorded, base, root)
+            replaced = rec["kind"] == "input" and superseded_by(rec)
             try:
-                with open(found, "rb") as f:
-                    content = f.read()
+                content = read_recorded(found, body.get("size"))
             except OSError as e:
+                if replaced:
+                    continue
                 hint = ""
                 if recorded.startswith(b"/"):
                     hint = (f"; not found under --root {args.root} either" if root is not None
                             else "; recorded outside the ledger's folder: if it was moved, give --root DIR")
                 fail(rec["seq"], f"{rec['kind']} {show(found)}: {e.strerror}{hint}")
             if hashlib.sha256(content).hexdigest() != digest or body.get("size") != len(content):
+                if replaced:
+                    continue
                 fail(rec["seq"], f"{rec['kind']} {show(found)}: SHA-256 does not match")
             checked += 1
             if rec["kind"] == "output" and isinstance(body.get("frames"), dict):

@@ -93,6 +93,11 @@ fn io_words(e: &std::io::Error) -> String {
 /// Shorthand for results with [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
+/// True when `words` (an error told as text, as FFmpeg's are) say the disk or quota was full.
+pub fn out_of_space_words(words: &str) -> bool {
+    words.contains("No space left on device") || words.contains("Disk quota exceeded")
+}
+
 impl Error {
     /// A [`Error::Parameter`] from displayable parts.
     pub fn param(field: impl Into<String>, value: impl std::fmt::Display, reason: impl Into<String>) -> Self {
@@ -137,6 +142,38 @@ impl Error {
     /// An [`Error::System`].
     pub fn system(what: impl Into<String>, source: std::io::Error) -> Self {
         Error::System { what: what.into(), source }
+    }
+
+    /// True when the failure was a full disk or an exhausted quota, seen in the error or any
+    /// error it came from (or, for errors that arrive as text from FFmpeg, in its words): a
+    /// reason to pause and try again when space returns, not a fault of the input.
+    pub fn out_of_space(&self) -> bool {
+        use std::io::ErrorKind::{QuotaExceeded, StorageFull};
+        let mut cur: Option<&(dyn std::error::Error + 'static)> = Some(self);
+        while let Some(e) = cur {
+            if let Some(io) = e.downcast_ref::<std::io::Error>() {
+                if matches!(io.kind(), StorageFull | QuotaExceeded) {
+                    return true;
+                }
+            }
+            cur = e.source();
+        }
+        out_of_space_words(&self.to_string())
+    }
+
+    /// The same failure told again with `context` (one error can answer several waiting
+    /// callers): the path and the kind of an I/O error are kept, so [`Error::out_of_space`]
+    /// still sees a full disk.
+    pub fn again(&self, context: &str) -> Self {
+        match self {
+            Error::Io { path, source } => {
+                Error::io(path, std::io::Error::new(source.kind(), format!("{context}: {source}")))
+            }
+            Error::System { what, source } => {
+                Error::system(what.clone(), std::io::Error::new(source.kind(), format!("{context}: {source}")))
+            }
+            other => Error::Internal(format!("{context}: {other}")),
+        }
     }
 
     /// Prefixes a parameter's field name with its context (for example the camera's name).

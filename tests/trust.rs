@@ -526,6 +526,12 @@ fn the_tamper_matrix_matches_the_documented_table_for_both_verifiers() {
     let first_cp = genuine.iter().position(|l| l.contains("\"kind\":\"checkpoint\"")).unwrap();
     let mut torn = genuine.clone();
     torn.push(genuine[2][..40].to_string());
+    let input_rec: serde_json::Value =
+        serde_json::from_str(genuine.iter().find(|l| l.contains("\"kind\":\"input\"")).unwrap()).unwrap();
+    let excuse = raw(
+        "superseded",
+        json!({ "path": input_rec["body"]["path"], "previous_sha256": input_rec["body"]["sha256"], "sha256": "0".repeat(64) }),
+    );
 
     let no_resign = |v: Vec<String>| v;
     let cases: Vec<(&str, Vec<String>, Files, [bool; 4])> = vec![
@@ -685,6 +691,12 @@ fn the_tamper_matrix_matches_the_documented_table_for_both_verifiers() {
         ("an altered output file", genuine.clone(), Files::AlterOutput, [true; 4]),
         ("a deleted output file", genuine.clone(), Files::DeleteOutput, [true; 4]),
         ("a replaced input file", genuine.clone(), Files::ReplaceInput, [true; 4]),
+        (
+            "a replaced input file, with a forged superseded record",
+            forge::extend(&genuine, std::slice::from_ref(&excuse), None),
+            Files::ReplaceInput,
+            [false, true, true, false],
+        ),
         ("a deleted input file", genuine.clone(), Files::DeleteInput, [true; 4]),
     ];
     let t = c.path("tampered.jsonl");

@@ -374,7 +374,10 @@ fn run_video(a: FlattenArgs) -> Result<()> {
         ledger: writer.as_ref().map(|w| w.client()),
         progress: std::io::stderr().is_terminal() && !a.quiet,
         max_frames: a.max_frames,
-        open: video::OpenOptions { timeout_s: Some(a.timeout) },
+        open: video::OpenOptions {
+            timeout_s: Some(a.timeout),
+            file: (!video::is_url(&source)).then(|| a.input.clone()),
+        },
         stop: None,
         live: false,
         stats: None,

@@ -102,13 +102,20 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         |recipe: &serde_json::Value, input: &std::path::Path| crate::pipeline::reproduce::output_bytes(recipe, input);
     let r = verify(&a.ledger, &opts, if a.reproduce { Some(&reproduce) } else { None })?;
     println!(
-        "ok: {} — {} records, {} checkpoints, {} signatures, {} key rotations, {} files re-hashed{}{}",
+        "ok: {} — {} records, {} checkpoints, {} signatures, {} key rotations, {} files re-hashed{}{}{}",
         a.ledger.display(),
         r.records,
         r.checkpoints,
         r.signatures,
         r.rotations,
         r.files,
+        match r.superseded {
+            0 => String::new(),
+            n => format!(
+                " ({n} earlier version{} of watched files superseded, as recorded)",
+                if n == 1 { "" } else { "s" }
+            ),
+        },
         if r.frames_records > 0 {
             format!(", {} frames in {} frames records checked against their sidecars", r.frames, r.frames_records)
         } else {
@@ -123,6 +130,13 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
             ),
         }
     );
+    if a.reproduce && r.input_superseded > 0 {
+        println!(
+            "note: {} outputs not re-created: the version of the file they were made from was superseded \
+             (replaced by the recorder, as the ledger records)",
+            r.input_superseded
+        );
+    }
     if let Some(n) = r.kept_checkpoint {
         println!(
             "the kept checkpoint {} is record {n} of the ledger",

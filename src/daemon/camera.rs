@@ -21,6 +21,16 @@ pub(super) struct Shared {
     pub(super) output_dir: PathBuf,
     /// Content hash → (path, "processed" | "failed"); "path\0sha" keys for recorded duplicates.
     pub(super) done: Mutex<HashMap<String, (String, String)>>,
+    /// Watched path → the SHA-256 it was last recorded with: a different one is a new version
+    /// of the file (a recorder that overwrites), recorded as superseding the old.
+    pub(super) versions: Mutex<HashMap<String, String>>,
+}
+
+/// What the ledger says the daemon did before (see [`Shared`]).
+#[derive(Debug, Default)]
+pub(super) struct Memory {
+    pub(super) done: HashMap<String, (String, String)>,
+    pub(super) versions: HashMap<String, String>,
 }
 
 impl Shared {
@@ -45,7 +55,8 @@ pub(super) struct CameraRun {
 
 /// How a camera's outputs are named under `output_dir/<camera>/<view>/`.
 pub(super) enum Naming<'a> {
-    /// A recording: `<stem>_<frame>.<ext>` stills, `<stem>.<ext>` video (never replacing one).
+    /// A recording: `<stem>_<view digest>_<frame>.<ext>` stills, `<stem>.<ext>` video (never
+    /// replacing one).
     File { stem: &'a str },
     /// A live session: `<stamp>_<frame>.<ext>` stills, `<stamp>_<segment>.<ext>` video segments.
     Live { stamp: &'a str, segment_frames: u64 },
@@ -72,14 +83,14 @@ pub(super) fn camera_views(
             },
         };
         let prefix = match naming {
-            Naming::File { stem } => stem,
-            Naming::Live { stamp, .. } => stamp,
+            Naming::File { stem } => format!("{stem}_{}", view_digest(&cam.spec, vs)),
+            Naming::Live { stamp, .. } => stamp.to_string(),
         };
         let sink = match plan.output {
             OutputFormat::Mp4 => video("mp4", VideoCodec::H264),
             OutputFormat::Mkv => video("mkv", VideoCodec::Ffv1),
             f => Sink::Images {
-                names: FrameNames::Numbered { dir: dir.clone(), stem: prefix.to_string(), ext: f.extension() },
+                names: FrameNames::Numbered { dir: dir.clone(), stem: prefix, ext: f.extension() },
                 format: f,
                 quality: plan.quality,
             },
@@ -87,6 +98,15 @@ pub(super) fn camera_views(
         views.push(VideoView { sink, spec: serde_json::to_value(vs).unwrap_or_default(), plan });
     }
     Ok(views)
+}
+
+/// Six hex digits of the SHA-256 of what a view's pictures depend on (the camera model and
+/// the view): a recording's stills are named with it, so that a view or camera changed after
+/// an interrupted run writes new names instead of meeting the stills of the old one, and the
+/// same view run again finds its own stills under the names it would write.
+pub(super) fn view_digest(camera: &CameraSpec, view: &crate::config::ViewSpec) -> String {
+    let text = serde_json::to_string(&(bare(camera), view)).unwrap_or_default();
+    crate::provenance::record::sha256_hex(text.as_bytes())[..6].to_string()
 }
 
 /// The video job of one recording or one live session of a camera.

@@ -189,6 +189,9 @@ pub(super) struct Watch {
 /// The first wait before trying an unreadable file again; it doubles up to [`RESCAN`] × 10.
 const RETRY: Duration = Duration::from_secs(15);
 
+/// The first wait before trying again a file that met a full disk; it doubles up to [`RESCAN`].
+const SPACE_RETRY: Duration = Duration::from_secs(5);
+
 impl Watch {
     pub(super) fn run(&self, shared: &Shared, cam: &CameraRun, clock: &dyn Clock) {
         use notify::Watcher;
@@ -243,6 +246,14 @@ impl Watch {
                     Ok(_) => {
                         backoff.remove(&path);
                     }
+                    Err(e) if e.out_of_space() => {
+                        // A pause, not a fault of the recording: tried again until space returns.
+                        cam.stats.out_of_space.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let wait = backoff.get(&path).map_or(SPACE_RETRY, |w| (*w * 2).min(RESCAN));
+                        backoff.insert(path.clone(), wait);
+                        scan.retry(&path, clock.now() + wait);
+                        tracing::warn!(camera = %cam.name, file = %path.display(), error = %e, retry_in_s = wait.as_secs(), "no space left; paused, will try again");
+                    }
                     Err(e) => {
                         cam.stats.errors.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                         let unreadable = matches!(e, Error::Io { .. });
@@ -274,12 +285,43 @@ fn file_sha256(path: &Path) -> Result<(String, u64)> {
     crate::provenance::record::sha256_file(path).map_err(|e| Error::io(path, e))
 }
 
+/// A record body about the watched file `abs`: its path written without loss (the bytes of
+/// a name that is not UTF-8 kept beside it), with `camera` and `more`.
+fn about(cam: &CameraRun, abs: &Path, more: serde_json::Value) -> serde_json::Value {
+    let mut body = json!({ "camera": cam.name });
+    if let Some(o) = body.as_object_mut() {
+        crate::provenance::paths::put(o, "path", abs);
+    }
+    crate::provenance::merge(&mut body, more);
+    body
+}
+
+/// Records that the file at `key` now holds other content than it was last recorded with (a
+/// recorder that overwrites, a file that grew): both versions' records then verify.
+fn note_version(shared: &Shared, cam: &CameraRun, abs: &Path, key: &str, sha: &str) -> Result<()> {
+    let lock = || shared.versions.lock().map_err(|_| Error::Internal("the file versions lock was poisoned".into()));
+    let before = lock()?.get(key).cloned();
+    match before {
+        Some(old) if old != sha => {
+            shared.ledger.append("superseded", about(cam, abs, json!({ "previous_sha256": old, "sha256": sha })))?;
+            tracing::info!(camera = %cam.name, file = %key, previous = %old, "the file was replaced or grew; recorded as a new version");
+        }
+        Some(_) => return Ok(()),
+        None => {}
+    }
+    lock()?.insert(key.to_string(), sha.to_string());
+    Ok(())
+}
+
 /// Processes one complete file of a watched camera; records what happened. Returns whether
 /// the file was processed now (false when it was done, a duplicate, or set aside before).
+/// A full disk is returned as an error ([`Error::out_of_space`]), never recorded as the
+/// file's failure: the caller tries again.
 pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Result<bool> {
     let (sha, size) = file_sha256(path)?;
     let abs = crate::provenance::absolute(path);
     let key = abs.to_string_lossy().to_string();
+    note_version(shared, cam, &abs, &key, &sha)?;
     let known = {
         let done =
             shared.done.lock().map_err(|_| Error::Internal("the processed-files state lock was poisoned".into()))?;
@@ -287,18 +329,14 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
     };
     if let Some(((prev_path, status), recorded_duplicate)) = known {
         if prev_path != key && status == "processed" && !recorded_duplicate {
-            shared
-                .ledger
-                .append("duplicate", json!({ "camera": cam.name, "path": key, "sha256": sha, "same_as": prev_path }))?;
+            shared.ledger.append("duplicate", about(cam, &abs, json!({ "sha256": sha, "same_as": prev_path })))?;
             shared.remember(&key, &sha, "duplicate");
             tracing::info!(camera = %cam.name, file = %key, same_as = %prev_path, "duplicate content; not processed again");
         }
         return Ok(false);
     }
     tracing::info!(camera = %cam.name, file = %key, "processing");
-    shared
-        .ledger
-        .append("input", json!({ "camera": cam.name, "path": key, "size": size, "sha256": sha, "command": "run" }))?;
+    shared.ledger.append("input", about(cam, &abs, json!({ "size": size, "sha256": sha, "command": "run" })))?;
     // Outputs are named after the file and its content, so a file that grew and is processed
     // again never overwrites the outputs of its earlier version.
     let stem = format!("{}_{}", path.file_stem().and_then(|s| s.to_str()).unwrap_or("video"), &sha[..8]);
@@ -307,14 +345,30 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
     let naming = Naming::File { stem: &stem };
     let make_views = |camera: &crate::geometry::Camera| camera_views(cam, &out_root, camera, &naming);
     let camera_fn = |w: u32, h: u32| spec.build(w, h);
-    let job = camera_job(shared, cam, key.clone(), &camera_fn, &make_views, video::OpenOptions::default(), &naming);
+    let open = video::OpenOptions { file: Some(abs.clone()), ..video::OpenOptions::default() };
+    let job = camera_job(shared, cam, key.clone(), &camera_fn, &make_views, open, &naming);
     let result = run(job);
     let stopped = cam.stop.is_stopped();
+    let full = match &result {
+        Err(e) if e.out_of_space() => Some(e.to_string()),
+        Ok(s) => s.damage.iter().map(|(_, r)| r).find(|r| crate::error::out_of_space_words(r)).cloned(),
+        Err(_) => None,
+    };
+    if let Some(reason) = full {
+        // Cut short by a full disk: recorded if the ledger still can be written, and tried again.
+        let frames = result.as_ref().map_or(0, |s| s.frames);
+        let body = about(cam, &abs, json!({ "sha256": sha, "frames": frames, "reason": reason }));
+        let _ = shared.ledger.append("interrupted", body);
+        return Err(match result {
+            Err(e) => e,
+            Ok(_) => Error::io(&abs, std::io::Error::new(std::io::ErrorKind::StorageFull, reason)),
+        });
+    }
     match result {
         Ok(s) if s.damage.is_empty() && !stopped => {
             shared.ledger.append(
                 "processed",
-                json!({ "camera": cam.name, "path": key, "sha256": sha, "frames": s.frames, "outputs": s.outputs }),
+                about(cam, &abs, json!({ "sha256": sha, "frames": s.frames, "outputs": s.outputs })),
             )?;
             shared.remember(&key, &sha, "processed");
             tracing::info!(camera = %cam.name, file = %key, frames = s.frames, outputs = s.outputs, "processed");
@@ -322,24 +376,23 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
         }
         Ok(s) if stopped => {
             // Cut short by shutdown or reload: recorded, and taken up again next time.
-            shared
-                .ledger
-                .append("interrupted", json!({ "camera": cam.name, "path": key, "sha256": sha, "frames": s.frames }))?;
+            shared.ledger.append("interrupted", about(cam, &abs, json!({ "sha256": sha, "frames": s.frames })))?;
             Ok(false)
         }
         Ok(s) => {
             let reason = s.damage.iter().take(5).map(|(f, r)| format!("frame {f}: {r}")).collect::<Vec<_>>().join("; ");
-            fail(shared, cam, &key, &sha, &format!("incomplete after {} frames: {reason}", s.frames))
+            fail(shared, cam, &abs, &sha, &format!("incomplete after {} frames: {reason}", s.frames))
         }
-        Err(e) => fail(shared, cam, &key, &sha, &e.to_string()),
+        Err(e) => fail(shared, cam, &abs, &sha, &e.to_string()),
     }
 }
 
-fn fail(shared: &Shared, cam: &CameraRun, key: &str, sha: &str, reason: &str) -> Result<bool> {
+fn fail(shared: &Shared, cam: &CameraRun, abs: &Path, sha: &str, reason: &str) -> Result<bool> {
     cam.stats.errors.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let key = abs.to_string_lossy();
     tracing::warn!(camera = %cam.name, file = %key, %reason, "set aside");
-    shared.ledger.append("failed", json!({ "camera": cam.name, "path": key, "sha256": sha, "reason": reason }))?;
-    shared.remember(key, sha, "failed");
+    shared.ledger.append("failed", about(cam, abs, json!({ "sha256": sha, "reason": reason })))?;
+    shared.remember(&key, sha, "failed");
     Ok(false)
 }
 

@@ -56,12 +56,15 @@ pub fn render(cameras: &BTreeMap<String, Arc<Stats>>, cache: CacheCounts) -> Str
         out.push_str(&format!("flat360_lut_cache_total{{origin=\"{origin}\"}} {v}\n"));
     }
     type Pick = fn(&Stats) -> u64;
-    let metrics: [(&str, &str, Pick); 6] = [
+    let metrics: [(&str, &str, Pick); 7] = [
         ("flat360_frames_in_total", "frames decoded", |s| s.frames_in.load(Ordering::Relaxed)),
         ("flat360_frames_out_total", "frames flattened into their views", |s| s.frames_out.load(Ordering::Relaxed)),
         ("flat360_dropped_total", "frames dropped behind a live source", |s| s.dropped.load(Ordering::Relaxed)),
         ("flat360_outputs_total", "outputs written", |s| s.outputs.load(Ordering::Relaxed)),
         ("flat360_errors_total", "failed files and stream gaps", |s| s.errors.load(Ordering::Relaxed)),
+        ("flat360_out_of_space_total", "pauses because the disk was full (the work is tried again)", |s| {
+            s.out_of_space.load(Ordering::Relaxed)
+        }),
         ("flat360_lag_ms", "time from decoding to remapping of the last frame", |s| s.lag_ms.load(Ordering::Relaxed)),
     ];
     for (metric, help, pick) in metrics {
@@ -83,6 +86,7 @@ pub fn status(cameras: &BTreeMap<String, Arc<Stats>>, cache: CacheCounts) -> ser
                 "frames_in": s.frames_in.load(Ordering::Relaxed), "frames_out": s.frames_out.load(Ordering::Relaxed),
                 "dropped": s.dropped.load(Ordering::Relaxed), "outputs": s.outputs.load(Ordering::Relaxed),
                 "errors": s.errors.load(Ordering::Relaxed), "lag_ms": s.lag_ms.load(Ordering::Relaxed),
+                "out_of_space": s.out_of_space.load(Ordering::Relaxed),
             });
             (n.clone(), v)
         })

@@ -26,7 +26,6 @@ use crate::error::{Error, Result};
 use crate::provenance::{keys, read_records, Ledger, LedgerWriter};
 use crate::remap::LutCache;
 use serde_json::json;
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
@@ -39,25 +38,34 @@ pub struct RunOptions {
     pub once: bool,
 }
 
-/// What the ledger says was done before: processed, failed and duplicate files by content.
-fn done_from_ledger(path: &Path) -> Result<HashMap<String, (String, String)>> {
-    let mut done = HashMap::new();
+/// What the ledger says was done before: processed, failed and duplicate files by content,
+/// and the content each watched path was last recorded with.
+fn done_from_ledger(path: &Path) -> Result<camera::Memory> {
+    let mut mem = camera::Memory::default();
     if !path.exists() {
-        return Ok(done);
+        return Ok(mem);
     }
     for r in read_records(path)? {
-        let (Some(p), Some(sha)) = (r.body["path"].as_str(), r.body["sha256"].as_str()) else { continue };
+        // The daemon names a file by its absolute path (`abs_path` when the ledger records
+        // it relative to its own folder).
+        let named = crate::provenance::paths::get(&r.body, "abs_path")
+            .or_else(|| crate::provenance::paths::get(&r.body, "path"));
+        let (Some(p), Some(sha)) = (named, r.body["sha256"].as_str()) else { continue };
+        let p = p.to_string_lossy().to_string();
         match r.kind.as_str() {
             "processed" | "failed" => {
-                done.insert(sha.to_string(), (p.to_string(), r.kind.clone()));
+                mem.done.insert(sha.to_string(), (p, r.kind.clone()));
             }
             "duplicate" => {
-                done.insert(format!("{p}\0{sha}"), (p.to_string(), r.kind.clone()));
+                mem.done.insert(format!("{p}\0{sha}"), (p, r.kind.clone()));
+            }
+            "input" | "superseded" if r.body.get("camera").is_some() => {
+                mem.versions.insert(p, sha.to_string());
             }
             _ => {}
         }
     }
-    Ok(done)
+    Ok(mem)
 }
 
 /// What `run` would refuse about a valid configuration, found without changing anything:
@@ -147,7 +155,7 @@ pub fn run(opts: RunOptions) -> Result<()> {
     };
     std::fs::create_dir_all(&output_dir).map_err(|e| Error::io(&output_dir, e))?;
     let key = cfg.daemon.signing_key.as_deref().map(keys::read_signing).transpose()?;
-    let done = done_from_ledger(&ledger_path)?;
+    let memory = done_from_ledger(&ledger_path)?;
     let (mut ledger, recovery) = Ledger::open(&ledger_path, key)?;
     if let Some(n) = cfg.daemon.checkpoint_every {
         ledger.set_checkpoint_every(n);
@@ -168,7 +176,13 @@ pub fn run(opts: RunOptions) -> Result<()> {
         Some(d) => LutCache::on_disk(d),
         None => LutCache::in_memory(),
     };
-    let shared = Arc::new(Shared { ledger: writer.client(), cache, output_dir, done: Mutex::new(done) });
+    let shared = Arc::new(Shared {
+        ledger: writer.client(),
+        cache,
+        output_dir,
+        done: Mutex::new(memory.done),
+        versions: Mutex::new(memory.versions),
+    });
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

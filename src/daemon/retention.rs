@@ -1,13 +1,16 @@
 //! Retention: outputs older than `retention_days` are deleted, and each deletion is recorded
-//! (before it happens) so that `verify` knows the file was retired, not lost.
+//! (before it happens) so that `verify` knows the file was retired, not lost. Only files the
+//! ledger records as outputs are ever deleted: a recording, a note or anything else an operator
+//! put under `output_dir` stays.
 
 use super::camera::Shared;
 use serde_json::json;
 use std::path::Path;
 use std::time::Duration;
 
-/// Deletes outputs older than `days` under `root` (never the status file or temporary files of
-/// writes in progress) and records each deletion.
+/// Deletes outputs older than `days` under `root` that the ledger records as outputs (never
+/// the status file, temporary files of writes in progress, or a file flat360 did not write)
+/// and records each deletion.
 pub(super) fn apply(shared: &Shared, root: &Path, days: f64) {
     let cutoff = std::time::SystemTime::now() - Duration::from_secs_f64(days * 86_400.0);
     let mut stack = vec![root.to_path_buf()];
@@ -25,6 +28,18 @@ pub(super) fn apply(shared: &Shared, root: &Path, days: f64) {
         }
     }
     retired.sort();
+    let recorded = match shared.ledger.recorded_outputs(retired.clone()) {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::warn!(error = %e, "retention skipped: cannot ask the ledger which files are outputs");
+            return;
+        }
+    };
+    let kept = retired.len() - recorded.iter().filter(|r| **r).count();
+    if kept > 0 {
+        tracing::info!(files = kept, "old files under output_dir that the ledger does not record as outputs are kept");
+    }
+    let retired: Vec<_> = retired.into_iter().zip(recorded).filter_map(|(p, r)| r.then_some(p)).collect();
     for chunk in retired.chunks(500) {
         let paths: Vec<String> =
             chunk.iter().map(|p| crate::provenance::absolute(p).to_string_lossy().to_string()).collect();

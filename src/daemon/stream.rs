@@ -136,7 +136,7 @@ impl Opener for PipelineOpener<'_> {
         let make_views = |camera: &crate::geometry::Camera| camera_views(self.cam, &out_root, camera, &naming);
         let spec = self.cam.spec.clone();
         let camera_fn = |w: u32, h: u32| spec.build(w, h);
-        let open = video::OpenOptions { timeout_s: Some(self.timeout_s) };
+        let open = video::OpenOptions { timeout_s: Some(self.timeout_s), file: None };
         let job = camera_job(self.shared, self.cam, self.url.clone(), &camera_fn, &make_views, open, &naming);
         match run_video(job) {
             Ok(s) => SessionEnd {

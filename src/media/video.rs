@@ -108,6 +108,9 @@ pub fn is_video_path(path: &Path) -> bool {
 pub struct OpenOptions {
     /// Socket/read timeout for network sources, seconds (default 10).
     pub timeout_s: Option<u32>,
+    /// The file to open, by its real name, when the source text names a file: a name that
+    /// is not UTF-8 has no exact text, so the source text is then only how it is shown.
+    pub file: Option<std::path::PathBuf>,
 }
 
 /// A decoding error that keeps FFmpeg's own error as its source.
@@ -171,6 +174,8 @@ impl Deadline {
 
 /// Decodes one video stream into [`VideoFrame`]s in presentation order.
 pub struct Decoder {
+    /// The open file FFmpeg reads (through `/proc/self/fd`), kept open while it does.
+    _file: Option<std::fs::File>,
     /// A network source's stall deadline.
     deadline: Option<Arc<Deadline>>,
     src: String,
@@ -191,6 +196,27 @@ pub struct Decoder {
     pub declared_frames: u64,
     /// Average frame rate, when known.
     pub frame_rate: Option<(i32, i32)>,
+    /// The rotation (degrees counter-clockwise, −180…180, as `ffprobe` prints it) the
+    /// container's display matrix asks players to show the picture with, when not 0. flat360 flattens the picture
+    /// as coded and records this beside its outputs.
+    pub display_rotation: Option<f64>,
+}
+
+/// The counter-clockwise rotation in degrees of a display matrix (nine 16.16 fixed-point
+/// `i32`s, rows first, as FFmpeg's `av_display_rotation_get`), or None when it is not one.
+pub fn display_rotation(matrix: &[u8]) -> Option<f64> {
+    let m: Vec<f64> =
+        matrix.chunks_exact(4).take(9).map(|b| i32::from_ne_bytes([b[0], b[1], b[2], b[3]]) as f64 / 65536.0).collect();
+    if m.len() < 9 {
+        return None;
+    }
+    let (s0, s1) = (m[0].hypot(m[3]), m[1].hypot(m[4]));
+    if s0 == 0.0 || s1 == 0.0 {
+        return None;
+    }
+    let r = -(m[1] / s1).atan2(m[0] / s0).to_degrees();
+    // Round away the fixed point's noise; -0 is 0.
+    Some((r * 1000.0).round() / 1000.0 + 0.0)
 }
 
 impl Decoder {
@@ -208,8 +234,13 @@ impl Decoder {
             } else {
                 dict.set("rw_timeout", &t.to_string());
             }
-        } else {
-            let p = Path::new(src);
+        }
+        // A file is opened here, by its real name, and FFmpeg reads it through the open
+        // descriptor: any name works (FFmpeg's path API takes only UTF-8 text), and what is
+        // read is the file that was checked.
+        let mut file = None;
+        if !is_url(src) {
+            let p = opts.file.as_deref().unwrap_or(Path::new(src));
             let meta = std::fs::metadata(p).map_err(|e| Error::io(p, e))?;
             if !meta.is_file() {
                 return Err(derr(src, "not a regular file (a folder, a device or a pipe is never read)"));
@@ -217,13 +248,16 @@ impl Decoder {
             if meta.len() == 0 {
                 return Err(derr(src, "empty file"));
             }
+            file = Some(std::fs::File::open(p).map_err(|e| Error::io(p, e))?);
         }
-        let opened = match &deadline {
-            Some(d) => {
+        let by_fd = file.as_ref().map(|f| format!("/proc/self/fd/{}", std::os::fd::AsRawFd::as_raw_fd(f)));
+        let opened = match (&deadline, &by_fd) {
+            (_, Some(fd)) => ff::format::input_with_dictionary(fd, dict),
+            (Some(d), None) => {
                 let d = d.clone();
                 ff::format::input_with_interrupt_and_dictionary(&src, move || d.check(), dict)
             }
-            None => ff::format::input_with_dictionary(&src, dict),
+            (None, None) => ff::format::input_with_dictionary(&src, dict),
         };
         let stalled = || deadline.as_ref().is_some_and(|d| d.expired.load(Ordering::Relaxed));
         let mut ictx = opened.map_err(|e| match stalled() {
@@ -239,6 +273,11 @@ impl Decoder {
         let stream = st.index();
         let time_base = st.time_base();
         let declared_frames = st.frames().max(0) as u64;
+        let display_rotation = st
+            .side_data()
+            .filter(|d| d.kind() == ff::codec::packet::side_data::Type::DisplayMatrix)
+            .find_map(|d| display_rotation(d.data()))
+            .filter(|r| *r != 0.0);
         let rate = st.avg_frame_rate();
         let frame_rate =
             (rate.numerator() > 0 && rate.denominator() > 0).then(|| (rate.numerator(), rate.denominator()));
@@ -253,6 +292,7 @@ impl Decoder {
         errors.tag_codec(&mut ctx);
         let decoder = ctx.decoder().video().map_err(|e| ff_err(src, "no decoder", e))?;
         Ok(Decoder {
+            _file: file,
             deadline,
             src: src.to_string(),
             ictx,
@@ -268,6 +308,7 @@ impl Decoder {
             errors,
             declared_frames,
             frame_rate,
+            display_rotation,
         })
     }
 
@@ -490,8 +531,18 @@ struct PacketInfo {
 /// keyframe and decoding forward; falls back to decoding from the start when the container's
 /// timestamps cannot be trusted. The frame is the one a full decode from the start gives.
 pub fn frame_at(src: &str, target: FrameTarget) -> Result<VideoFrame> {
+    frame_at_with(src, &OpenOptions::default(), target)
+}
+
+/// [`frame_at`] of the file `path` (any name, text or not).
+pub fn frame_of_file(path: &Path, target: FrameTarget) -> Result<VideoFrame> {
+    let opts = OpenOptions { file: Some(path.to_path_buf()), ..OpenOptions::default() };
+    frame_at_with(&path.to_string_lossy(), &opts, target)
+}
+
+fn frame_at_with(src: &str, opts: &OpenOptions, target: FrameTarget) -> Result<VideoFrame> {
     // A demux-only scan gives every frame's presentation timestamp.
-    let mut dec = Decoder::open(src, &OpenOptions::default())?;
+    let mut dec = Decoder::open(src, opts)?;
     let mut packets = Vec::new();
     let mut untimed = false;
     loop {
@@ -519,7 +570,7 @@ pub fn frame_at(src: &str, target: FrameTarget) -> Result<VideoFrame> {
         // The last keyframe at or before the target in presentation time.
         let key_pts = packets.iter().filter(|p| p.key && p.pts <= target_pts).map(|p| p.pts).max();
         if let Some(kp) = key_pts {
-            let mut d = Decoder::open(src, &OpenOptions::default())?;
+            let mut d = Decoder::open(src, opts)?;
             // Seek in stream time base: avformat_seek_file with the video stream's units needs
             // the stream index; ffmpeg-next seeks in AV_TIME_BASE units, so rescale.
             let ts = rescale(kp, tb, ff::Rational(1, 1_000_000));
@@ -540,7 +591,7 @@ pub fn frame_at(src: &str, target: FrameTarget) -> Result<VideoFrame> {
         }
     }
     // Fallback: decode from the start and count.
-    let mut d = Decoder::open(src, &OpenOptions::default())?;
+    let mut d = Decoder::open(src, opts)?;
     while let Some(f) = d.next_frame()? {
         if f.index == wanted_index {
             return Ok(f);

@@ -74,7 +74,7 @@ fn recorded_frame(recipe: &Value, path: &Path) -> Result<crate::media::video::Vi
         }
     }
     let index = recipe["frame"].as_u64().ok_or_else(|| Error::param("recipe.frame", "missing", "needed"))?;
-    crate::media::video::frame_at(&path.to_string_lossy(), crate::media::video::FrameTarget::Index(index))
+    crate::media::video::frame_of_file(path, crate::media::video::FrameTarget::Index(index))
 }
 
 fn extract_output(recipe: &Value, input: &Path) -> Result<Vec<u8>> {

@@ -252,6 +252,8 @@ pub struct Stats {
     pub outputs: AtomicU64,
     /// Errors (failed files, stream drops).
     pub errors: AtomicU64,
+    /// Times work paused because the disk (or quota) was full; it is tried again later.
+    pub out_of_space: AtomicU64,
     /// Milliseconds between a frame's decoding and its remapping, last frame.
     pub lag_ms: AtomicU64,
 }
@@ -385,6 +387,8 @@ struct StreamInfo {
     size: (u32, u32),
     time_base: (i32, i32),
     rate: Option<(i32, i32)>,
+    /// The container's display rotation (degrees), when not 0: recorded, not applied.
+    rotation: Option<f64>,
 }
 
 /// What the decode thread needs, moved into it.
@@ -410,7 +414,11 @@ impl DecodeStage {
             size: decoder.declared_size(),
             time_base: decoder.time_base(),
             rate: decoder.frame_rate,
+            rotation: decoder.display_rotation,
         });
+        if let Some(r) = decoder.display_rotation {
+            tracing::warn!(source = %crate::media::video::redacted(&self.source), rotation_degrees = r, "the container asks players to show the picture rotated; flat360 flattens it as coded and records the rotation with each output");
+        }
         let mut size = None;
         while self.max_frames.is_none_or(|m| decoder.frames_decoded() < m) && !self.stop.is_stopped() {
             let Some(f) = decoder.next_frame()? else { break };
@@ -551,7 +559,11 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
         for (v, l) in views.iter().zip(&luts) {
             let (tx, rx) = bounded::<Rendered>(QUEUE);
             senders.push(tx);
-            let (base, ledger, stats) = (record_base(&job, &camera, v, l), job.ledger.clone(), job.stats.clone());
+            let mut base = record_base(&job, &camera, v, l);
+            if let (Some(r), Some(o)) = (info.rotation, base.as_object_mut()) {
+                o.insert("display_rotation".into(), json!(r));
+            }
+            let (ledger, stats) = (job.ledger.clone(), job.stats.clone());
             sinks.push(s.spawn(move || sink_thread(v, rx, ledger, (base, info.time_base, info.rate), stats)));
         }
         // Remap stage (this thread; each remap runs on rayon).

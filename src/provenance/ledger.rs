@@ -55,6 +55,23 @@ pub struct Ledger {
     pending: Vec<u8>,
     since_checkpoint: u64,
     checkpoint_every: u64,
+    /// The ledger as the last successful commit left it on disk: what a failed write (a full
+    /// disk, an I/O error) is cut back to before anything else is written.
+    durable: Durable,
+    /// Changes to `outputs` since that commit, oldest first, with the value each replaced.
+    undo: Vec<(PathBuf, Option<(u64, String)>)>,
+    /// True when a write failed and the file may hold bytes past `durable.len`.
+    torn: bool,
+}
+
+/// The state of the ledger after its last successful commit.
+#[derive(Debug, Clone)]
+struct Durable {
+    len: u64,
+    seq: u64,
+    prev: String,
+    frontier: Frontier,
+    since_checkpoint: u64,
 }
 
 /// What opening found and did.
@@ -109,7 +126,7 @@ impl Ledger {
             prev = r.hash.clone();
             seq += 1;
             since_checkpoint = if r.kind() == Kind::Checkpoint { 0 } else { since_checkpoint + 1 };
-            index_outputs(&mut outputs, &base, r.seq, r.kind(), &r.body);
+            index_outputs(&mut outputs, &base, r.seq, r.kind(), &r.body, |_, _| {});
             match r.kind() {
                 Kind::Start => outputs_since_start.clear(),
                 Kind::Output => outputs_since_start.push(r.body.clone()),
@@ -157,6 +174,8 @@ impl Ledger {
                 }
             }
         }
+        let durable =
+            Durable { len: good_end as u64, seq, prev: prev.clone(), frontier: frontier.clone(), since_checkpoint };
         let mut ledger = Ledger {
             path: path.to_path_buf(),
             base,
@@ -169,6 +188,9 @@ impl Ledger {
             pending: Vec::new(),
             since_checkpoint,
             checkpoint_every: DEFAULT_CHECKPOINT_EVERY,
+            durable,
+            undo: Vec::new(),
+            torn: false,
         };
         let mut seal = false;
         if rec.unclean || rec.truncated_bytes > 0 {
@@ -306,7 +328,7 @@ impl Ledger {
             }
         };
         match kind {
-            Kind::Input => {
+            Kind::Input | Kind::Superseded => {
                 if own {
                     own_path(body);
                 }
@@ -333,6 +355,12 @@ impl Ledger {
             }
             _ => {}
         }
+    }
+
+    /// True when the ledger records an output at `path` that no later record retired or
+    /// declared lost: a file flat360 wrote, as opposed to anything else found beside it.
+    pub fn records_output(&self, path: &Path) -> bool {
+        self.outputs.contains_key(&self.key_of(&self.base.recorded(&absolute(path))))
     }
 
     /// The record that holds the output path `key` (recorded form), with the file's SHA-256.
@@ -376,7 +404,10 @@ impl Ledger {
         }
         let seq = self.push(Kind::Output, body)?;
         if let Some(k) = key {
-            self.outputs.entry(k).or_insert((seq, sum));
+            if let std::collections::hash_map::Entry::Vacant(e) = self.outputs.entry(k) {
+                self.undo.push((e.key().clone(), None));
+                e.insert((seq, sum));
+            }
         }
         Ok((seq, same_as))
     }
@@ -391,7 +422,8 @@ impl Ledger {
     /// since the last one.
     fn push(&mut self, kind: Kind, body: Value) -> Result<u64> {
         if matches!(kind, Kind::Retired | Kind::Recovery) {
-            index_outputs(&mut self.outputs, &self.base, self.seq, kind, &body);
+            let undo = &mut self.undo;
+            index_outputs(&mut self.outputs, &self.base, self.seq, kind, &body, |k, old| undo.push((k, old)));
         }
         let seq = self.write(kind, body, false);
         self.since_checkpoint += 1;
@@ -432,14 +464,64 @@ impl Ledger {
     }
 
     /// Writes the pending group and makes it durable (one `fsync`).
+    ///
+    /// When the write or the `fsync` fails (a full disk, an I/O error) none of the group
+    /// counts: the file is cut back to the end of the last committed record and the ledger
+    /// forgets the group, so that the next commit continues the chain from there and no
+    /// broken record is ever left between good ones.
     pub fn commit(&mut self) -> Result<()> {
         if self.pending.is_empty() {
             return Ok(());
         }
-        self.file.write_all(&self.pending).map_err(|e| Error::io(&self.path, e))?;
-        self.file.sync_data().map_err(|e| Error::io(&self.path, e))?;
-        self.pending.clear();
+        let path = self.path.clone();
+        let written = self.cut_back().and_then(|_| {
+            self.file.write_all(&self.pending).and_then(|_| self.file.sync_data()).map_err(|e| Error::io(&path, e))
+        });
+        match written {
+            Ok(()) => {
+                self.durable = Durable {
+                    len: self.durable.len + self.pending.len() as u64,
+                    seq: self.seq,
+                    prev: self.prev.clone(),
+                    frontier: self.frontier.clone(),
+                    since_checkpoint: self.since_checkpoint,
+                };
+                self.pending.clear();
+                self.undo.clear();
+                Ok(())
+            }
+            Err(e) => {
+                self.torn = true;
+                self.roll_back();
+                if let Err(cut) = self.cut_back() {
+                    tracing::error!(ledger = %path.display(), error = %cut, "cannot cut the ledger back to its last good record; will try again before the next write");
+                }
+                Err(e)
+            }
+        }
+    }
+
+    /// Cuts the file back to the end of the last committed record after a failed write.
+    fn cut_back(&mut self) -> Result<()> {
+        if self.torn {
+            let len = self.durable.len;
+            self.file.set_len(len).and_then(|_| self.file.sync_all()).map_err(|e| Error::io(&self.path, e))?;
+            self.torn = false;
+        }
         Ok(())
+    }
+
+    /// Forgets every record since the last commit.
+    fn roll_back(&mut self) {
+        let d = self.durable.clone();
+        (self.seq, self.prev, self.frontier, self.since_checkpoint) = (d.seq, d.prev, d.frontier, d.since_checkpoint);
+        self.pending.clear();
+        for (k, old) in self.undo.drain(..).rev() {
+            match old {
+                Some(v) => self.outputs.insert(k, v),
+                None => self.outputs.remove(&k),
+            };
+        }
     }
 
     /// Records `bytes` as an output at `path` and makes both visible together: the file is
@@ -571,11 +653,22 @@ fn key_of(base: &Base, recorded: &Path) -> PathBuf {
 /// Keeps the index of recorded outputs up to date with record `seq`: an output adds its path
 /// (the first record of a path holds it); a `retired` or `recovery` record frees the paths it
 /// says are deleted or lost, which may then be written again.
-fn index_outputs(index: &mut HashMap<PathBuf, (u64, String)>, base: &Base, seq: u64, kind: Kind, body: &Value) {
+/// `changed` hears of each path whose entry changes, with the entry it had.
+fn index_outputs(
+    index: &mut HashMap<PathBuf, (u64, String)>,
+    base: &Base,
+    seq: u64,
+    kind: Kind,
+    body: &Value,
+    mut changed: impl FnMut(PathBuf, Option<(u64, String)>),
+) {
     let freed = match kind {
         Kind::Output => {
             if let (Some(p), Some(sum)) = (paths::get(body, "path"), body.get("sha256").and_then(Value::as_str)) {
-                index.entry(key_of(base, &p)).or_insert((seq, sum.to_string()));
+                if let std::collections::hash_map::Entry::Vacant(e) = index.entry(key_of(base, &p)) {
+                    changed(e.key().clone(), None);
+                    e.insert((seq, sum.to_string()));
+                }
             }
             return;
         }
@@ -584,7 +677,10 @@ fn index_outputs(index: &mut HashMap<PathBuf, (u64, String)>, base: &Base, seq: 
         _ => return,
     };
     for p in freed.and_then(Value::as_array).into_iter().flatten().filter_map(Value::as_str) {
-        index.remove(&key_of(base, Path::new(p)));
+        let k = key_of(base, Path::new(p));
+        if let Some(old) = index.remove(&k) {
+            changed(k, Some(old));
+        }
     }
 }
 

@@ -51,6 +51,9 @@ pub enum Kind {
     Retired,
     /// A watched file whose content was processed before under another name.
     Duplicate,
+    /// A watched file found with other content than it was recorded with (a recorder that
+    /// overwrites, a file that grew): the earlier version's records stand, its file is gone.
+    Superseded,
     /// A watched file processed completely.
     Processed,
     /// A watched file that could not be processed.
@@ -79,7 +82,7 @@ pub enum Kind {
 
 impl Kind {
     /// Every kind, in the order of docs/ledger.md.
-    pub const ALL: [Kind; 22] = [
+    pub const ALL: [Kind; 23] = [
         Kind::Start,
         Kind::Input,
         Kind::Frame,
@@ -90,6 +93,7 @@ impl Kind {
         Kind::Recovery,
         Kind::Retired,
         Kind::Duplicate,
+        Kind::Superseded,
         Kind::Processed,
         Kind::Failed,
         Kind::Interrupted,
@@ -117,6 +121,7 @@ impl Kind {
             Kind::Recovery => "recovery",
             Kind::Retired => "retired",
             Kind::Duplicate => "duplicate",
+            Kind::Superseded => "superseded",
             Kind::Processed => "processed",
             Kind::Failed => "failed",
             Kind::Interrupted => "interrupted",

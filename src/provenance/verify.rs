@@ -95,6 +95,11 @@ pub struct Report {
     /// Outputs whose recipe says they cannot be re-created (`"reproducible": false`: a live
     /// stream's, whose source was not kept).
     pub not_reproducible: u64,
+    /// Inputs not re-hashed because a later `superseded` record says their file was replaced
+    /// by another version (the new version has its own input record).
+    pub superseded: u64,
+    /// Outputs not re-created because their input was superseded.
+    pub input_superseded: u64,
     /// Fingerprints of the keys whose signatures verified, in order of first use.
     pub signing_keys: Vec<String>,
     /// What the signatures show.
@@ -222,6 +227,9 @@ pub fn verify(path: &Path, opts: &Options, reproducer: Option<&dyn Reproducer>) 
         chain.push(r)?;
         at += nl + 1;
     }
+    if chain.seq == 0 {
+        return Err(bad(path, 0, "the ledger holds no record (every ledger begins with a start record)"));
+    }
     chain.rep.records = chain.seq;
     chain.rep.clean_end = ends_cleanly(chain.kinds);
     if let Some(cp) = &opts.retained_checkpoint {
@@ -251,6 +259,8 @@ struct Chain<'a> {
     kinds: (Option<Kind>, Option<Kind>),
     /// (record that makes the claim, path): outputs said to be lost or deleted.
     claims: Vec<(u64, String)>,
+    /// (record, path, absolute path, SHA-256 before): watched files recorded as replaced.
+    superseded: Vec<(u64, Option<PathBuf>, Option<PathBuf>, String)>,
     /// One past the last record covered by a checkpoint signed by an accepted key.
     covered: u64,
     records: Vec<Record>,
@@ -267,6 +277,7 @@ impl<'a> Chain<'a> {
             seq: 0,
             kinds: (None, None),
             claims: Vec::new(),
+            superseded: Vec::new(),
             covered: 0,
             records: Vec::new(),
         }
@@ -316,6 +327,14 @@ impl<'a> Chain<'a> {
                 self.claims.extend(strings(r.body.get("lost_outputs")).map(|p| (seq, p.to_string())));
             }
             Kind::Retired => self.claims.extend(strings(r.body.get("paths")).map(|p| (seq, p.to_string()))),
+            Kind::Superseded => {
+                let before = r.body.get("previous_sha256").and_then(Value::as_str).filter(|s| is_hex(s, 64));
+                let Some(before) = before else {
+                    return Err(self.bad("a superseded record without the previous_sha256 it replaces"));
+                };
+                let (p, abs) = (paths::get(&r.body, "path"), paths::get(&r.body, "abs_path"));
+                self.superseded.push((seq, p, abs, before.to_string()));
+            }
             Kind::Input
             | Kind::Frame
             | Kind::Output
@@ -403,6 +422,26 @@ impl<'a> Chain<'a> {
         ))
     }
 
+    /// The later `superseded` record that says the file of input record `r` was replaced by
+    /// another version (with trusted keys only a covered one).
+    fn superseded_by(&self, r: &Record) -> Option<u64> {
+        if r.kind() != Kind::Input {
+            return None;
+        }
+        let sum = r.body.get("sha256").and_then(Value::as_str)?;
+        let (p, abs) = (paths::get(&r.body, "path"), paths::get(&r.body, "abs_path"));
+        let same = |a: &Option<PathBuf>, b: &Option<PathBuf>| a.is_some() && a == b;
+        self.superseded
+            .iter()
+            .find(|(c, q, q_abs, before)| {
+                *c > r.seq
+                    && before == sum
+                    && (same(&p, q) || same(&abs, q_abs) || same(&abs, q) || same(&p, q_abs))
+                    && (!self.ring.trusted_mode || *c < self.covered)
+            })
+            .map(|(c, ..)| *c)
+    }
+
     /// A claim excuses outputs recorded before it; with trusted keys only a covered claim. It
     /// names the output as its record does (`path`, or the absolute `abs_path`).
     fn excused(&self, r: &Record, p: &str) -> bool {
@@ -448,7 +487,17 @@ impl Checks<'_> {
                     format!("{} {}{}: {words}", r.kind(), found.display(), self.resolver.hint(&recorded, &found)),
                 )
             };
-            let bytes = read_recorded(&found, size).map_err(fail)?;
+            let bytes = match (read_recorded(&found, size), self.chain.superseded_by(r)) {
+                (Ok(b), Some(_)) if sha256_hex(&b) != sum => {
+                    rep.superseded += 1;
+                    continue;
+                }
+                (Err(_), Some(_)) => {
+                    rep.superseded += 1;
+                    continue;
+                }
+                (read, _) => read.map_err(fail)?,
+            };
             if sha256_hex(&bytes) != sum || size != Some(bytes.len() as u64) {
                 let what = if r.kind() == Kind::Input { "replaced or altered" } else { "altered" };
                 return Err(bad(
@@ -486,8 +535,14 @@ impl Checks<'_> {
                 continue;
             }
             let sum = r.body.get("sha256").and_then(Value::as_str).unwrap_or_default();
-            let input = recipe_input(&self.chain.records, r.seq, recipe, &self.resolver)
+            let (input, source) = recipe_input(&self.chain.records, r.seq, recipe, &self.resolver)
                 .map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
+            // Its input was replaced by a later version of the file, as the ledger records:
+            // the version it was made from is no longer there to re-create it from.
+            if source.is_some_and(|s| self.chain.superseded_by(s).is_some()) {
+                rep.input_superseded += 1;
+                continue;
+            }
             let got =
                 repro.reproduce(recipe, &input).map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
             if sha256_hex(&got) != sum {
@@ -519,14 +574,14 @@ fn read_recorded(path: &Path, size: Option<u64>) -> std::result::Result<Vec<u8>,
 
 /// Where the input of the recipe in record `seq` is now: the file of the latest input record
 /// before it with the recipe's `sha256` (or, for recipes without one, with the recipe's path
-/// as its `path` or `abs_path`), resolved as every recorded path is; else the recipe's own
-/// path, resolved the same way.
-fn recipe_input(
-    records: &[Record],
+/// as its `path` or `abs_path`), resolved as every recorded path is, with that record; else
+/// the recipe's own path, resolved the same way.
+fn recipe_input<'r>(
+    records: &'r [Record],
     seq: u64,
     recipe: &Value,
     resolver: &Resolver,
-) -> std::result::Result<PathBuf, String> {
+) -> std::result::Result<(PathBuf, Option<&'r Record>), String> {
     let input = recipe.get("input").ok_or("the recipe names no input")?;
     let sum = input.get("sha256").and_then(Value::as_str);
     let text = input.get("path").and_then(Value::as_str);
@@ -539,11 +594,11 @@ fn recipe_input(
                 None => text.is_some() && (s("path") == text || s("abs_path") == text),
             }
     };
-    if let Some(p) = records.iter().rev().find(matches).and_then(|r| paths::get(&r.body, "path")) {
-        return Ok(resolver.resolve(&p));
+    if let Some((r, p)) = records.iter().rev().find(matches).and_then(|r| Some((r, paths::get(&r.body, "path")?))) {
+        return Ok((resolver.resolve(&p), Some(r)));
     }
     let text = text.ok_or("the recipe's input has no path")?;
-    Ok(resolver.resolve(Path::new(text)))
+    Ok((resolver.resolve(Path::new(text)), None))
 }
 
 /// Checks a checkpoint line kept apart from the ledger: the ledger holds it (same record,

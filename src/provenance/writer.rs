@@ -26,6 +26,7 @@ enum Msg {
     Record { kind: Kind, body: Value, ack: Sender<Result<u64>> },
     Output { abs: PathBuf, tmp: PathBuf, sha256: String, size: u64, body: Value, ack: Sender<Reply> },
     Close { ack: Sender<Result<()>> },
+    Recorded { paths: Vec<PathBuf>, ack: Sender<Vec<bool>> },
 }
 
 enum Ack {
@@ -74,13 +75,16 @@ impl LedgerWriter {
                                 close = Some(ack);
                                 break;
                             }
+                            Msg::Recorded { paths, ack } => {
+                                let _ = ack.send(paths.iter().map(|p| ledger.records_output(p)).collect());
+                            }
                         }
                         if acks.len() < MAX_GROUP {
                             next = rx.try_recv().ok();
                         }
                     }
                     let committed = ledger.commit();
-                    let failed = |e: &Error| Error::Internal(format!("ledger commit failed: {e}"));
+                    let failed = |e: &Error| e.again("ledger commit failed");
                     for a in acks.drain(..) {
                         match (a, &committed) {
                             (Ack::Record(ack, r), Ok(())) => {
@@ -161,7 +165,11 @@ impl LedgerClient {
                 let _ = std::fs::remove_file(tmp);
                 Err(e)
             }
-            Reply::Failed(e) => Err(e),
+            Reply::Failed(e) => {
+                // The ledger forgot the record (cut back to its last good one): nothing names tmp.
+                let _ = std::fs::remove_file(tmp);
+                Err(e)
+            }
         }
     }
 
@@ -170,6 +178,14 @@ impl LedgerClient {
         let abs = super::absolute(path);
         let tmp = super::ledger::write_temp(&abs, bytes)?;
         self.publish_file(&abs, &tmp, body)
+    }
+
+    /// Which of `paths` the ledger records as outputs (not retired or lost since), as
+    /// [`Ledger::records_output`] says.
+    pub fn recorded_outputs(&self, paths: Vec<PathBuf>) -> Result<Vec<bool>> {
+        let (ack, rx) = bounded(1);
+        self.tx.send(Msg::Recorded { paths, ack }).map_err(|_| gone())?;
+        rx.recv().map_err(|_| gone())
     }
 
     /// Appends a record (`kind` a [`Kind`] or its name) and returns its sequence number once
