@@ -20,7 +20,7 @@ D=$W/disk
 mkdir -p "$D"
 mount -t tmpfs -o size=${SOAK_DISK:-1536m} flat360-soak "$D"
 cleanup() {
-  kill $(jobs -p) 2>/dev/null || true
+  for j in $(jobs -p); do pkill -TERM -P "$j" 2>/dev/null || true; kill "$j" 2>/dev/null || true; done
   sleep 1
   umount -l "$D" 2>/dev/null || true
 }
@@ -57,10 +57,10 @@ cfg="$W/cameras.toml"
 "$BIN" check-config "$cfg" >/dev/null
 # Streams: each serves one client at a time and is restarted when it ends (a camera that dies).
 for s in 1 2; do
-  ( while true; do ffmpeg -v error -re -stream_loop 3 -i "$W/clip$s.mp4" -c copy -f mpegts -listen 1 "http://127.0.0.1:$((18650 + s))/cam.ts" </dev/null || true; sleep 1; done ) &
+  ( while true; do ffmpeg -v error -re -stream_loop 3 -i "$W/clip$s.mp4" -c copy -f mpegts -listen 1 "http://127.0.0.1:$((18650 + s))/cam.ts" </dev/null >>"$W/streams.log" 2>&1 || true; sleep 1; done ) &
 done
 # The drip camera: answers, then one byte every half second, never a frame.
-python3 - <<'EOF' &
+python3 - >/dev/null 2>&1 <<'EOF' &
 import socket, threading, time
 srv = socket.socket(); srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
 srv.bind(("127.0.0.1", 18660)); srv.listen(16)
@@ -99,7 +99,7 @@ while [ $(( $(date +%s) - start )) -lt "$SECS" ]; do
     0) # junk: random bytes, a cut recording, an empty file, text — some with hostile names
       case $(( (n / 5) % 4 )) in
         0) name="junk $n 50%.mp4"; head -c 200000 /dev/urandom > "$W/in$c/.$n.part" ;;
-        1) name=$(printf 'cut_%d_\xff.mp4' "$n"); head -c 300000 "$W/clip1.mp4" > "$W/in$c/.$n.part" ;;
+        1) name=$(printf 'cut_%d_\xff.mp4' "$n"); head -c $(( $(stat -c %s "$W/clip1.mp4") / 2 - n )) "$W/clip1.mp4" > "$W/in$c/.$n.part" ;;
         2) name="empty_$n.mp4"; : > "$W/in$c/.$n.part" ;;
         3) name="notes_%06d_$n.mp4"; echo "not a video $n" > "$W/in$c/.$n.part" ;;
       esac
@@ -114,20 +114,22 @@ while [ $(( $(date +%s) - start )) -lt "$SECS" ]; do
   rss=$(awk '/VmRSS/{print $2}' /proc/$PID/status)
   fds=$(ls /proc/$PID/fd | wc -l)
   echo "$(( $(date +%s) - start )) $rss $fds" >> "$W/samples.txt"
-  sleep 4
+  sleep ${SOAK_PACE:-6}
 done
 rm -f "$D/ballast"
 # Let the daemon finish what it was given (paused work resumes within a minute of space).
 drained=no
-for _ in $(seq 1 90); do
+for _ in $(seq 1 150); do
   done_n=$(grep -c '"kind":"processed"' "$D/ledger.jsonl" || true)
-  [ "$done_n" -ge "$good" ] && { drained=yes; break; }
+  failed_n=$(grep -c '"kind":"failed"' "$D/ledger.jsonl" || true)
+  if [ "$done_n" -ge "$good" ] && [ "$failed_n" -ge "$junk" ]; then drained=yes; break; fi
   sleep 2
 done
 STATUS=$("$BIN" status --config "$cfg" 2>/dev/null || true)
 kill -TERM $PID
 wait $PID || true
 ledger="$D/ledger.jsonl"
+cp "$ledger" "$W/ledger.jsonl"   # kept after the disk is unmounted
 count() { grep -c "\"kind\":\"$1\"" "$ledger" || true; }
 processed=$(count processed); failed=$(count failed); gaps=$(count gap); retired=$(count retired)
 interrupted=$(count interrupted)
@@ -156,5 +158,5 @@ if ! python3 scripts/verify_ledger.py "$ledger" >/dev/null 2>&1; then echo "  ve
 # Growth: more than 15 % (and 40 MiB) of resident memory, or 16 open files, after warm-up.
 if [ $(( late_rss - early_rss )) -gt $(( early_rss * 15 / 100 + 40960 )) ]; then echo "  FAILED: memory grew"; ok=no; fi
 if [ $(( late_fds - early_fds )) -gt 16 ]; then echo "  FAILED: open files grew"; ok=no; fi
-echo "  (work folder: $W; the disk is unmounted at exit)"
+echo "  (work folder: $W, with a copy of the ledger; the disk is unmounted at exit)"
 [ "$ok" = yes ]

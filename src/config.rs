@@ -834,6 +834,10 @@ impl ViewSpec {
     }
 }
 
+/// The folder beside a daemon camera's view folders that holds its frames sidecars: no view
+/// may be named so.
+pub const RESERVED_VIEW_NAME: &str = "frames";
+
 /// Names become folder and file names: keep them to a safe alphabet.
 fn check_name(field: &str, name: &str) -> Result<()> {
     let ok = !name.is_empty()
@@ -948,6 +952,13 @@ impl Config {
                         format!("{ctx}view[{k}].name"),
                         format!("\"{vname}\""),
                         "used by another view of this camera",
+                    ));
+                }
+                if vname == RESERVED_VIEW_NAME {
+                    return Err(Error::param(
+                        format!("{ctx}view[{k}].name"),
+                        format!("\"{vname}\""),
+                        "reserved: the camera's frame hashes are kept in output_dir/<camera>/frames/",
                     ));
                 }
                 v.build(&probe, &vname).map_err(|e| e.in_context(&format!("{ctx}view '{vname}': ")))?;

@@ -134,6 +134,11 @@ fn configurations_that_lose_or_loop_are_refused_by_check_config_and_run() {
         ),
         ("too many threads", daemon("threads = 100000"), "daemon.threads"),
         (
+            "a view named like the frames folder",
+            daemon("") + &cam(&format!("{{ watch = \"{rd}/rec\" }}")) + "[[camera.view]]\nname = \"frames\"\n",
+            "reserved",
+        ),
+        (
             "ledger is a folder",
             format!("[daemon]\nledger = \"{rd}/a-folder\"\noutput_dir = \"{rd}/out\"\n"),
             "is a folder",

@@ -119,7 +119,7 @@ pub(super) fn camera_job<'a>(
     open: video::OpenOptions,
     naming: &Naming<'_>,
 ) -> VideoJob<'a> {
-    let frames_dir = shared.output_dir.join(&cam.name).join("frames");
+    let frames_dir = shared.output_dir.join(&cam.name).join(crate::config::RESERVED_VIEW_NAME);
     let (live, frames) = match naming {
         Naming::File { stem } => (false, (frames_dir.join(stem), DEFAULT_SEGMENT_FRAMES)),
         Naming::Live { stamp, segment_frames } => (true, (frames_dir.join(stamp), *segment_frames)),
