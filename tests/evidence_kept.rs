@@ -197,7 +197,8 @@ fn a_full_disk_pauses_a_recording_until_space_returns() {
     std::fs::create_dir_all(&watch).unwrap();
     std::fs::create_dir_all(&src).unwrap();
     let ledger = disk.dir.join("ledger.jsonl");
-    let views = "[[camera.view]]\nname = \"front\"\nsize = [480, 360]\noutput = \"png\"\n";
+    let views = "[[camera.view]]\nname = \"front\"\nsize = [480, 360]\noutput = \"png\"\n\
+                 [[camera.view]]\nname = \"back\"\nazimuth = 180.0\nsize = [480, 360]\noutput = \"mkv\"\n";
     let cfg = config(r, &ledger, &disk.dir.join("out"), &watch, views);
     // Noise, so that each still takes a few hundred kilobytes: far more than is left.
     let a = lavfi_clip(&src.join("a.mp4"), 40, "testsrc=size=640x320:rate=30,noise=alls=60:allf=t");
@@ -208,6 +209,13 @@ fn a_full_disk_pauses_a_recording_until_space_returns() {
     std::fs::copy(&a, watch.join("a.mp4")).unwrap();
     let paused = || std::fs::read_to_string(&log).unwrap_or_default().contains("no space left; paused");
     wait_for("the pause on a full disk", Duration::from_secs(60), paused);
+    // The daemon is running: what a failed write left would stay, and keep the disk full.
+    for view in ["front", "back"] {
+        let debris: Vec<String> = std::fs::read_dir(disk.dir.join("out/cam").join(view))
+            .map(|d| d.map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect())
+            .unwrap_or_default();
+        assert!(debris.iter().all(|n| !n.contains(".tmp.")), "{view}: {debris:?}");
+    }
     let during = run(&["verify", s(&ledger)]);
     assert!(during.status.success(), "while full: {}", String::from_utf8_lossy(&during.stderr));
     assert_eq!(count(&ledger, "failed"), 0, "a full disk was recorded as the recording's failure");
@@ -220,6 +228,8 @@ fn a_full_disk_pauses_a_recording_until_space_returns() {
     assert_eq!(count(&ledger, "failed"), 0);
     let stills = std::fs::read_dir(disk.dir.join("out/cam/front")).unwrap().count();
     assert_eq!(stills, 40, "one still per frame");
+    let videos = std::fs::read_dir(disk.dir.join("out/cam/back")).unwrap().count();
+    assert!(videos >= 1, "the video view was written");
 }
 
 /// Case 5: a view changed between an interrupted run and the next writes its stills under

@@ -294,7 +294,7 @@ fn sink_thread(
     let mut frames_in_segment = 0u64;
     let mut segment = 0u64;
     let mut counted = 0u64;
-    let mut writer: Option<(VideoWriter, PathBuf, PathBuf)> = None;
+    let mut writer: Option<Unpublished> = None;
     let body = |index: u64| {
         let mut b = base_body.clone();
         crate::provenance::merge(&mut b, json!({ "frame": index }));
@@ -322,9 +322,8 @@ fn sink_thread(
             Sink::Video { path, codec, segment_frames } => {
                 if let Some(n) = segment_frames {
                     if frames_in_segment >= *n {
-                        if let Some((w, abs, tmp)) = writer.take() {
-                            w.finish()?;
-                            publish_video(&ledger, &base_body, &abs, &tmp)?;
+                        if let Some(v) = writer.take() {
+                            v.publish(&ledger, &base_body)?;
                             outputs += 1;
                         }
                         frames_in_segment = 0;
@@ -343,10 +342,13 @@ fn sink_thread(
                         time_base,
                         rate,
                         r.full_range,
-                    )?;
-                    writer = Some((w, abs, tmp));
+                    )
+                    .inspect_err(|_| {
+                        let _ = std::fs::remove_file(&tmp);
+                    })?;
+                    writer = Some(Unpublished { writer: Some(w), abs, tmp });
                 }
-                if let Some((w, _, _)) = writer.as_mut() {
+                if let Some(w) = writer.as_mut().and_then(|v| v.writer.as_mut()) {
                     w.write(&r.planes, r.pts)?;
                     frames_in_segment += 1;
                 }
@@ -357,15 +359,43 @@ fn sink_thread(
         }
         counted = outputs;
     }
-    if let Some((w, abs, tmp)) = writer {
-        w.finish()?;
-        publish_video(&ledger, &base_body, &abs, &tmp)?;
+    if let Some(v) = writer {
+        v.publish(&ledger, &base_body)?;
         outputs += 1;
         if let Some(s) = &stats {
             s.outputs.fetch_add(outputs - counted, Ordering::Relaxed);
         }
     }
     Ok(outputs)
+}
+
+/// A video file being written under its temporary name. Dropped before it is published (a
+/// write that failed, a full disk), the temporary file is removed: a running daemon leaves
+/// no debris that would keep a full disk full.
+struct Unpublished {
+    writer: Option<VideoWriter>,
+    abs: PathBuf,
+    tmp: PathBuf,
+}
+
+impl Unpublished {
+    /// Finishes the file and publishes it (the publishing takes care of the temporary file).
+    fn publish(mut self, ledger: &Option<LedgerClient>, base_body: &Value) -> Result<()> {
+        if let Some(w) = self.writer.take() {
+            w.finish()?;
+        }
+        let tmp = std::mem::take(&mut self.tmp);
+        publish_video(ledger, base_body, &self.abs, &tmp)
+    }
+}
+
+impl Drop for Unpublished {
+    fn drop(&mut self) {
+        if !self.tmp.as_os_str().is_empty() {
+            drop(self.writer.take());
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
 }
 
 fn publish_video(ledger: &Option<LedgerClient>, base_body: &Value, abs: &Path, tmp: &Path) -> Result<()> {

@@ -623,7 +623,12 @@ pub(crate) fn write_temp(abs: &Path, bytes: &[u8]) -> Result<PathBuf> {
     let tmp = temp_name(abs);
     let werr = |e: std::io::Error| Error::encode(abs.to_path_buf(), e.to_string());
     let mut f = File::create(&tmp).map_err(werr)?;
-    f.write_all(bytes).and_then(|_| f.sync_all()).map_err(werr)?;
+    if let Err(e) = f.write_all(bytes).and_then(|_| f.sync_all()) {
+        // A partial file (a full disk) would only keep the disk full.
+        drop(f);
+        let _ = std::fs::remove_file(&tmp);
+        return Err(werr(e));
+    }
     Ok(tmp)
 }
 
