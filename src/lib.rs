@@ -12,6 +12,7 @@
 //! - [`pipeline`]: the stages from a decoded frame to its written and recorded views;
 //! - [`measure`]: heights from clicks, with their uncertainty, and the annotated picture;
 //! - [`synth`]: a ray-casting scene renderer that makes test fixtures;
+//! - [`report`]: the ledger as a PDF or HTML report for a court, with a CSV of every file;
 //! - [`daemon`]: `flat360 run` — watched folders, streams, supervision, metrics;
 //! - [`cmds`]: one module per command-line verb, thin wiring over the above;
 //! - [`error`]: the error kinds every module returns.
@@ -32,6 +33,7 @@ pub mod media;
 pub mod pipeline;
 pub mod provenance;
 pub mod remap;
+pub mod report;
 pub mod synth;
 
 pub use error::{Error, Result};

@@ -41,7 +41,7 @@ pub fn keygen(a: KeygenArgs) -> Result<()> {
 }
 
 /// The keys of `--public-key` files and `--trust` files.
-fn trusted_keys(public_keys: &[PathBuf], trust: &[PathBuf]) -> Result<Vec<VerifyingKey>> {
+pub(crate) fn trusted_keys(public_keys: &[PathBuf], trust: &[PathBuf]) -> Result<Vec<VerifyingKey>> {
     let mut out = Vec::new();
     for p in public_keys {
         out.push(keys::read_verifying(p)?);

@@ -6,6 +6,7 @@ pub mod extract;
 pub mod flatten;
 pub mod ledger;
 pub mod measure;
+pub mod report;
 pub mod run;
 pub mod synth;
 
@@ -40,6 +41,8 @@ pub enum Command {
     Verify(ledger::VerifyArgs),
     /// Create an Ed25519 signing key (FILE) and its public key (FILE.pub).
     Keygen(ledger::KeygenArgs),
+    /// Write a report of a ledger for a court (PDF or HTML, with a CSV of every file).
+    Report(report::ReportArgs),
     /// Inclusion proofs of single records.
     Ledger(ledger::LedgerArgs),
     /// The daemon: watch recorder folders and streams, flatten everything, record it.
@@ -76,5 +79,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Status(a) => run::status(a),
         Command::Keygen(a) => ledger::keygen(a),
         Command::Ledger(a) => ledger::run_ledger(a),
+        Command::Report(a) => report::run(a),
     }
 }
