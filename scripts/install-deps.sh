@@ -20,6 +20,8 @@ PACKAGES=(
   libswresample-dev
   python3
   python3-cryptography
+  # pdftotext, pdftoppm, pdfimages, pdfinfo: the report tests read the PDFs back
+  poppler-utils
   # a real RTSP server for the stream tests (GStreamer's, scripted from Python)
   python3-gi
   gir1.2-gst-rtsp-server-1.0
