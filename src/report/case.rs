@@ -763,13 +763,15 @@ fn link_extractions(c: &mut Case) {
 /// From each input's frames sidecars (read only when they are what was recorded): the times
 /// of the first and last frame, and the pixel hash and time of each frame an output shows.
 fn frame_facts(c: &mut Case, evidence: &Evidence) {
+    let mut of_input: HashMap<usize, Vec<usize>> = HashMap::new();
+    for (k, o) in c.outputs.iter().enumerate() {
+        if let (Some(i), true) = (o.input, o.frame_sha256.is_none()) {
+            of_input.entry(i).or_default().push(k);
+        }
+    }
     for i in 0..c.inputs.len() {
-        let wanted: HashSet<u64> = c
-            .outputs
-            .iter()
-            .filter(|o| o.input == Some(i) && o.frame_sha256.is_none())
-            .filter_map(|o| o.frame)
-            .collect();
+        let mine = of_input.remove(&i).unwrap_or_default();
+        let wanted: HashSet<u64> = mine.iter().filter_map(|&k| c.outputs.get(k)).filter_map(|o| o.frame).collect();
         let mut found: HashMap<u64, (String, Option<f64>)> = HashMap::new();
         let Some(inp) = c.inputs.get_mut(i) else { continue };
         for s in &mut inp.spans {
@@ -786,7 +788,8 @@ fn frame_facts(c: &mut Case, evidence: &Evidence) {
                 }
             }
         }
-        for o in c.outputs.iter_mut().filter(|o| o.input == Some(i) && o.frame_sha256.is_none()) {
+        for &k in &mine {
+            let Some(o) = c.outputs.get_mut(k) else { continue };
             if let Some((sha, t)) = o.frame.and_then(|f| found.get(&f)) {
                 o.frame_sha256 = Some(sha.clone());
                 o.frame_time = o.frame_time.or(*t);

@@ -46,6 +46,8 @@ pub(super) struct Context {
     pub(super) verdict: Verdict,
     /// The program writing the report: name version (build …, target-os).
     pub(super) tool: String,
+    /// The report's file name.
+    pub(super) report: String,
     /// The per-file CSV written beside the report: its file name and SHA-256.
     pub(super) csv: (String, String),
     /// The trusted keys' fingerprints and the files they came from.
@@ -67,7 +69,7 @@ fn thousands(n: u64) -> String {
     let s = n.to_string();
     let mut out = String::new();
     for (i, c) in s.chars().enumerate() {
-        if i > 0 && (s.len() - i) % 3 == 0 {
+        if i > 0 && (s.len() - i).is_multiple_of(3) {
             out.push(',');
         }
         out.push(c);
@@ -105,6 +107,43 @@ fn camera_of(c: &Case, i: Option<usize>) -> String {
         },
         None => "(no input recorded)".into(),
     }
+}
+
+/// One recorded file (or stream) with every input record of it and every output made from it.
+struct Recording {
+    inputs: Vec<usize>,
+    outputs: Vec<usize>,
+}
+
+/// The inputs grouped by file (their SHA-256, or their path when none is recorded), in the
+/// order the ledger first records each, with the outputs made from them; outputs without an
+/// input come last.
+fn recordings(c: &Case) -> Vec<Recording> {
+    let mut out: Vec<Recording> = Vec::new();
+    let mut by_file: HashMap<String, usize> = HashMap::new();
+    let mut of_input: Vec<usize> = Vec::with_capacity(c.inputs.len());
+    for (i, inp) in c.inputs.iter().enumerate() {
+        let key = inp.sha256.clone().unwrap_or_else(|| format!("path:{}", inp.path));
+        let g = *by_file.entry(key).or_insert_with(|| {
+            out.push(Recording { inputs: Vec::new(), outputs: Vec::new() });
+            out.len() - 1
+        });
+        if let Some(r) = out.get_mut(g) {
+            r.inputs.push(i);
+        }
+        of_input.push(g);
+    }
+    let mut orphans = Recording { inputs: Vec::new(), outputs: Vec::new() };
+    for (k, o) in c.outputs.iter().enumerate() {
+        match o.input.and_then(|i| of_input.get(i)).and_then(|&g| out.get_mut(g)) {
+            Some(r) => r.outputs.push(k),
+            None => orphans.outputs.push(k),
+        }
+    }
+    if !orphans.outputs.is_empty() {
+        out.push(orphans);
+    }
+    out
 }
 
 /// Builds the report.
@@ -171,7 +210,7 @@ fn front_page(b: &mut Vec<Block>, c: &Case, ctx: &Context) {
     b.push(Block::Facts(facts));
     b.push(Block::Heading("Verification".into()));
     if ctx.verdict.passed {
-        b.push(Block::Paragraph(ctx.verdict.headline.clone()));
+        b.push(Block::Strong(ctx.verdict.headline.clone()));
     } else {
         b.push(Block::Alert(printable(&ctx.verdict.headline)));
     }
@@ -247,17 +286,22 @@ fn summary(b: &mut Vec<Block>, c: &Case) {
         }));
     }
     let mut rows = Vec::new();
-    for (i, inp) in c.inputs.iter().enumerate() {
+    for r in recordings(c) {
         let mut per_view: BTreeMap<String, usize> = BTreeMap::new();
-        for o in c.outputs.iter().filter(|o| o.input == Some(i)) {
+        for o in r.outputs.iter().filter_map(|&k| c.outputs.get(k)) {
             *per_view.entry(printable(&o.view)).or_default() += 1;
         }
-        let frames: u64 = inp.spans.iter().map(|s| s.count).sum::<u64>().max(inp.frames.len() as u64);
+        let inputs: Vec<&Input> = r.inputs.iter().filter_map(|&i| c.inputs.get(i)).collect();
+        let frames: u64 = inputs
+            .iter()
+            .map(|inp| inp.spans.iter().map(|s| s.count).sum::<u64>().max(inp.frames.len() as u64))
+            .max()
+            .unwrap_or(0);
         let outs: Vec<String> = per_view.iter().map(|(v, n)| format!("{v} {n}")).collect();
         rows.push(vec![
-            camera_of(c, Some(i)),
-            printable(&inp.path),
-            frames.to_string(),
+            r.inputs.first().map_or_else(String::new, |&i| camera_of(c, Some(i))),
+            inputs.first().map_or_else(String::new, |i| printable(&i.path)),
+            if frames == 0 { "—".into() } else { frames.to_string() },
             if outs.is_empty() { "none".into() } else { outs.join(", ") },
         ]);
     }
@@ -621,14 +665,21 @@ fn results(b: &mut Vec<Block>, c: &Case, thumbs: &mut Thumbs) {
         }
     }
     b.push(Block::Subheading("Outputs".into()));
-    let mut by_input: BTreeMap<Option<usize>, Vec<usize>> = BTreeMap::new();
-    for (k, o) in c.outputs.iter().enumerate() {
-        if o.kind == OutputKind::View || o.kind == OutputKind::FrameHashes {
-            by_input.entry(o.input).or_default().push(k);
-        }
-    }
-    if by_input.is_empty() {
-        b.push(Block::Paragraph("No flattened view or frames record.".into()));
+    let shown: std::collections::HashSet<usize> =
+        c.extractions.iter().flat_map(|e| e.original.into_iter().chain(e.views.iter().copied())).collect();
+    let groups: Vec<Recording> = recordings(c)
+        .into_iter()
+        .map(|mut r| {
+            r.outputs.retain(|k| {
+                !shown.contains(k)
+                    && c.outputs.get(*k).is_some_and(|o| matches!(o.kind, OutputKind::View | OutputKind::FrameHashes))
+            });
+            r
+        })
+        .filter(|r| !r.outputs.is_empty())
+        .collect();
+    if groups.is_empty() {
+        b.push(Block::Paragraph("No other flattened view or frames record.".into()));
     }
     let detail = c.outputs.len() <= DETAIL_LIMIT;
     if !detail {
@@ -639,15 +690,17 @@ fn results(b: &mut Vec<Block>, c: &Case, thumbs: &mut Thumbs) {
             c.outputs.len()
         )));
     }
-    for (input, ks) in &by_input {
-        let inp = input.and_then(|i| c.inputs.get(i));
-        b.push(Block::Paragraph(format!(
-            "From {} — camera {}: {} file{}.",
-            inp.map_or("no recorded input".to_string(), |i| printable(&i.path)),
-            camera_of(c, *input),
-            ks.len(),
-            if ks.len() == 1 { "" } else { "s" }
-        )));
+    for r in &groups {
+        let ks = &r.outputs;
+        let inp = r.inputs.first().and_then(|&i| c.inputs.get(i));
+        let from = match inp {
+            Some(i) => match &i.camera {
+                Some(cam) => format!("From {}, camera {}", printable(&i.path), printable(cam)),
+                None => format!("From {} (read by {})", printable(&i.path), printable(&i.command)),
+            },
+            None => "Without a recorded input".to_string(),
+        };
+        b.push(Block::Paragraph(format!("{from}: {} file{}.", ks.len(), if ks.len() == 1 { "" } else { "s" })));
         let pictures: Vec<usize> =
             ks.iter().copied().filter(|&k| c.outputs.get(k).is_some_and(|o| o.is_still() || o.is_video())).collect();
         let figs: Vec<Figure> = sample(pictures.len(), THUMBS_PER_RECORDING)
@@ -774,7 +827,7 @@ fn reproduce(b: &mut Vec<Block>, c: &Case, ctx: &Context) {
         printable(&ctx.csv.0)
     )));
     b.push(Block::Facts(vec![
-        Fact::mono("report", format!("flat360 report {ledger}{} -o REPORT", ctx.verify_args)),
+        Fact::mono("report", format!("flat360 report {ledger}{} -o {}", ctx.verify_args, printable(&ctx.report))),
         Fact::mono("CSV SHA-256", ctx.csv.1.clone()),
     ]));
 }

@@ -98,6 +98,8 @@ pub(super) enum Block {
     Subheading(String),
     /// A paragraph of words.
     Paragraph(String),
+    /// A paragraph that stands out (the verification result when it passed).
+    Strong(String),
     /// A paragraph in small grey type (references, notes).
     Note(String),
     /// Label/value pairs.

@@ -12,6 +12,7 @@ h1{color:#143769;font-size:19pt;margin:.2em 0 .6em}\
 h2{color:#143769;font-size:13pt;border-bottom:1px solid #ccc;margin:1.4em 0 .5em;page-break-after:avoid}\
 h3{font-size:10.5pt;margin:1em 0 .3em;page-break-after:avoid}\
 p{margin:.3em 0 .5em}\
+p.ok{color:#006428;font-weight:bold;font-size:10.5pt}\
 p.note{font-size:8pt;color:#555;margin:.2em 0}\
 .alert{color:#be0000;font-weight:bold;font-size:11pt;border-top:2px solid #be0000;border-bottom:2px solid #be0000;padding:.3em 0;margin:.4em 0 .8em}\
 table{border-collapse:collapse;width:100%;margin:.3em 0 .8em}\
@@ -116,6 +117,7 @@ pub(super) fn render(doc: &Document, creator: &str) -> Vec<u8> {
             Block::Heading(s) => out.push_str(&format!("<h2>{}</h2>\n", escape(s))),
             Block::Subheading(s) => out.push_str(&format!("<h3>{}</h3>\n", escape(s))),
             Block::Paragraph(s) => out.push_str(&format!("<p>{}</p>\n", escape(s))),
+            Block::Strong(s) => out.push_str(&format!("<p class=\"ok\">{}</p>\n", escape(s))),
             Block::Note(s) => out.push_str(&format!("<p class=\"note\">{}</p>\n", escape(s))),
             Block::Facts(f) => facts(&mut out, f),
             Block::Table(t) => table(&mut out, t),

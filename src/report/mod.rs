@@ -154,6 +154,7 @@ pub fn write(req: &Request) -> Result<Written> {
         ledger,
         verdict: verdict.clone(),
         tool: tool(),
+        report: req.output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
         csv: (
             csv_file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
             provenance::record::sha256_hex(table.as_bytes()),

@@ -50,6 +50,7 @@ const INK: Colour = (34, 34, 34);
 const GREY: Colour = (90, 90, 90);
 const RED: Colour = (190, 0, 0);
 const BLUE: Colour = (20, 55, 105);
+const GREEN: Colour = (0, 100, 40);
 const RULE: Colour = (200, 200, 200);
 
 /// A style: face, size in points, colour.
@@ -446,6 +447,10 @@ impl Layout<'_> {
             Block::Subheading(s) => self.heading(s, Style { face: Face::Bold, size: 10.0, colour: INK }, 7.0, 50.0, 2),
             Block::Paragraph(s) => {
                 self.lines(s, BODY, LEFT, WIDTH);
+                self.y += 4.0;
+            }
+            Block::Strong(s) => {
+                self.lines(s, Style { face: Face::Bold, size: 10.5, colour: GREEN }, LEFT, WIDTH);
                 self.y += 4.0;
             }
             Block::Note(s) => {
