@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The demo: render a synthetic ceiling-fisheye room and an equirectangular room with
 # `flat360 synth`, turn each into a short rotating recording with ffmpeg, drop them into the
-# recorder folders of config/demo.toml, run the daemon once over them, verify the ledger and
-# say where everything is.
+# recorder folders of config/demo.toml, run the daemon once over them, verify the ledger,
+# write its report (PDF and HTML) and say where everything is.
 set -euo pipefail
 BIN=${1:-target/release/flat360}
 OUT=${2:-demo-out}
@@ -28,9 +28,16 @@ echo
 echo "== flat360 verify $OUT/ledger.jsonl --reproduce"
 "$BIN" verify "$OUT/ledger.jsonl" --reproduce
 echo
+echo "== flat360 report $OUT/ledger.jsonl -o $OUT/report.pdf (and .html)"
+"$BIN" report "$OUT/ledger.jsonl" -o "$OUT/report.pdf" --title "flat360 demo: two recordings" --case-number DEMO-1 \
+  --examiner "flat360 make demo" | sed 's/^/   /'
+"$BIN" report "$OUT/ledger.jsonl" -o "$OUT/report.html" --title "flat360 demo: two recordings" --case-number DEMO-1 \
+  --examiner "flat360 make demo" >/dev/null
+echo
 echo "samples:  $OUT/samples/ (the rendered frames) and $OUT/recorder/ (the recordings)"
 for d in "$OUT"/views/*/*; do
   echo "views:    $d/ ($(ls "$d" | wc -l) files)"
 done
 echo "ledger:   $OUT/ledger.jsonl ($(wc -l < "$OUT/ledger.jsonl") records)"
+echo "report:   $OUT/report.pdf, $OUT/report.html (every file in $OUT/report.csv)"
 echo "(open the PNGs under $OUT/views/ to look at them)"
