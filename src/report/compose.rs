@@ -345,7 +345,7 @@ fn input_facts(inp: &Input) -> Vec<Fact> {
                 seconds(s.first_time),
                 s.last,
                 seconds(s.last_time),
-                if s.count < s.last - s.first.min(s.last) + 1 {
+                if s.count < (s.last - s.first.min(s.last)).saturating_add(1) {
                     "; some frames of the live source were dropped"
                 } else {
                     ""

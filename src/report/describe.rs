@@ -6,7 +6,8 @@
 //! The ledger keeps resolved geometry in radians (a rotation matrix, SPEC §2) and the
 //! parameters as given in degrees (the recipe); both are shown where both are recorded, so a
 //! reader sees what was asked for and what was computed. Every member is read defensively: a
-//! missing or mistyped value reads "not recorded".
+//! missing or mistyped value reads "not recorded". Trigonometry is `libm`'s, as in the
+//! geometry, so the words are the same on every machine.
 
 use super::document::Fact;
 use serde_json::Value;
@@ -54,13 +55,14 @@ fn matrix(v: Option<&Value>) -> Option<[[f64; 3]; 3]> {
 /// the forward axis R·z gives the direction, the right axis R·x the roll.
 pub(super) fn angles(m: &[[f64; 3]; 3]) -> (f64, f64, f64) {
     let (dx, dy, dz) = (m[0][2], m[1][2], m[2][2]);
-    let e = dy.clamp(-1.0, 1.0).asin();
-    let a = if dx.abs() < 1e-12 && dz.abs() < 1e-12 { 0.0 } else { dx.atan2(dz) };
+    let e = libm::asin(dy.clamp(-1.0, 1.0));
+    let a = if dx.abs() < 1e-12 && dz.abs() < 1e-12 { 0.0 } else { libm::atan2(dx, dz) };
     let (rx, ry, rz) = (m[0][0], m[1][0], m[2][0]);
-    let x0 = (a.cos(), 0.0, -a.sin());
-    let y0 = (-e.sin() * a.sin(), e.cos(), -e.sin() * a.cos());
+    let (sa, ca, se, ce) = (libm::sin(a), libm::cos(a), libm::sin(e), libm::cos(e));
+    let x0 = (ca, 0.0, -sa);
+    let y0 = (-se * sa, ce, -se * ca);
     let dot = |p: (f64, f64, f64)| p.0 * rx + p.1 * ry + p.2 * rz;
-    let r = dot(y0).atan2(dot(x0));
+    let r = libm::atan2(dot(y0), dot(x0));
     (a, e, r)
 }
 
@@ -77,9 +79,9 @@ fn lens_g(model: &Value, theta: f64) -> Option<f64> {
     match model {
         Value::String(s) => match s.as_str() {
             "Equidistant" => Some(theta),
-            "Equisolid" => Some(2.0 * (theta / 2.0).sin()),
-            "Stereographic" => Some(2.0 * (theta / 2.0).tan()),
-            "Orthographic" => Some(theta.sin()),
+            "Equisolid" => Some(2.0 * libm::sin(theta / 2.0)),
+            "Stereographic" => Some(2.0 * libm::tan(theta / 2.0)),
+            "Orthographic" => Some(libm::sin(theta)),
             _ => None,
         },
         Value::Object(o) => {
@@ -318,7 +320,7 @@ pub(super) fn view_facts(
     let mut fov = degrees(hfov);
     if let (Some(hf), Some(w), Some(h), "Flat") = (hfov, w, h, kind.as_str()) {
         if w > 0 {
-            let vf = 2.0 * ((h as f64 / w as f64) * (hf / 2.0).tan()).atan();
+            let vf = 2.0 * libm::atan((h as f64 / w as f64) * libm::tan(hf / 2.0));
             fov = format!("{fov} horizontally, {} vertically", degrees(Some(vf)));
         }
     }
@@ -586,4 +588,44 @@ pub(super) fn measurement_facts(body: &Value) -> Vec<Fact> {
              of the head (the click uncertainty is the examiner's estimate)",
         ),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{rad, Mat3};
+
+    #[test]
+    fn angles_recover_azimuth_elevation_and_roll_of_spec_rotations() {
+        for (a, e, r) in
+            [(0.0, 0.0, 0.0), (30.0, -25.0, 0.0), (-120.0, 40.0, 12.0), (179.0, -89.0, -30.0), (90.0, -30.0, 5.0)]
+        {
+            let m = Mat3::from_ypr(rad(a), rad(e), rad(r)).0;
+            let (ga, ge, gr) = angles(&m);
+            for (want, got) in [(a, ga), (e, ge), (r, gr)] {
+                assert!((want - deg(got)).abs() < 1e-9, "({a}, {e}, {r}): {want} vs {}", deg(got));
+            }
+        }
+        // Straight down (a ceiling mount): azimuth is taken as 0, the roll still comes out.
+        let (_, e, _) = angles(&Mat3::from_ypr(0.0, rad(-90.0), 0.0).0);
+        assert!((deg(e) + 90.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn numbers_are_plain_decimals_with_a_true_minus_sign() {
+        assert_eq!(fmt(-25.0, 2), "−25");
+        assert_eq!(fmt(58.7156, 2), "58.72");
+        assert_eq!(fmt(-0.0001, 2), "0");
+        assert_eq!(fmt(150.0, 1), "150");
+    }
+
+    #[test]
+    fn a_hostile_camera_reads_not_recorded_rather_than_failing() {
+        let junk = serde_json::json!({"projection": {"Fisheye": {"model": 7, "fx": "x"}}, "rotation": [[1, 2], "no"]});
+        let facts = camera_facts(&junk, Some(&serde_json::json!({"mount": ["ceiling"]})));
+        assert!(facts.iter().any(|f| f.value.as_str().contains(NOT_RECORDED)));
+        let plan = serde_json::json!({"camera": {"projection": "Flat", "width": -1}, "interp": {"a": 1}});
+        assert!(!view_facts(&plan, None, None, None).is_empty());
+        assert!(!measurement_facts(&serde_json::json!({"result": "none"})).is_empty());
+    }
 }

@@ -123,8 +123,36 @@ pub(super) struct Document {
     pub(super) blocks: Vec<Block>,
 }
 
+/// The longest text shown in one piece; a longer one (only a hostile ledger has one: a path
+/// is at most 4096 bytes) is cut, saying how much was left out. The CSV keeps it whole.
+pub(super) const MAX_TEXT: usize = 8192;
+
 /// Text made safe to show: control characters (which a hostile ledger can hold) become
-/// U+FFFD, so no layout engine or terminal ever sees them.
+/// U+FFFD, so no layout engine or terminal ever sees them, and text longer than
+/// [`MAX_TEXT`] characters is cut.
 pub(super) fn printable(s: &str) -> String {
-    s.chars().map(|c| if c.is_control() { '\u{FFFD}' } else { c }).collect()
+    let n = s.chars().count();
+    let mut out: String = s
+        .chars()
+        .take(if n > MAX_TEXT { MAX_TEXT - 192 } else { n })
+        .map(|c| if c.is_control() { '\u{FFFD}' } else { c })
+        .collect();
+    if n > MAX_TEXT {
+        out.push_str(&format!("… ({} more characters not shown)", n - (MAX_TEXT - 192)));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn printable_text_has_no_control_characters_and_a_bounded_length() {
+        assert_eq!(printable("a\u{1b}[31mb\nc"), "a\u{FFFD}[31mb\u{FFFD}c");
+        let long = "x".repeat(100_000);
+        let p = printable(&long);
+        assert!(p.chars().count() <= MAX_TEXT && p.ends_with("more characters not shown)"), "{}", p.len());
+        assert_eq!(printable(&p), p);
+    }
 }

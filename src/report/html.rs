@@ -3,7 +3,7 @@
 //! appendix, table headings repeated). Every piece of ledger text is escaped (`&`, `<`, `>`,
 //! `"`, `'`), so a hostile path such as `<script>…` is shown, never run.
 
-use super::document::{Block, ColumnKind, Document, Fact, Figure, Table, Text};
+use super::document::{printable, Block, ColumnKind, Document, Fact, Figure, Table, Text};
 use base64::Engine;
 
 const STYLE: &str = "\
@@ -31,10 +31,11 @@ figcaption{font-size:7pt;color:#555;max-width:240px}\
 footer{font-size:8pt;color:#555;border-top:1px solid #ccc;margin-top:2em;padding-top:.3em}\
 @media print{body{margin:0;max-width:none;font-size:9.5pt}@page{size:A4;margin:18mm}thead{display:table-header-group}tr{page-break-inside:avoid}}";
 
-/// `s` with the characters HTML gives a meaning escaped.
+/// `s` made printable (no control characters, bounded length) with the characters HTML
+/// gives a meaning escaped.
 pub(super) fn escape(s: &str) -> String {
     let mut out = String::with_capacity(s.len());
-    for c in s.chars() {
+    for c in printable(s).chars() {
         match c {
             '&' => out.push_str("&amp;"),
             '<' => out.push_str("&lt;"),

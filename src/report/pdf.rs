@@ -8,7 +8,7 @@
 //! Deterministic: no creation date is written and krilla derives the document's identifiers
 //! from its content, so the same document gives the same bytes.
 
-use super::document::{Block, ColumnKind, Document, Fact, Figure, Table, Text};
+use super::document::{printable, Block, ColumnKind, Document, Fact, Figure, Table, Text};
 use crate::error::{Error, Result};
 use krilla::color::rgb;
 use krilla::destination::XyzDestination;
@@ -135,28 +135,26 @@ impl Fonts {
     /// after a `/`, `_`, `-` or `.` where one fits, else anywhere.
     fn wrap(&self, s: &str, st: Style, w: f32) -> Vec<String> {
         let mut lines = Vec::new();
-        for para in s.split('\n') {
-            let mut line = String::new();
-            for word in para.split(' ') {
-                let candidate = if line.is_empty() { word.to_string() } else { format!("{line} {word}") };
-                if self.width(st.face, &candidate, st.size) <= w {
-                    line = candidate;
-                    continue;
-                }
-                if !line.is_empty() {
-                    lines.push(std::mem::take(&mut line));
-                }
-                let mut rest = word.to_string();
-                while self.width(st.face, &rest, st.size) > w {
-                    let cut = self.cut(&rest, st, w);
-                    let tail = rest.split_off(cut);
-                    lines.push(rest);
-                    rest = tail;
-                }
-                line = rest;
+        let mut line = String::new();
+        for word in printable(s).split(' ') {
+            let candidate = if line.is_empty() { word.to_string() } else { format!("{line} {word}") };
+            if self.width(st.face, &candidate, st.size) <= w {
+                line = candidate;
+                continue;
             }
-            lines.push(line);
+            if !line.is_empty() {
+                lines.push(std::mem::take(&mut line));
+            }
+            let mut rest = word.to_string();
+            while self.width(st.face, &rest, st.size) > w {
+                let cut = self.cut(&rest, st, w);
+                let tail = rest.split_off(cut);
+                lines.push(rest);
+                rest = tail;
+            }
+            line = rest;
         }
+        lines.push(line);
         lines
     }
 
@@ -540,7 +538,7 @@ pub(super) fn render(doc: &Document, creator: &str) -> Result<Vec<u8>> {
             }
         }
         let fy = PAGE_H - 32.0;
-        let footer = super::document::printable(&doc.footer);
+        let footer = printable(&doc.footer);
         pen.text(&mut s, LEFT, fy, NOTE, &footer);
         let pn = format!("page {} of {total}", n + 1);
         let pw = fonts.width(NOTE.face, &pn, NOTE.size);
