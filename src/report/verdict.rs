@@ -56,10 +56,10 @@ pub(super) fn words(result: &Result<Report, String>, asked: &Asked) -> Verdict {
     );
     match result {
         Err(e) => {
-            let at = e.find("record ").map(|i| {
-                let tail = e.get(i..).unwrap_or_default();
-                let n: String = tail.chars().skip(7).take_while(char::is_ascii_digit).collect();
-                format!(" (at record {n})")
+            // Where: the record verify names ("record N: …"), when it names one.
+            let at = e.match_indices("record ").find_map(|(i, _)| {
+                let n: String = e.get(i + 7..).unwrap_or_default().chars().take_while(char::is_ascii_digit).collect();
+                (!n.is_empty()).then(|| format!(" (at record {n})"))
             });
             Verdict {
                 passed: false,
@@ -162,5 +162,33 @@ pub(super) fn words(result: &Result<Report, String>, asked: &Asked) -> Verdict {
             };
             Verdict { passed: true, headline, established, not_checked }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failure_names_its_record_when_verify_does() {
+        let v = words(&Err("l.jsonl: cannot decode: record 12: hash does not match".into()), &Asked::default());
+        assert!(!v.passed);
+        assert!(v.headline.starts_with("VERIFICATION FAILED (at record 12): "), "{}", v.headline);
+        let v = words(&Err("k.txt: cannot decode: kept checkpoint: not a record".into()), &Asked::default());
+        assert!(v.headline.starts_with("VERIFICATION FAILED: k.txt"), "{}", v.headline);
+    }
+
+    #[test]
+    fn an_open_tail_and_a_missing_key_are_said_and_listed_as_not_checked() {
+        let asked = Asked { trusted: vec![("ab".repeat(32), "k.pub".into())], reproduce: false };
+        let r = Report { records: 9, trust: Trust::OpenTail { covered: 6, uncovered: 3 }, ..Report::default() };
+        let v = words(&Ok(r), &asked);
+        assert!(v.passed && v.headline.contains("open tail"));
+        assert!(v.established.iter().any(|s| s.contains("records 0 to 5") && s.contains(&"ab".repeat(32))));
+        assert!(v.not_checked.iter().any(|s| s.contains("3 records")));
+        let v = words(&Ok(Report { records: 2, ..Report::default() }), &Asked::default());
+        assert!(v.headline.contains("integrity only"));
+        assert!(v.not_checked.first().is_some_and(|s| s.starts_with("Authenticity")));
+        assert!(v.not_checked.iter().any(|s| s.contains("--reproduce")));
     }
 }
