@@ -499,6 +499,7 @@ pub(super) fn gather(records: &[Record], unread: Option<String>, evidence: &Evid
             | Kind::Disconnect
             | Kind::Connect
             | Kind::Duplicate
+            | Kind::Superseded
             | Kind::Rotation
             | Kind::Reload
             | Kind::Summary => c.events.push(Event {
@@ -674,10 +675,25 @@ fn event_words(kind: Kind, b: &Value) -> String {
             list(b.get("paths"), ": "),
         ),
         Kind::Failed => format!("camera {}: {} could not be processed: {}", t("camera"), t("path"), t("reason")),
-        Kind::Interrupted => {
-            format!("camera {}: {} was interrupted after {} frames", t("camera"), t("path"), t("frames"))
-        }
+        Kind::Interrupted => match b.get("reason") {
+            Some(_) => format!(
+                "camera {}: {} was paused after {} frames: {}; it is tried again",
+                t("camera"),
+                t("path"),
+                t("frames"),
+                t("reason")
+            ),
+            None => format!("camera {}: {} was interrupted after {} frames", t("camera"), t("path"), t("frames")),
+        },
         Kind::Duplicate => format!("camera {}: {} has the content of record {}", t("camera"), t("path"), t("same_as")),
+        Kind::Superseded => format!(
+            "camera {}: {} was replaced under its name (a recorder's overwrite or a file that grew): SHA-256 {} \
+             before, {} now; the earlier version's records stand, its file is gone",
+            t("camera"),
+            t("path"),
+            t("previous_sha256"),
+            t("sha256")
+        ),
         Kind::Connect => format!("camera {}: stream {} connected (session {})", t("camera"), t("url"), t("session")),
         Kind::Gap => format!(
             "camera {}: stream {} dropped after {} frames ({} dropped): {}; retry in {} s",
