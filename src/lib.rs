@@ -11,6 +11,7 @@
 //! - [`provenance`]: the tamper-evident ledger, its Merkle checkpoints, signatures and verifier;
 //! - [`pipeline`]: the stages from a decoded frame to its written and recorded views;
 //! - [`measure`]: heights from clicks, with their uncertainty, and the annotated picture;
+//! - [`calibrate`]: image circles, lens field of view and model, tilt — from the footage;
 //! - [`synth`]: a ray-casting scene renderer that makes test fixtures;
 //! - [`daemon`]: `flat360 run` — watched folders, streams, supervision, metrics;
 //! - [`cmds`]: one module per command-line verb, thin wiring over the above;
@@ -22,6 +23,7 @@
 #![deny(unreachable_pub)]
 #![deny(unsafe_code)]
 
+pub mod calibrate;
 pub mod cmds;
 pub mod config;
 pub mod daemon;

@@ -2,6 +2,7 @@
 //! [`run`]; every verb returns a typed error that `main` prints as one line.
 
 pub mod args;
+pub mod calibrate;
 pub mod extract;
 pub mod flatten;
 pub mod ledger;
@@ -36,6 +37,8 @@ pub enum Command {
     Extract(extract::ExtractArgs),
     /// Measure the height of a person or object from clicks on one image.
     Measure(measure::MeasureArgs),
+    /// Find a fisheye camera's image circle(s), field of view, lens model and tilt.
+    Calibrate(calibrate::CalibrateArgs),
     /// Verify a provenance ledger: chain, hashes, checkpoints, signatures, files.
     Verify(ledger::VerifyArgs),
     /// Create an Ed25519 signing key (FILE) and its public key (FILE.pub).
@@ -68,6 +71,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Flatten(a) => flatten::run(a),
         Command::Measure(a) => measure::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
         Command::Extract(a) => extract::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Verify(a) => ledger::run_verify(a),

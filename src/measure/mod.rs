@@ -14,6 +14,8 @@ mod annotate;
 mod font;
 
 pub use annotate::annotate;
+/// The bitmap font and rectangles, for other annotated pictures (calibration).
+pub(crate) use font::{draw_text, fill_rect};
 
 use crate::error::{Error, Result};
 use crate::geometry::{deg, Camera, Mat3, Vec3};
@@ -150,7 +152,7 @@ pub fn leveller(up: Vec3) -> Mat3 {
 }
 
 /// The eigenvector of the smallest eigenvalue of a symmetric 3×3 matrix (cyclic Jacobi).
-fn smallest_eigenvector(m: [[f64; 3]; 3]) -> Vec3 {
+pub fn smallest_eigenvector(m: [[f64; 3]; 3]) -> Vec3 {
     let mut a = m;
     let mut v = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
     for _ in 0..64 {
@@ -186,8 +188,10 @@ fn smallest_eigenvector(m: [[f64; 3]; 3]) -> Vec3 {
     Vec3::new(v[0][i], v[1][i], v[2][i]).normalized()
 }
 
-/// The world's true "up" in the camera's world frame, from segments vertical in the world.
-fn estimate_up(camera: &Camera, verticals: &[(Click, Click)]) -> Result<Vec3> {
+/// The world's true "up" in the camera's world frame, from segments vertical in the world
+/// (each segment's plane through the lens centre holds it; the one direction closest to all
+/// those planes). Errors name `--vertical[k]`.
+pub fn estimate_up(camera: &Camera, verticals: &[(Click, Click)]) -> Result<Vec3> {
     let y = Vec3::new(0.0, 1.0, 0.0);
     if verticals.is_empty() {
         return Ok(y);
