@@ -174,12 +174,13 @@ pub(super) fn fit(lines: &[(usize, Vec<Click>)], circles: &[Circle], kinds: &[Le
     let mut order: Vec<usize> = (0..cands.len()).collect();
     order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]));
     let best = cands[order[0]];
-    // A clear winner: the runner-up's misfit is well beyond what chance gives with this many
-    // degrees of freedom (a misfit ratio's spread is about √(2/ν) each).
+    // A clear winner: the runner-up's extra misfit, in units of the winner's misfit per
+    // degree of freedom, is a log-likelihood ratio (Gaussian clicks); beyond 10 the odds are
+    // some 150 to 1.
     let distinguished = match order.get(1) {
         Some(&second) => {
-            let ratio = costs[second] / costs[order[0]].max(1e-300);
-            ratio > (1.0 + 3.0 * (2.0 / dof as f64).sqrt()).max(1.5)
+            let s2 = costs[order[0]] / dof as f64;
+            (costs[second] - costs[order[0]]) > 10.0 * s2.max(1e-300)
         }
         None => true,
     };

@@ -1,0 +1,91 @@
+//! The validation table of `flat360 calibrate` (docs/calibration.md): the synthetic room
+//! rendered by ceiling fisheyes with known image circles (off-centre, cut off by the frame),
+//! every lens model calibrate fits, fov 160–220°, tilts up to 10°, noise, JPEG, a dark scene
+//! and burnt-in text; the clicks computed from the truth with 0.5 px jitter. Prints one
+//! Markdown table of the errors against the truth and a summary.
+//!
+//!     cargo run --release --example calibration_table
+
+#[path = "../tests/common/calibration_cases.rs"]
+mod cases;
+
+use cases::{run, Case};
+use flat360::config::LensKind;
+
+fn table() -> Vec<Case> {
+    use LensKind::*;
+    let mut v = Vec::new();
+    let mut add = |c: Case| v.push(c);
+    add(Case::new("equidistant 185", Equidistant, 185.0));
+    add(Case::new("equidistant 160", Equidistant, 160.0));
+    add(Case::new("equidistant 220", Equidistant, 220.0));
+    add(Case::new("equisolid 170", Equisolid, 170.0));
+    add(Case::new("equisolid 200", Equisolid, 200.0));
+    add(Case::new("stereographic 160", Stereographic, 160.0));
+    add(Case::new("stereographic 200", Stereographic, 200.0));
+    add(Case::new("orthographic 180", Orthographic, 180.0));
+    add(Case { pitch: 7.0, roll: -4.0, ..Case::new("equidistant 190, pitch 7°, roll −4°", Equidistant, 190.0) });
+    add(Case { pitch: -10.0, roll: 9.5, ..Case::new("equisolid 180, pitch −10°, roll 9.5°", Equisolid, 180.0) });
+    add(Case { pitch: 4.0, ..Case::new("stereographic 210, pitch 4°", Stereographic, 210.0) });
+    add(Case::new("orthographic 160", Orthographic, 160.0));
+    add(Case { noise: 4.0, jpeg: Some(75), ..Case::new("equidistant 185, noise σ4 + JPEG q75", Equidistant, 185.0) });
+    add(Case { jpeg: Some(50), ..Case::new("stereographic 170, JPEG q50", Stereographic, 170.0) });
+    add(Case { light: 0.3, noise: 2.0, ..Case::new("equidistant 180, dark scene (30%)", Equidistant, 180.0) });
+    add(Case { text: true, ..Case::new("equidistant 180, burnt-in text", Equidistant, 180.0) });
+    add(Case {
+        center: [512.7, 300.2],
+        radius: 420.0,
+        ..Case::new("equidistant 200, circle cut off top and bottom", Equidistant, 200.0)
+    });
+    add(Case {
+        size: [1280, 720],
+        center: [641.1, 358.9],
+        radius: 560.5,
+        pitch: 5.0,
+        noise: 3.0,
+        jpeg: Some(85),
+        ..Case::new("equisolid 190, cut off, pitch 5°, noise + JPEG q85", Equisolid, 190.0)
+    });
+    v
+}
+
+fn main() {
+    println!(
+        "| case | centre error px (σ) | radius error % (σ) | fov error ° (σ) | lens found | tilt true ° | tilt error ° (σ) |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    let (mut worst_c, mut worst_r, mut worst_f, mut worst_t) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    let mut right_lens = (0, 0);
+    for c in table() {
+        let (_, e) = run(&c, true, true);
+        worst_c = worst_c.max(e.center_px);
+        worst_r = worst_r.max(e.radius_pct);
+        worst_f = worst_f.max(e.fov_deg.abs());
+        worst_t = worst_t.max(e.tilt_deg);
+        let ok = e.lens_found == c.lens;
+        right_lens.0 += ok as usize;
+        right_lens.1 += 1;
+        println!(
+            "| {} | {:.3} ({:.3}) | {:.3} ({:.3}) | {:+.2} ({:.2}) | {}{}{} | {:.1} | {:.2} ({:.2}) |",
+            c.name,
+            e.center_px,
+            e.center_sigma,
+            e.radius_pct,
+            e.radius_sigma_pct,
+            e.fov_deg,
+            e.fov_sigma,
+            e.lens_found.name(),
+            if ok { "" } else { " ✗" },
+            if e.lens_distinguished { "" } else { " (not distinguished)" },
+            e.tilt_true,
+            e.tilt_deg,
+            e.tilt_sigma,
+        );
+    }
+    println!();
+    println!(
+        "worst: centre {worst_c:.3} px, radius {worst_r:.3} %, fov {worst_f:.2}°, tilt {worst_t:.2}°; \
+         lens model right in {} of {} cases",
+        right_lens.0, right_lens.1
+    );
+}

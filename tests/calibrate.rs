@@ -1,0 +1,210 @@
+//! `flat360 calibrate` against the truth: rendered ceiling fisheyes with known circles
+//! (off-centre, cut off), lens models, fields of view and tilts, with noise, JPEG, a dark
+//! scene and burnt-in text (targets: centre within 0.5 px, radius within 0.3 %, fov within
+//! 1°, the lens model found); a dual-fisheye frame; a video; the command's JSON, camera block
+//! and picture; bad input; and the real samples in ../shared/data giving plausible values.
+
+mod common;
+#[path = "common/calibration_cases.rs"]
+mod cases;
+
+use cases::{run, Case};
+use common::{run as flat360, run_ok, shared_data, tempdir};
+use flat360::calibrate::{calibrate, Brightness, Options};
+use flat360::config::{CameraSpec, Config, LensField, LensKind, LensSpec, ProjectionKind};
+use std::path::Path;
+
+fn within_targets(c: &Case, lines: bool, verticals: bool) -> cases::Errors {
+    let (_, e) = run(c, lines, verticals);
+    assert!(e.center_px < 0.5, "{}: centre off by {:.3} px", c.name, e.center_px);
+    assert!(e.radius_pct < 0.3, "{}: radius off by {:.3} %", c.name, e.radius_pct);
+    if lines {
+        assert!(e.fov_deg.abs() < 1.0, "{}: fov off by {:.2}° (σ {:.2})", c.name, e.fov_deg, e.fov_sigma);
+        assert_eq!(e.lens_found, c.lens, "{}: lens model", c.name);
+        // The one-sigma is honest: the truth is within 3 σ (or a tenth of a degree).
+        assert!(e.fov_deg.abs() < (3.0 * e.fov_sigma).max(0.1), "{}: fov {:+.2}° σ {:.2}", c.name, e.fov_deg, e.fov_sigma);
+    }
+    if verticals {
+        assert!(e.tilt_deg < 2.0, "{}: tilt off by {:.2}° (σ {:.2})", c.name, e.tilt_deg, e.tilt_sigma);
+    }
+    e
+}
+
+#[test]
+fn an_off_centre_equidistant_circle_fov_and_model_are_found() {
+    within_targets(&Case::new("equidistant 185", LensKind::Equidistant, 185.0), true, true);
+}
+
+#[test]
+fn a_circle_cut_off_by_the_frame_under_noise_and_jpeg() {
+    let c = Case {
+        center: [512.7, 300.2],
+        radius: 420.0,
+        noise: 4.0,
+        jpeg: Some(75),
+        ..Case::new("equisolid 200, cut off, noise + JPEG", LensKind::Equisolid, 200.0)
+    };
+    let e = within_targets(&c, true, false);
+    assert!(e.radius_sigma_pct > 0.0 && e.center_sigma > 0.0);
+}
+
+#[test]
+fn a_dark_scene_with_burnt_in_text() {
+    let c = Case { light: 0.3, noise: 2.0, text: true, ..Case::new("dark, text", LensKind::Equidistant, 180.0) };
+    within_targets(&c, false, false);
+}
+
+#[test]
+fn a_tilted_stereographic_lens_is_levelled() {
+    let c = Case { pitch: 8.0, roll: -5.0, ..Case::new("stereographic 160, pitch 8", LensKind::Stereographic, 160.0) };
+    let e = within_targets(&c, true, true);
+    assert!((e.tilt_true - 8.0).abs() < 1e-6);
+}
+
+#[test]
+fn both_circles_of_a_dual_fisheye_frame() {
+    let lens = |center: [f64; 2], radius: f64, yaw: f64| LensSpec {
+        center: Some(center),
+        radius: Some(radius),
+        fov: Some(195.0),
+        yaw: Some(yaw),
+        ..LensSpec::default()
+    };
+    let spec = CameraSpec {
+        projection: Some(ProjectionKind::DualFisheye),
+        lens: Some(LensField::Lenses(vec![lens([236.4, 250.8], 226.0, 0.0), lens([722.9, 246.1], 224.5, 180.0)])),
+        ..CameraSpec::default()
+    };
+    let camera = spec.build(960, 500).unwrap();
+    let img = cases::scene().render(&camera, 2);
+    let opts = Options { projection: ProjectionKind::DualFisheye, ..Options::default() };
+    let cal = calibrate(&Brightness::of_plane(&img), &opts).unwrap();
+    for (c, (centre, r)) in cal.circles.iter().zip([([236.4, 250.8], 226.0), ([722.9, 246.1], 224.5)]) {
+        let off = (c.center[0] - centre[0]).hypot(c.center[1] - centre[1]);
+        assert!(off < 0.5, "centre {:?} vs {centre:?}", c.center);
+        assert!((c.radius - r).abs() / r < 0.003, "radius {} vs {r}", c.radius);
+    }
+}
+
+fn json(out: &std::process::Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout).expect("one JSON object")
+}
+
+#[test]
+fn the_command_prints_json_writes_a_camera_block_and_a_picture() {
+    let dir = tempdir();
+    let d = |n: &str| dir.path().join(n).to_string_lossy().to_string();
+    run_ok(&[
+        "synth", "-o", &d("f.png"), "--projection", "fisheye", "--size", "800x600", "--center", "401.2,297.7",
+        "--radius", "330", "--fov", "190", "--lens", "equisolid", "--camera-pitch", "3",
+    ]);
+    let out = run_ok(&[
+        "calibrate", &d("f.png"), "--json", "-o", &d("camera.toml"), "--annotate", &d("a.png"),
+        "--vertical", "100,300,120,310",
+    ]);
+    let j = json(&out);
+    for k in ["center", "radius", "fov", "lens", "camera_pitch", "camera_roll"] {
+        assert!(j.get(k).is_some(), "{k} missing in {j}");
+        assert!(j.get(format!("{k}_sigma")).is_some(), "{k}_sigma missing in {j}");
+    }
+    let c = j["center"].as_array().unwrap();
+    assert!((c[0].as_f64().unwrap() - 401.2).abs() < 0.5 && (c[1].as_f64().unwrap() - 297.7).abs() < 0.5, "{j}");
+    assert!((j["radius"].as_f64().unwrap() - 330.0).abs() < 1.0, "{j}");
+    assert_eq!(j["fov_measured"], false);
+    // The camera block is what the configuration accepts, and what was found.
+    let text = std::fs::read_to_string(d("camera.toml")).unwrap();
+    let cfg = Config::parse(&text, Path::new("camera.toml")).unwrap();
+    assert_eq!(cfg.camera.len(), 1);
+    assert_eq!(cfg.camera[0].name.as_deref(), Some("f"));
+    // Pasted under a [daemon] table, check-config accepts it.
+    let full = format!("[daemon]\nledger = \"{}\"\noutput_dir = \"{}\"\n\n{text}", d("ledger.jsonl"), d("out"));
+    std::fs::write(d("flat360.toml"), full).unwrap();
+    let ok = run_ok(&["check-config", &d("flat360.toml")]);
+    assert!(String::from_utf8_lossy(&ok.stdout).starts_with("ok:"));
+    let pic = common::read(Path::new(&d("a.png")));
+    assert_eq!((pic.width, pic.height), (800, 600));
+    // The circle is drawn green where it was found.
+    let on = pic.pixel((401.2f64 + 330.0) as u32, 297);
+    assert!(on[1] > 200 && on[0] < 80, "no circle drawn at its right end: {on:?}");
+}
+
+#[test]
+fn a_video_is_calibrated_from_its_brightest_frames() {
+    let dir = tempdir();
+    let d = |n: &str| dir.path().join(n).to_string_lossy().to_string();
+    run_ok(&[
+        "synth", "-o", &d("f.png"), "--projection", "fisheye", "--size", "640x480", "--center", "322.3,238.6",
+        "--radius", "250",
+    ]);
+    // One second that fades in from black: the first frames show no circle at all.
+    let st = std::process::Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-loop", "1", "-i", &d("f.png"), "-t", "1", "-r", "25", "-vf"])
+        .args(["fade=in:0:15,format=yuv420p", "-c:v", "libx264", "-crf", "18", &d("f.mp4")])
+        .status()
+        .expect("ffmpeg (make test installs it)");
+    assert!(st.success());
+    let j = json(&run_ok(&["calibrate", &d("f.mp4"), "--json", "--frames", "10"]));
+    let c = j["center"].as_array().unwrap();
+    assert!((c[0].as_f64().unwrap() - 322.3).abs() < 0.5 && (c[1].as_f64().unwrap() - 238.6).abs() < 0.5, "{j}");
+    assert!((j["radius"].as_f64().unwrap() - 250.0).abs() < 0.75, "{j}");
+    assert!(j["frame"].as_str().unwrap().starts_with("brightest of 10"), "{j}");
+}
+
+fn fails_cleanly(args: &[&str], expect: &str) {
+    let out = flat360(args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "flat360 {args:?} should fail");
+    assert!(!err.contains("panicked"), "flat360 {args:?} panicked: {err}");
+    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "flat360 {args:?}: expected one line, got {err:?}");
+    assert!(lines[0].contains(expect), "flat360 {args:?}: {:?} does not mention {expect:?}", lines[0]);
+}
+
+#[test]
+fn bad_input_is_one_line_naming_what_to_give() {
+    let dir = tempdir();
+    let d = |n: &str| dir.path().join(n).to_string_lossy().to_string();
+    fails_cleanly(&["calibrate", "/no/such/frame.jpg"], "/no/such/frame.jpg");
+    // An equirectangular frame has no dark surround: say so, and what to give instead.
+    run_ok(&["synth", "-o", &d("e.png"), "--size", "400x200", "--supersample", "1"]);
+    fails_cleanly(&["calibrate", &d("e.png")], "--center X,Y --radius PX");
+    run_ok(&["synth", "-o", &d("f.png"), "--projection", "fisheye", "--size", "400x400", "--supersample", "1"]);
+    fails_cleanly(&["calibrate", &d("f.png"), "--line", "10,10:20,20"], "--line[0]");
+    fails_cleanly(&["calibrate", &d("f.png"), "--line", "10,10:20,x:30,30"], "--line");
+    fails_cleanly(&["calibrate", &d("f.png"), "--vertical", "10,10,900,20"], "--vertical[0]");
+    fails_cleanly(&["calibrate", &d("f.png"), "--projection", "equirect"], "--projection");
+    fails_cleanly(&["calibrate", &d("f.png"), "--center", "200,200"], "--radius");
+    fails_cleanly(&["calibrate", &d("f.png"), "--fov", "400"], "--fov");
+    fails_cleanly(&["calibrate", &d("f.png"), "--annotate", &d("a.xyz")], "--annotate");
+    // Given instead of found, the circle is used as it is.
+    let j = json(&run_ok(&["calibrate", &d("f.png"), "--center", "200,200", "--radius", "199", "--json"]));
+    assert_eq!(j["circles_found"], false);
+    assert_eq!(j["radius"], 199.0);
+}
+
+#[test]
+fn the_real_ceiling_fisheye_gives_a_plausible_circle() {
+    let Some(p) = shared_data("ceiling_fisheye_lunch.jpg") else { return };
+    let dir = tempdir();
+    let ann = dir.path().join("ceiling.png");
+    let j = json(&run_ok(&["calibrate", p.to_str().unwrap(), "--json", "--annotate", ann.to_str().unwrap()]));
+    let c = j["center"].as_array().unwrap();
+    // The 2048² frame holds a circle touching its sides (the burnt-in time in a corner).
+    assert!((c[0].as_f64().unwrap() - 1024.0).abs() < 10.0 && (c[1].as_f64().unwrap() - 1024.0).abs() < 10.0, "{j}");
+    assert!((j["radius"].as_f64().unwrap() - 1024.0).abs() < 20.0, "{j}");
+    assert!(j["rms_px"].as_f64().unwrap() < 1.0, "{j}");
+}
+
+#[test]
+fn the_real_theta_s_dual_fisheye_gives_plausible_circles() {
+    let Some(p) = shared_data("theta_s_dualfisheye_kitchen.jpg") else { return };
+    let j = json(&run_ok(&["calibrate", p.to_str().unwrap(), "--projection", "dual-fisheye", "--json"]));
+    let lenses = j["lenses"].as_array().unwrap();
+    assert_eq!(lenses.len(), 2);
+    // SPEC §3's hand-measured values: (462, 480) r 462 and (1460, 474) r 460.
+    for (l, (cx, cy, r)) in lenses.iter().zip([(462.0, 480.0, 462.0), (1460.0, 474.0, 460.0)]) {
+        let c = l["center"].as_array().unwrap();
+        assert!((c[0].as_f64().unwrap() - cx).abs() < 15.0 && (c[1].as_f64().unwrap() - cy).abs() < 15.0, "{l}");
+        assert!((l["radius"].as_f64().unwrap() - r).abs() < 10.0, "{l}");
+    }
+}

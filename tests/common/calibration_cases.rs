@@ -1,0 +1,251 @@
+//! Rendered calibration cases with known truth: the synthetic room seen by a ceiling fisheye
+//! whose circle, lens model, field of view and tilt are chosen; the clicks an examiner would
+//! make (points along the room's straight edges, vertical corners and poles) computed from
+//! the truth with Gaussian jitter; noise, JPEG, darkness and burnt-in text on demand.
+//! Shared by `tests/calibrate.rs` and `examples/calibration_table.rs`.
+
+#![allow(dead_code)]
+
+use flat360::calibrate::{calibrate, Brightness, Calibration, Options};
+use flat360::config::{CameraSpec, LensField, LensKind, Mount, OutputFormat, ProjectionKind};
+use flat360::geometry::{Camera, Mat3, Vec3};
+use flat360::measure::Click;
+use flat360::media::still;
+use flat360::remap::Plane;
+use flat360::synth::Scene;
+
+/// One rendered situation.
+#[derive(Debug, Clone)]
+pub struct Case {
+    pub name: &'static str,
+    pub size: [u32; 2],
+    pub lens: LensKind,
+    pub fov: f64,
+    pub center: [f64; 2],
+    pub radius: f64,
+    pub pitch: f64,
+    pub roll: f64,
+    /// Gaussian noise, grey levels (0 = none).
+    pub noise: f64,
+    /// JPEG quality (None = lossless).
+    pub jpeg: Option<u8>,
+    /// Brightness scale of the scene (1 = as rendered).
+    pub light: f64,
+    /// White blocks in the top-left corner, like a burnt-in timestamp.
+    pub text: bool,
+    /// Jitter of each click, pixels.
+    pub click_jitter: f64,
+}
+
+impl Case {
+    pub fn new(name: &'static str, lens: LensKind, fov: f64) -> Case {
+        Case {
+            name,
+            size: [960, 720],
+            lens,
+            fov,
+            center: [478.3, 352.6],
+            radius: 372.4,
+            pitch: 0.0,
+            roll: 0.0,
+            noise: 0.0,
+            jpeg: None,
+            light: 1.0,
+            text: false,
+            click_jitter: 0.5,
+        }
+    }
+
+    pub fn spec(&self) -> CameraSpec {
+        CameraSpec {
+            projection: Some(ProjectionKind::Fisheye),
+            lens: Some(LensField::Model(self.lens)),
+            fov: Some(self.fov),
+            center: Some(self.center),
+            radius: Some(self.radius),
+            mount: Some(Mount::Ceiling),
+            camera_pitch: Some(self.pitch),
+            camera_roll: Some(self.roll),
+            ..CameraSpec::default()
+        }
+    }
+
+    pub fn camera(&self) -> Camera {
+        self.spec().build(self.size[0], self.size[1]).expect("a valid case")
+    }
+}
+
+/// A small deterministic random source (xorshift64*), Gaussian by Box–Muller.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn uniform(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        ((self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+    pub fn gauss(&mut self) -> f64 {
+        let (a, b) = (self.uniform(), self.uniform());
+        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+    }
+}
+
+pub fn scene() -> Scene {
+    Scene::default()
+}
+
+/// The frame as the camera would deliver it.
+pub fn render(c: &Case) -> Plane {
+    let camera = c.camera();
+    let mut img = scene().render(&camera, 2);
+    let mut rng = Rng(0x5EED ^ (c.fov * 1000.0) as u64);
+    let w = img.width as usize;
+    {
+        let data: &mut [u8] = &mut img.data;
+        for (i, px) in data.iter_mut().enumerate() {
+            let mut v = *px as f64 * c.light;
+            if c.noise > 0.0 {
+                v += c.noise * rng.gauss();
+            }
+            if c.text {
+                let (x, y) = ((i / 3) % w, (i / 3) / w);
+                // Blocks of "digits" 14×20 px with 6 px gaps along the top-left corner.
+                if (8..28).contains(&y) && (8..260).contains(&x) && (x - 8) % 20 < 14 && (y + x) % 7 < 5 {
+                    v = 255.0;
+                }
+            }
+            *px = v.round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    match c.jpeg {
+        Some(q) => {
+            let bytes = still::encode(&img, OutputFormat::Jpeg, q).expect("JPEG");
+            still::decode(&bytes, std::path::Path::new("case.jpg")).expect("JPEG back")
+        }
+        None => img,
+    }
+}
+
+fn pixel(camera: &Camera, p: Vec3) -> Option<[f64; 2]> {
+    scene().pixel_of(camera, p)
+}
+
+fn inside(camera: &Camera, p: [f64; 2]) -> bool {
+    p[0] >= 1.0 && p[1] >= 1.0 && p[0] <= camera.width as f64 - 1.0 && p[1] <= camera.height as f64 - 1.0
+}
+
+/// Points along the room's straight edges where the floor meets the walls, and two floor
+/// lines, as clicks (jittered), each line at least 4 points.
+pub fn lines(c: &Case, rng: &mut Rng) -> Vec<Vec<Click>> {
+    let camera = c.camera();
+    let s = scene();
+    let (hw, hd) = (s.room_width / 2.0, s.room_depth / 2.0);
+    let segments = [
+        (Vec3::new(-hw, 0.0, hd), Vec3::new(hw, 0.0, hd)),
+        (Vec3::new(-hw, 0.0, -hd), Vec3::new(hw, 0.0, -hd)),
+        (Vec3::new(hw, 0.0, -hd), Vec3::new(hw, 0.0, hd)),
+        (Vec3::new(-hw, 0.0, -hd), Vec3::new(-hw, 0.0, hd)),
+        (Vec3::new(-hw, 0.0, 250.0), Vec3::new(hw, 0.0, 250.0)),
+        (Vec3::new(150.0, 0.0, -hd), Vec3::new(150.0, 0.0, hd)),
+    ];
+    let mut out = Vec::new();
+    for (a, b) in segments {
+        let mut pts = Vec::new();
+        for k in 0..=24 {
+            let p = a.plus(b.minus(a).scale(k as f64 / 24.0));
+            if let Some(px) = pixel(&camera, p).filter(|px| inside(&camera, *px)) {
+                pts.push(Click { u: px[0] + c.click_jitter * rng.gauss(), v: px[1] + c.click_jitter * rng.gauss() });
+            }
+        }
+        // Every other visible point: about a dozen clicks per line.
+        let pts: Vec<Click> = pts.into_iter().step_by(2).collect();
+        if pts.len() >= 4 {
+            out.push(pts);
+        }
+    }
+    out
+}
+
+/// Vertical segments: the room's four corners and the poles, from the floor up to 140 cm.
+pub fn verticals(c: &Case, rng: &mut Rng) -> Vec<(Click, Click)> {
+    let camera = c.camera();
+    let s = scene();
+    let (hw, hd) = (s.room_width / 2.0, s.room_depth / 2.0);
+    let mut feet: Vec<(f64, f64)> = vec![(hw, hd), (-hw, hd), (hw, -hd), (-hw, -hd)];
+    feet.extend(s.poles.iter().map(|p| (p.x, p.z)));
+    let mut out = Vec::new();
+    for (x, z) in feet {
+        let a = pixel(&camera, Vec3::new(x, 0.0, z)).filter(|p| inside(&camera, *p));
+        // The highest point the lens sees of the first 140 cm.
+        let b = [140.0, 100.0, 60.0, 30.0]
+            .iter()
+            .find_map(|y| pixel(&camera, Vec3::new(x, *y, z)).filter(|p| inside(&camera, *p)));
+        if let (Some(a), Some(b)) = (a, b) {
+            let j = |v: f64, rng: &mut Rng| v + c.click_jitter * rng.gauss();
+            out.push((Click { u: j(a[0], rng), v: j(a[1], rng) }, Click { u: j(b[0], rng), v: j(b[1], rng) }));
+        }
+    }
+    out
+}
+
+/// What calibrate found against the truth.
+#[derive(Debug, Clone)]
+pub struct Errors {
+    pub center_px: f64,
+    pub radius_pct: f64,
+    pub fov_deg: f64,
+    pub fov_sigma: f64,
+    pub lens_found: LensKind,
+    pub lens_distinguished: bool,
+    pub tilt_true: f64,
+    pub tilt_deg: f64,
+    pub tilt_sigma: f64,
+    pub center_sigma: f64,
+    pub radius_sigma_pct: f64,
+}
+
+/// The camera's up direction in its own frame.
+fn up_in_camera(r: &Mat3) -> Vec3 {
+    r.apply_transpose(Vec3::new(0.0, 1.0, 0.0))
+}
+
+/// Runs calibrate on the rendered case with its clicks.
+pub fn run(c: &Case, with_lines: bool, with_verticals: bool) -> (Calibration, Errors) {
+    let img = render(c);
+    let mut rng = Rng(0xC0FFEE ^ (c.fov * 100.0) as u64 ^ ((c.pitch * 10.0) as i64 as u64));
+    let opts = Options {
+        lines: if with_lines { lines(c, &mut rng) } else { Vec::new() },
+        verticals: if with_verticals { verticals(c, &mut rng) } else { Vec::new() },
+        click_sigma: c.click_jitter,
+        ..Options::default()
+    };
+    let cal = calibrate(&Brightness::of_plane(&img), &opts).expect("calibrates");
+    let ci = &cal.circles[0];
+    let truth = c.camera();
+    let level = CameraSpec { camera_pitch: None, camera_roll: None, ..c.spec() }.build(c.size[0], c.size[1]).unwrap();
+    let ut = up_in_camera(&truth.rotation);
+    let tilt_true = ut.dot(up_in_camera(&level.rotation)).clamp(-1.0, 1.0).acos().to_degrees();
+    let (tilt_deg, tilt_sigma) = match &cal.tilt {
+        Some(t) => {
+            let est = cal.spec().build(c.size[0], c.size[1]).unwrap();
+            (ut.dot(up_in_camera(&est.rotation)).clamp(-1.0, 1.0).acos().to_degrees(), t.tilt_sigma)
+        }
+        None => (f64::NAN, f64::NAN),
+    };
+    let e = Errors {
+        center_px: (ci.center[0] - c.center[0]).hypot(ci.center[1] - c.center[1]),
+        radius_pct: (ci.radius - c.radius).abs() / c.radius * 100.0,
+        fov_deg: cal.fov - c.fov,
+        fov_sigma: cal.fov_sigma.unwrap_or(f64::NAN),
+        lens_found: cal.lens,
+        lens_distinguished: cal.lens_fit.as_ref().is_some_and(|f| f.lens_distinguished),
+        tilt_true,
+        tilt_deg,
+        tilt_sigma,
+        center_sigma: ci.center_sigma[0].hypot(ci.center_sigma[1]),
+        radius_sigma_pct: ci.radius_sigma / c.radius * 100.0,
+    };
+    (cal, e)
+}
+
