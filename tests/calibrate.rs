@@ -4,9 +4,9 @@
 //! 1°, the lens model found); a dual-fisheye frame; a video; the command's JSON, camera block
 //! and picture; bad input; and the real samples in ../shared/data giving plausible values.
 
-mod common;
 #[path = "common/calibration_cases.rs"]
 mod cases;
+mod common;
 
 use cases::{run, Case};
 use common::{run as flat360, run_ok, shared_data, tempdir};
@@ -22,7 +22,13 @@ fn within_targets(c: &Case, lines: bool, verticals: bool) -> cases::Errors {
         assert!(e.fov_deg.abs() < 1.0, "{}: fov off by {:.2}° (σ {:.2})", c.name, e.fov_deg, e.fov_sigma);
         assert_eq!(e.lens_found, c.lens, "{}: lens model", c.name);
         // The one-sigma is honest: the truth is within 3 σ (or a tenth of a degree).
-        assert!(e.fov_deg.abs() < (3.0 * e.fov_sigma).max(0.1), "{}: fov {:+.2}° σ {:.2}", c.name, e.fov_deg, e.fov_sigma);
+        assert!(
+            e.fov_deg.abs() < (3.0 * e.fov_sigma).max(0.1),
+            "{}: fov {:+.2}° σ {:.2}",
+            c.name,
+            e.fov_deg,
+            e.fov_sigma
+        );
     }
     if verticals {
         assert!(e.tilt_deg < 2.0, "{}: tilt off by {:.2}° (σ {:.2})", c.name, e.tilt_deg, e.tilt_sigma);
@@ -95,12 +101,34 @@ fn the_command_prints_json_writes_a_camera_block_and_a_picture() {
     let dir = tempdir();
     let d = |n: &str| dir.path().join(n).to_string_lossy().to_string();
     run_ok(&[
-        "synth", "-o", &d("f.png"), "--projection", "fisheye", "--size", "800x600", "--center", "401.2,297.7",
-        "--radius", "330", "--fov", "190", "--lens", "equisolid", "--camera-pitch", "3",
+        "synth",
+        "-o",
+        &d("f.png"),
+        "--projection",
+        "fisheye",
+        "--size",
+        "800x600",
+        "--center",
+        "401.2,297.7",
+        "--radius",
+        "330",
+        "--fov",
+        "190",
+        "--lens",
+        "equisolid",
+        "--camera-pitch",
+        "3",
     ]);
     let out = run_ok(&[
-        "calibrate", &d("f.png"), "--json", "-o", &d("camera.toml"), "--annotate", &d("a.png"),
-        "--vertical", "100,300,120,310",
+        "calibrate",
+        &d("f.png"),
+        "--json",
+        "-o",
+        &d("camera.toml"),
+        "--annotate",
+        &d("a.png"),
+        "--vertical",
+        "100,300,120,310",
     ]);
     let j = json(&out);
     for k in ["center", "radius", "fov", "lens", "camera_pitch", "camera_roll"] {
@@ -133,8 +161,17 @@ fn a_video_is_calibrated_from_its_brightest_frames() {
     let dir = tempdir();
     let d = |n: &str| dir.path().join(n).to_string_lossy().to_string();
     run_ok(&[
-        "synth", "-o", &d("f.png"), "--projection", "fisheye", "--size", "640x480", "--center", "322.3,238.6",
-        "--radius", "250",
+        "synth",
+        "-o",
+        &d("f.png"),
+        "--projection",
+        "fisheye",
+        "--size",
+        "640x480",
+        "--center",
+        "322.3,238.6",
+        "--radius",
+        "250",
     ]);
     // One second that fades in from black: the first frames show no circle at all.
     let st = std::process::Command::new("ffmpeg")

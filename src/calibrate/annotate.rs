@@ -31,11 +31,8 @@ fn seen(camera: &Camera, d: Vec3) -> Option<(f64, f64)> {
 /// The frame as 8-bit RGB, whatever its channels.
 fn rgb(src: &Plane) -> Plane {
     let c = src.channels.max(1) as usize;
-    let data: Vec<u8> = src
-        .data
-        .chunks_exact(c)
-        .flat_map(|px| if c >= 3 { [px[0], px[1], px[2]] } else { [px[0]; 3] })
-        .collect();
+    let data: Vec<u8> =
+        src.data.chunks_exact(c).flat_map(|px| if c >= 3 { [px[0], px[1], px[2]] } else { [px[0]; 3] }).collect();
     Plane { width: src.width, height: src.height, channels: 3, data: data.into() }
 }
 

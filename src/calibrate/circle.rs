@@ -161,8 +161,9 @@ pub(crate) fn solve3(mut a: [[f64; 3]; 3], mut b: [f64; 3]) -> Option<[f64; 3]> 
         b.swap(col, p);
         for r in col + 1..3 {
             let f = a[r][col] / a[col][col];
-            for c in col..3 {
-                a[r][c] -= f * a[col][c];
+            let pivot = a[col];
+            for (cell, pv) in a[r].iter_mut().zip(pivot).skip(col) {
+                *cell -= f * pv;
             }
             b[r] -= f * b[col];
         }
@@ -289,7 +290,11 @@ fn coarse_points(b: &Brightness, r: Region, t: f64) -> Vec<(f64, f64)> {
     let run = |x: usize, y: usize, dx: i64, dy: i64| {
         (0..3).all(|k| {
             let (xx, yy) = (x as i64 + k * dx, y as i64 + k * dy);
-            xx >= r.x0 as i64 && yy >= r.y0 as i64 && xx < r.x1 as i64 && yy < r.y1 as i64 && lit(xx as usize, yy as usize)
+            xx >= r.x0 as i64
+                && yy >= r.y0 as i64
+                && xx < r.x1 as i64
+                && yy < r.y1 as i64
+                && lit(xx as usize, yy as usize)
         })
     };
     let mut pts = Vec::new();
@@ -417,7 +422,10 @@ pub(super) fn find(b: &Brightness, region: Region, what: &str) -> Result<Circle>
     }
     let (dark, t) = threshold(b, region);
     if t >= 250.0 {
-        return Err(not_found(what, "the frame has no dark surround (is it a fisheye frame, or does the circle fill it?)"));
+        return Err(not_found(
+            what,
+            "the frame has no dark surround (is it a fisheye frame, or does the circle fill it?)",
+        ));
     }
     let coarse = coarse_points(b, region, t);
     let min_r = 0.1 * rw.min(rh) as f64;
@@ -473,11 +481,7 @@ pub(super) fn find(b: &Brightness, region: Region, what: &str) -> Result<Circle>
     let s2 = ss / (n as f64 - 3.0);
     // Neighbouring rays see the same pixels: their residuals are correlated, and n points
     // carry the information of fewer (n (1 − ρ) / (1 + ρ), ρ the lag-one correlation).
-    let rho = if ss > 0.0 {
-        (res.windows(2).map(|w| w[0] * w[1]).sum::<f64>() / ss).clamp(0.0, 0.95)
-    } else {
-        0.0
-    };
+    let rho = if ss > 0.0 { (res.windows(2).map(|w| w[0] * w[1]).sum::<f64>() / ss).clamp(0.0, 0.95) } else { 0.0 };
     let inflate = (1.0 + rho) / (1.0 - rho);
     // A ray every 1.5 px along the edge, sampled from a picture smoothed over about 2 px.
     let inflate = inflate.max(1.5);
@@ -572,7 +576,8 @@ mod tests {
 
     #[test]
     fn kasa_and_circumcircle_agree_on_exact_points() {
-        let pts: Vec<(f64, f64)> = (0..10).map(|k| (3.0 + 5.0 * (k as f64).cos(), -2.0 + 5.0 * (k as f64).sin())).collect();
+        let pts: Vec<(f64, f64)> =
+            (0..10).map(|k| (3.0 + 5.0 * (k as f64).cos(), -2.0 + 5.0 * (k as f64).sin())).collect();
         let (x, y, r) = kasa(&pts).unwrap();
         assert!((x - 3.0).abs() < 1e-9 && (y + 2.0).abs() < 1e-9 && (r - 5.0).abs() < 1e-9);
         let (x, y, r) = circumcircle(pts[0], pts[3], pts[7]).unwrap();

@@ -158,7 +158,9 @@ fn spec_with(c: &Calibration, p: &[f64]) -> CameraSpec {
 
 /// Checks the clicks against the frame.
 fn check_clicks(o: &Options, w: u32, h: u32) -> Result<()> {
-    let inside = |c: &Click| c.u.is_finite() && c.v.is_finite() && c.u >= 0.0 && c.v >= 0.0 && c.u <= w as f64 && c.v <= h as f64;
+    let inside = |c: &Click| {
+        c.u.is_finite() && c.v.is_finite() && c.u >= 0.0 && c.v >= 0.0 && c.u <= w as f64 && c.v <= h as f64
+    };
     for (k, line) in o.lines.iter().enumerate() {
         if line.len() < 3 {
             return Err(Error::param(
@@ -184,7 +186,11 @@ fn check_clicks(o: &Options, w: u32, h: u32) -> Result<()> {
             return Err(Error::param("--fov", f, "must be a field of view in degrees, 0 < fov ≤ 360"));
         }
         if !o.lines.is_empty() {
-            return Err(Error::param("--fov", f, "the lines are there to measure the fov: give --fov or --line, not both"));
+            return Err(Error::param(
+                "--fov",
+                f,
+                "the lines are there to measure the fov: give --fov or --line, not both",
+            ));
         }
     }
     if o.lens == Some(LensKind::KannalaBrandt) {
@@ -219,7 +225,8 @@ pub fn calibrate(b: &Brightness, o: &Options) -> Result<Calibration> {
             1 => vec![circle::whole(b)],
             _ => circle::halves(b).to_vec(),
         };
-        let names = if lenses == 1 { vec!["image circle"] } else { vec!["image circle of lens 0", "image circle of lens 1"] };
+        let names =
+            if lenses == 1 { vec!["image circle"] } else { vec!["image circle of lens 0", "image circle of lens 1"] };
         let found: Result<Vec<Circle>> = regions.iter().zip(names).map(|(r, n)| circle::find(b, *r, n)).collect();
         (found?, true)
     } else {

@@ -103,7 +103,13 @@ fn misfit(m: LensModel, lines: &[(usize, Vec<Click>)], circles: &[(f64, f64, f64
 }
 
 /// Best fov (radians) of one model within [lo, hi]: a 1° grid, then golden section.
-fn best_fov(m: LensModel, lines: &[(usize, Vec<Click>)], circles: &[(f64, f64, f64)], lo: f64, hi: f64) -> Option<(f64, f64)> {
+fn best_fov(
+    m: LensModel,
+    lines: &[(usize, Vec<Click>)],
+    circles: &[(f64, f64, f64)],
+    lo: f64,
+    hi: f64,
+) -> Option<(f64, f64)> {
     let cost = |f: f64| misfit(m, lines, circles, f).unwrap_or(f64::INFINITY);
     let step = rad(1.0);
     let mut best: Option<(f64, f64)> = None;
@@ -165,7 +171,12 @@ pub(super) fn fit(lines: &[(usize, Vec<Click>)], circles: &[Circle], kinds: &[Le
             (Some(a), Some(b)) if a + b - 2.0 * s > 0.0 => (2.0 * s2 / ((a + b - 2.0 * s) / (h * h))).sqrt(),
             _ => f64::INFINITY,
         };
-        cands.push(Candidate { lens: kind, fov: deg(fov), fov_sigma: deg(sigma), rms_deg: deg((s / points as f64).sqrt()) });
+        cands.push(Candidate {
+            lens: kind,
+            fov: deg(fov),
+            fov_sigma: deg(sigma),
+            rms_deg: deg((s / points as f64).sqrt()),
+        });
         costs.push(s);
     }
     if cands.is_empty() {

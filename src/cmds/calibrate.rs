@@ -181,8 +181,11 @@ pub fn run(a: CalibrateArgs) -> Result<()> {
 /// A configuration name from the input's file name.
 fn camera_name(input: &Path) -> String {
     let stem = input.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
-    let name: String =
-        stem.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).take(64).collect();
+    let name: String = stem
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .take(64)
+        .collect();
     match name.trim_start_matches('-') {
         "" => "camera".into(),
         n => n.to_string(),
@@ -354,7 +357,8 @@ pub fn text_report(c: &Calibration, seen: &str) -> String {
             );
         }
         None => {
-            let _ = writeln!(s, "tilt: not measured (give --vertical U1,V1,U2,V2 along segments vertical in the world)");
+            let _ =
+                writeln!(s, "tilt: not measured (give --vertical U1,V1,U2,V2 along segments vertical in the world)");
         }
     }
     s

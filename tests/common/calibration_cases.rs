@@ -131,8 +131,13 @@ fn pixel(camera: &Camera, p: Vec3) -> Option<[f64; 2]> {
     scene().pixel_of(camera, p)
 }
 
-fn inside(camera: &Camera, p: [f64; 2]) -> bool {
-    p[0] >= 1.0 && p[1] >= 1.0 && p[0] <= camera.width as f64 - 1.0 && p[1] <= camera.height as f64 - 1.0
+/// In the frame and well inside the image circle (a click is not made on the lens's very edge).
+fn inside(c: &Case, camera: &Camera, p: [f64; 2]) -> bool {
+    p[0] >= 1.0
+        && p[1] >= 1.0
+        && p[0] <= camera.width as f64 - 1.0
+        && p[1] <= camera.height as f64 - 1.0
+        && (p[0] - c.center[0]).hypot(p[1] - c.center[1]) < 0.98 * c.radius
 }
 
 /// Points along the room's straight edges where the floor meets the walls, and two floor
@@ -154,7 +159,7 @@ pub fn lines(c: &Case, rng: &mut Rng) -> Vec<Vec<Click>> {
         let mut pts = Vec::new();
         for k in 0..=24 {
             let p = a.plus(b.minus(a).scale(k as f64 / 24.0));
-            if let Some(px) = pixel(&camera, p).filter(|px| inside(&camera, *px)) {
+            if let Some(px) = pixel(&camera, p).filter(|px| inside(c, &camera, *px)) {
                 pts.push(Click { u: px[0] + c.click_jitter * rng.gauss(), v: px[1] + c.click_jitter * rng.gauss() });
             }
         }
@@ -176,11 +181,11 @@ pub fn verticals(c: &Case, rng: &mut Rng) -> Vec<(Click, Click)> {
     feet.extend(s.poles.iter().map(|p| (p.x, p.z)));
     let mut out = Vec::new();
     for (x, z) in feet {
-        let a = pixel(&camera, Vec3::new(x, 0.0, z)).filter(|p| inside(&camera, *p));
+        let a = pixel(&camera, Vec3::new(x, 0.0, z)).filter(|p| inside(c, &camera, *p));
         // The highest point the lens sees of the first 140 cm.
         let b = [140.0, 100.0, 60.0, 30.0]
             .iter()
-            .find_map(|y| pixel(&camera, Vec3::new(x, *y, z)).filter(|p| inside(&camera, *p)));
+            .find_map(|y| pixel(&camera, Vec3::new(x, *y, z)).filter(|p| inside(c, &camera, *p)));
         if let (Some(a), Some(b)) = (a, b) {
             let j = |v: f64, rng: &mut Rng| v + c.click_jitter * rng.gauss();
             out.push((Click { u: j(a[0], rng), v: j(a[1], rng) }, Click { u: j(b[0], rng), v: j(b[1], rng) }));
@@ -248,4 +253,3 @@ pub fn run(c: &Case, with_lines: bool, with_verticals: bool) -> (Calibration, Er
     };
     (cal, e)
 }
-
