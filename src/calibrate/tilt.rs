@@ -19,7 +19,7 @@ use crate::measure::{estimate_up, leveller, Click};
 pub struct Tilt {
     /// Extra yaw to write into the configuration.
     pub camera_yaw: f64,
-    /// Its one sigma.
+    /// Its one sigma (at most 180: undetermined).
     pub camera_yaw_sigma: f64,
     /// Extra pitch (beyond the mount's).
     pub camera_pitch: f64,
@@ -129,13 +129,15 @@ pub(super) fn fit(
         }
     }
     let [yaw, pitch, roll, tilt] = base;
+    // An angle uncertain by more than a half turn is simply undetermined.
+    let sd = |v: f64| v.sqrt().min(180.0);
     Ok(Tilt {
         camera_yaw: yaw,
-        camera_yaw_sigma: var[0].sqrt(),
+        camera_yaw_sigma: sd(var[0]),
         camera_pitch: pitch,
-        camera_pitch_sigma: var[1].sqrt(),
+        camera_pitch_sigma: sd(var[1]),
         camera_roll: roll,
-        camera_roll_sigma: var[2].sqrt(),
+        camera_roll_sigma: sd(var[2]),
         tilt,
         tilt_sigma: var[3].sqrt(),
         verticals: verticals.len(),

@@ -355,6 +355,14 @@ pub fn text_report(c: &Calibration, seen: &str) -> String {
                 t.camera_yaw_sigma,
                 c.mount.name()
             );
+            if t.camera_roll_sigma >= 90.0 || t.camera_yaw_sigma >= 90.0 {
+                let _ = writeln!(
+                    s,
+                    "  (the tilt is too small, for its uncertainty, to have a direction: yaw and roll, which turn \
+                     about nearly the same axis on a {} mount, are undetermined one by one)",
+                    c.mount.name()
+                );
+            }
         }
         None => {
             let _ =
