@@ -359,6 +359,19 @@ pub struct LensSpec {
     pub pitch: Option<f64>,
     /// Rotation of the circle in the frame, degrees.
     pub roll: Option<f64>,
+    /// One-sigma uncertainty of `center`, pixels (as `calibrate` writes it; `measure`
+    /// propagates it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub center_sigma: Option<[f64; 2]>,
+    /// One-sigma uncertainty of `radius`, pixels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius_sigma: Option<f64>,
+    /// One-sigma uncertainty of `fov`, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fov_sigma: Option<f64>,
+    /// One-sigma uncertainties of the Kannala–Brandt `k`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k_sigma: Option<[f64; 4]>,
 }
 
 /// A camera (input): projection, lens, mount and orientation; in a configuration also its
@@ -397,6 +410,28 @@ pub struct CameraSpec {
     /// Extra roll of the installation, degrees.
     #[serde(alias = "roll")]
     pub camera_roll: Option<f64>,
+    /// One-sigma uncertainty of `center`, pixels (as `calibrate` writes it; `measure`
+    /// propagates it; for a dual-fisheye camera it applies to each lens without its own).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub center_sigma: Option<[f64; 2]>,
+    /// One-sigma uncertainty of `radius`, pixels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius_sigma: Option<f64>,
+    /// One-sigma uncertainty of `fov`, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fov_sigma: Option<f64>,
+    /// One-sigma uncertainties of the Kannala–Brandt `k`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k_sigma: Option<[f64; 4]>,
+    /// One-sigma uncertainty of `camera_yaw`, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_yaw_sigma: Option<f64>,
+    /// One-sigma uncertainty of `camera_pitch`, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_pitch_sigma: Option<f64>,
+    /// One-sigma uncertainty of `camera_roll`, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_roll_sigma: Option<f64>,
     /// The views to flatten (configuration only).
     #[serde(default)]
     pub view: Vec<ViewSpec>,
@@ -573,6 +608,7 @@ impl CameraSpec {
                 format!("each side must be 1..={MAX_SOURCE_SIDE} pixels"),
             ));
         }
+        self.check_sigmas()?;
         let kind = self.projection_kind();
         let single_lens = match &self.lens {
             None => None,
@@ -641,6 +677,80 @@ impl CameraSpec {
             }
         };
         Ok(Camera::new(projection, self.orientation()?, w, h))
+    }
+
+    /// The same camera with the fisheye defaults written out (centre, radius, fov, for a
+    /// dual-fisheye camera each lens's, with its yaw), so that each value can be varied by its
+    /// uncertainty. Other projections are returned unchanged.
+    pub fn with_defaults(&self, w: u32, h: u32) -> CameraSpec {
+        let (wf, hf) = (w as f64, h as f64);
+        let mut s = self.clone();
+        match self.projection_kind() {
+            ProjectionKind::Fisheye => {
+                s.center = Some(self.center.unwrap_or([wf / 2.0, hf / 2.0]));
+                s.radius = Some(self.radius.unwrap_or(wf.min(hf) / 2.0));
+                s.fov = Some(self.fov.unwrap_or(180.0));
+            }
+            ProjectionKind::DualFisheye => {
+                let model = match &self.lens {
+                    Some(LensField::Model(m)) => Some(*m),
+                    _ => None,
+                };
+                let mut lenses = match &self.lens {
+                    Some(LensField::Lenses(l)) => l.clone(),
+                    _ => vec![
+                        LensSpec { yaw: Some(0.0), ..LensSpec::default() },
+                        LensSpec { yaw: Some(180.0), ..LensSpec::default() },
+                    ],
+                };
+                for (i, l) in lenses.iter_mut().enumerate() {
+                    l.lens = l.lens.or(model);
+                    l.center = Some(l.center.unwrap_or([wf / 4.0 * (1 + 2 * i) as f64, hf / 2.0]));
+                    l.radius = Some(l.radius.unwrap_or((wf / 4.0).min(hf / 2.0)));
+                    l.fov = Some(l.fov.or(self.fov).unwrap_or(190.0));
+                    l.yaw = Some(l.yaw.unwrap_or(if i == 0 { 0.0 } else { 180.0 }));
+                    l.center_sigma = l.center_sigma.or(self.center_sigma);
+                    l.radius_sigma = l.radius_sigma.or(self.radius_sigma);
+                    l.fov_sigma = l.fov_sigma.or(self.fov_sigma);
+                    l.k_sigma = l.k_sigma.or(self.k_sigma);
+                }
+                s.lens = Some(LensField::Lenses(lenses));
+                s.fov = None;
+                s.center_sigma = None;
+                s.radius_sigma = None;
+                s.fov_sigma = None;
+                s.k_sigma = None;
+            }
+            _ => {}
+        }
+        s
+    }
+
+    /// Every `*_sigma` value is zero or positive.
+    fn check_sigmas(&self) -> Result<()> {
+        let mut all: Vec<(String, f64)> = Vec::new();
+        let mut add = |name: &str, v: &[f64]| all.extend(v.iter().map(|x| (name.to_string(), *x)));
+        let lens_sigmas = |add: &mut dyn FnMut(&str, &[f64]), prefix: &str, c: Option<[f64; 2]>, r: Option<f64>, f: Option<f64>, k: Option<[f64; 4]>| {
+            add(&format!("{prefix}center_sigma"), c.as_ref().map(|c| c.as_slice()).unwrap_or(&[]));
+            add(&format!("{prefix}radius_sigma"), r.as_slice());
+            add(&format!("{prefix}fov_sigma"), f.as_slice());
+            add(&format!("{prefix}k_sigma"), k.as_ref().map(|k| k.as_slice()).unwrap_or(&[]));
+        };
+        lens_sigmas(&mut add, "", self.center_sigma, self.radius_sigma, self.fov_sigma, self.k_sigma);
+        add("camera_yaw_sigma", self.camera_yaw_sigma.as_slice());
+        add("camera_pitch_sigma", self.camera_pitch_sigma.as_slice());
+        add("camera_roll_sigma", self.camera_roll_sigma.as_slice());
+        if let Some(LensField::Lenses(l)) = &self.lens {
+            for (i, l) in l.iter().enumerate() {
+                lens_sigmas(&mut add, &format!("lens[{i}]."), l.center_sigma, l.radius_sigma, l.fov_sigma, l.k_sigma);
+            }
+        }
+        for (name, v) in all {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::param(name, v, "an uncertainty must be zero or positive"));
+            }
+        }
+        Ok(())
     }
 
     /// The mount preset turned by the installation's yaw, pitch and roll.

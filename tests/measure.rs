@@ -5,9 +5,9 @@
 mod common;
 
 use common::scenes::*;
-use flat360::config::CameraSpec;
+use flat360::config::{CameraSpec, LensField, LensKind, ProjectionKind};
 use flat360::geometry::Vec3;
-use flat360::measure::{measure, Click, Reference, Request};
+use flat360::measure::{measure, measure_with_model, Click, Reference, Request, Source};
 use flat360::synth::Pole;
 
 fn rel_err(est: f64, truth: f64) -> f64 {
@@ -138,6 +138,148 @@ fn the_reported_sigma_is_honest_under_jittered_clicks() {
     let coverage = inside as f64 / total as f64;
     eprintln!("jittered clicks (σ = {sigma} px): truth within 2σ in {:.1} % of {total}", coverage * 100.0);
     assert!((0.92..=0.98).contains(&coverage), "coverage {coverage}");
+}
+
+/// One-sigma uncertainties of every input of a Monte-Carlo case.
+struct Sigmas {
+    click: f64,
+    center: f64,
+    radius: f64,
+    fov: f64,
+    tilt: f64,
+    reference: f64,
+}
+
+/// The examiner's belief about a camera: the truth moved by one draw of each uncertainty,
+/// with the uncertainties written in the spec as `calibrate` writes them.
+fn believed(truth: &CameraSpec, sg: &Sigmas, rng: &mut Rng) -> CameraSpec {
+    let mut b = truth.clone();
+    if truth.projection == Some(ProjectionKind::Fisheye) {
+        let c = truth.center.unwrap();
+        b.center = Some([c[0] + sg.center * rng.gauss(), c[1] + sg.center * rng.gauss()]);
+        b.radius = Some(truth.radius.unwrap() + sg.radius * rng.gauss());
+        b.fov = Some(truth.fov.unwrap() + sg.fov * rng.gauss());
+        b.center_sigma = Some([sg.center; 2]);
+        b.radius_sigma = Some(sg.radius);
+        b.fov_sigma = Some(sg.fov);
+    }
+    b.camera_pitch = Some(truth.camera_pitch.unwrap_or(0.0) + sg.tilt * rng.gauss());
+    b.camera_roll = Some(truth.camera_roll.unwrap_or(0.0) + sg.tilt * rng.gauss());
+    b.camera_pitch_sigma = Some(sg.tilt);
+    b.camera_roll_sigma = Some(sg.tilt);
+    b
+}
+
+#[test]
+fn the_total_sigma_is_honest_when_every_input_is_jittered() {
+    // Clicks, image circle, field of view, tilt and the reference length are all drawn from
+    // their stated uncertainties around the truth; the truth must lie within the reported
+    // two sigmas in 90–99 % of the trials, and no single source may be left out.
+    let mut rng = Rng(6);
+    let fisheye = |hc: f64, dist: f64, az: f64, h: f64| {
+        let truth = CameraSpec {
+            projection: Some(ProjectionKind::Fisheye),
+            lens: Some(LensField::Model(LensKind::Equidistant)),
+            fov: Some(190.0),
+            center: Some([1031.0, 1012.0]),
+            radius: Some(1005.0),
+            camera_pitch: Some(2.0),
+            camera_roll: Some(-1.5),
+            ..CameraSpec::default()
+        };
+        let mut s = ceiling(hc, dist, az, h);
+        s.camera = truth.build(2048, 2048).unwrap();
+        (s, truth, [2048u32, 2048])
+    };
+    let equirect = |hc: f64, depth: f64, off: f64| {
+        let truth = CameraSpec { camera_pitch: Some(0.0), camera_roll: Some(0.0), ..CameraSpec::default() };
+        let mut s = thesis(hc, depth, off);
+        s.camera = truth.build(5376, 2688).unwrap();
+        (s, truth, [5376u32, 2688])
+    };
+    let fish_sigmas = Sigmas { click: 1.0, center: 2.0, radius: 3.0, fov: 1.5, tilt: 0.5, reference: 3.0 };
+    let equi_sigmas = Sigmas { click: 1.0, center: 0.0, radius: 0.0, fov: 0.0, tilt: 0.3, reference: 0.5 };
+    let cases = [
+        (fisheye(275.0, 150.0, 40.0, 175.0), &fish_sigmas),
+        (fisheye(300.0, 300.0, 200.0, 160.0), &fish_sigmas),
+        (fisheye(250.0, 80.0, 300.0, 180.0), &fish_sigmas),
+        (equirect(150.0, 90.0, 30.0), &equi_sigmas),
+        (equirect(120.0, 120.0, -60.0), &equi_sigmas),
+    ];
+    let (mut in1, mut in2, mut total, mut clicks_only) = (0, 0, 0, 0);
+    let mut dominant = std::collections::BTreeMap::new();
+    for ((s, truth, [w, h]), sg) in &cases {
+        for _ in 0..300 {
+            let spec = believed(truth, sg, &mut rng);
+            let mut req = if s.scene.tripod_spacing.is_some() {
+                by_tripod(s, Clicking::Jitter(sg.click), sg.click, &mut rng)
+            } else {
+                by_camera_height(s, Clicking::Jitter(sg.click), sg.click, &mut rng)
+            };
+            req.reference = match req.reference {
+                Reference::CameraHeight { height, .. } => {
+                    Reference::CameraHeight { height: height + sg.reference * rng.gauss(), sigma: sg.reference }
+                }
+                Reference::Tripod { spacing, foot, .. } => {
+                    Reference::Tripod { spacing: spacing + sg.reference * rng.gauss(), sigma: sg.reference, foot }
+                }
+                other => other,
+            };
+            let m = measure_with_model(&spec, *w, *h, &req).unwrap();
+            let c = m.contributions;
+            let sum = c.clicks.powi(2) + c.circle.powi(2) + c.lens.powi(2) + c.tilt.powi(2) + c.reference.powi(2);
+            assert!((sum.sqrt() - m.height_sigma).abs() < 1e-9 * m.height_sigma.max(1.0), "{c:?} vs {}", m.height_sigma);
+            assert!(c.clicks > 0.0 && c.reference > 0.0 && c.tilt >= 0.0);
+            if truth.projection == Some(ProjectionKind::Fisheye) {
+                assert!(c.circle > 0.0 && c.lens > 0.0, "{c:?}");
+            }
+            *dominant.entry(format!("{:?}", m.dominant.unwrap())).or_insert(0) += 1;
+            let err = (m.height - s.subject.height).abs();
+            total += 1;
+            in1 += (err <= m.height_sigma) as usize;
+            in2 += (err <= 2.0 * m.height_sigma) as usize;
+            clicks_only += (err <= 2.0 * c.clicks) as usize;
+        }
+    }
+    let (c1, c2) = (in1 as f64 / total as f64, in2 as f64 / total as f64);
+    eprintln!(
+        "all inputs jittered: truth within 1σ in {:.1} %, within 2σ in {:.1} % of {total} trials; dominant: {dominant:?}",
+        c1 * 100.0,
+        c2 * 100.0
+    );
+    let c0 = clicks_only as f64 / total as f64;
+    eprintln!("the clicks' sigma alone would cover the truth within 2σ in {:.1} %", c0 * 100.0);
+    assert!((0.90..=0.99).contains(&c2), "2σ coverage {c2}");
+    assert!(c0 < 0.85, "the camera model's uncertainty should matter here: {c0}");
+    assert!((0.55..=0.80).contains(&c1), "1σ coverage {c1}");
+}
+
+#[test]
+fn clicks_alone_understate_the_sigma_when_the_lens_is_uncertain() {
+    // The same ceiling measurement with and without the camera model's uncertainty: the
+    // clicks-only sigma is the click contribution of the full one, and the lens dominates a
+    // far subject.
+    let mut rng = Rng(7);
+    let s = ceiling(275.0, 300.0, 40.0, 175.0);
+    let req = by_camera_height(&s, Clicking::Exact, 1.0, &mut rng);
+    let spec = CameraSpec {
+        projection: Some(ProjectionKind::Fisheye),
+        lens: Some(LensField::Model(LensKind::Equidistant)),
+        fov: Some(180.0),
+        fov_sigma: Some(2.0),
+        center_sigma: Some([1.0, 1.0]),
+        radius_sigma: Some(2.0),
+        camera_pitch_sigma: Some(0.5),
+        camera_roll_sigma: Some(0.5),
+        ..CameraSpec::default()
+    };
+    let clicks_only = measure(&s.camera, &req).unwrap();
+    let full = measure_with_model(&spec, 2048, 2048, &req).unwrap();
+    assert!((full.height - clicks_only.height).abs() < 1e-9);
+    assert!((full.contributions.clicks - clicks_only.height_sigma).abs() < 1e-9);
+    assert!(full.height_sigma > 2.0 * clicks_only.height_sigma, "{} vs {}", full.height_sigma, clicks_only.height_sigma);
+    assert_eq!(full.dominant, Some(Source::Lens), "{:?}", full.contributions);
+    eprintln!("ceiling 275 cm, subject 300 cm away: {:?}, total ±{:.2}", full.contributions, full.height_sigma);
 }
 
 #[test]

@@ -393,7 +393,21 @@ pub fn camera_toml(c: &Calibration, name: &str, input: &Path) -> String {
         let _ = writeln!(s, "camera_yaw = {}   # ± {:.2}°", r3(t.camera_yaw), t.camera_yaw_sigma);
         let _ = writeln!(s, "camera_pitch = {}   # ± {:.2}°", r3(t.camera_pitch), t.camera_pitch_sigma);
         let _ = writeln!(s, "camera_roll = {}   # ± {:.2}°", r3(t.camera_roll), t.camera_roll_sigma);
+        let _ = writeln!(s, "camera_yaw_sigma = {}", r3(t.camera_yaw_sigma));
+        let _ = writeln!(s, "camera_pitch_sigma = {}", r3(t.camera_pitch_sigma));
+        let _ = writeln!(s, "camera_roll_sigma = {}", r3(t.camera_roll_sigma));
     }
+    // The uncertainties as values too, for `measure` to propagate (only what was measured).
+    let sigmas = |s: &mut String, k: usize| {
+        let ci = &c.circles[k];
+        if c.circles_found {
+            let _ = writeln!(s, "center_sigma = [{}, {}]", r3(ci.center_sigma[0]), r3(ci.center_sigma[1]));
+            let _ = writeln!(s, "radius_sigma = {}", r3(ci.radius_sigma));
+        }
+        if let Some(sig) = c.fov_sigma {
+            let _ = writeln!(s, "fov_sigma = {}", r3(sig));
+        }
+    };
     let circle_note =
         |k: usize| if c.circles_found { format!("# ± {:.2} px", c.circles[k].radius_sigma) } else { "# given".into() };
     let centre_note = |k: usize| {
@@ -414,6 +428,7 @@ pub fn camera_toml(c: &Calibration, name: &str, input: &Path) -> String {
                 let _ = writeln!(s, "lens = \"{}\"   {lens_note}", c.lens.name());
                 let _ = writeln!(s, "yaw = {}", if k == 0 { 0.0 } else { 180.0 });
                 let _ = writeln!(s, "roll = {}", c.lens_roll[k]);
+                sigmas(&mut s, k);
             }
         }
         _ => {
@@ -422,6 +437,7 @@ pub fn camera_toml(c: &Calibration, name: &str, input: &Path) -> String {
             let _ = writeln!(s, "fov = {}   {fov_note}", r3(c.fov));
             let _ = writeln!(s, "center = [{}, {}]   {}", r3(ci.center[0]), r3(ci.center[1]), centre_note(0));
             let _ = writeln!(s, "radius = {}   {}", r3(ci.radius), circle_note(0));
+            sigmas(&mut s, 0);
         }
     }
     s

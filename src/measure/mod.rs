@@ -17,6 +17,7 @@ pub use annotate::annotate;
 /// The bitmap font and rectangles, for other annotated pictures (calibration).
 pub(crate) use font::{draw_text, fill_rect};
 
+use crate::config::{CameraSpec, LensField, LensSpec};
 use crate::error::{Error, Result};
 use crate::geometry::{deg, Camera, Mat3, Vec3};
 
@@ -102,6 +103,10 @@ pub struct Measurement {
     pub tilt: f64,
     /// The levelled "up" direction in the camera's world frame.
     pub up: [f64; 3],
+    /// Each source's share of `height_sigma` (one sigma; they add in quadrature).
+    pub contributions: Contributions,
+    /// The source with the largest share (None when every input was taken as exact).
+    pub dominant: Option<Source>,
 }
 
 /// The scalar quantities of one evaluation.
@@ -300,29 +305,229 @@ fn solve(camera: &Camera, req: &Request) -> Result<Solution> {
     Ok(Solution { height, camera_height, distance, depression, elevation: head_e, azimuth, up })
 }
 
-/// The request's inputs as a flat vector (clicks, then the reference length) and back.
-fn params(req: &Request) -> (Vec<f64>, Vec<f64>) {
+/// Where an input's uncertainty comes from, for the contributions to the height's sigma.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Source {
+    /// The clicked pixels (feet, head, reference points, verticals).
+    Clicks,
+    /// The image circle: centre and radius.
+    Circle,
+    /// The lens: field of view and Kannala–Brandt coefficients.
+    Lens,
+    /// The camera's installation angles (yaw, pitch, roll).
+    Tilt,
+    /// The reference length (camera height, tripod spacing, object height).
+    Reference,
+}
+
+impl Source {
+    /// Every source, in report order.
+    pub const ALL: [Source; 5] = [Source::Clicks, Source::Circle, Source::Lens, Source::Tilt, Source::Reference];
+
+    /// Its name in words.
+    pub fn words(self) -> &'static str {
+        match self {
+            Source::Clicks => "the clicks",
+            Source::Circle => "the image circle (centre, radius)",
+            Source::Lens => "the lens (field of view, coefficients)",
+            Source::Tilt => "the camera's tilt",
+            Source::Reference => "the reference length",
+        }
+    }
+}
+
+/// Each source's one-sigma share of the height; they add in quadrature to `height_sigma`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct Contributions {
+    /// From the clicks.
+    pub clicks: f64,
+    /// From the image circle's centre and radius.
+    pub circle: f64,
+    /// From the field of view and lens coefficients.
+    pub lens: f64,
+    /// From the camera's pitch and roll (and yaw).
+    pub tilt: f64,
+    /// From the reference length.
+    pub reference: f64,
+}
+
+impl Contributions {
+    /// The share of one source.
+    pub fn of(&self, s: Source) -> f64 {
+        match s {
+            Source::Clicks => self.clicks,
+            Source::Circle => self.circle,
+            Source::Lens => self.lens,
+            Source::Tilt => self.tilt,
+            Source::Reference => self.reference,
+        }
+    }
+
+    fn slot(&mut self, s: Source) -> &mut f64 {
+        match s {
+            Source::Clicks => &mut self.clicks,
+            Source::Circle => &mut self.circle,
+            Source::Lens => &mut self.lens,
+            Source::Tilt => &mut self.tilt,
+            Source::Reference => &mut self.reference,
+        }
+    }
+
+    /// The largest share, if any is above zero.
+    pub fn dominant(&self) -> Option<Source> {
+        Source::ALL.into_iter().filter(|&s| self.of(s) > 0.0).max_by(|&a, &b| self.of(a).total_cmp(&self.of(b)))
+    }
+}
+
+/// One uncertain value of the camera model, varied in its configuration field.
+#[derive(Debug, Clone, Copy)]
+enum Knob {
+    /// Centre x, y of the single lens (None) or of lens i.
+    CenterX(Option<usize>),
+    CenterY(Option<usize>),
+    Radius(Option<usize>),
+    Fov(Option<usize>),
+    K(Option<usize>, usize),
+    Yaw,
+    Pitch,
+    Roll,
+}
+
+impl Knob {
+    fn source(self) -> Source {
+        match self {
+            Knob::CenterX(_) | Knob::CenterY(_) | Knob::Radius(_) => Source::Circle,
+            Knob::Fov(_) | Knob::K(..) => Source::Lens,
+            Knob::Yaw | Knob::Pitch | Knob::Roll => Source::Tilt,
+        }
+    }
+
+    fn name(self) -> String {
+        let at = |l: Option<usize>| l.map(|i| format!("lens[{i}].")).unwrap_or_default();
+        match self {
+            Knob::CenterX(l) | Knob::CenterY(l) => format!("{}center_sigma", at(l)),
+            Knob::Radius(l) => format!("{}radius_sigma", at(l)),
+            Knob::Fov(l) => format!("{}fov_sigma", at(l)),
+            Knob::K(l, _) => format!("{}k_sigma", at(l)),
+            Knob::Yaw => "camera_yaw_sigma".into(),
+            Knob::Pitch => "camera_pitch_sigma".into(),
+            Knob::Roll => "camera_roll_sigma".into(),
+        }
+    }
+
+    /// The spec with this value moved by `delta` (the spec has its defaults written out).
+    fn nudge(self, spec: &CameraSpec, delta: f64) -> CameraSpec {
+        let mut s = spec.clone();
+        let bump = |v: &mut Option<f64>| *v = Some(v.unwrap_or(0.0) + delta);
+        let bump2 = |v: &mut Option<[f64; 2]>, i: usize| {
+            let mut a = v.unwrap_or([0.0; 2]);
+            a[i] += delta;
+            *v = Some(a);
+        };
+        let bump4 = |v: &mut Option<[f64; 4]>, i: usize| {
+            let mut a = v.unwrap_or([0.0; 4]);
+            a[i] += delta;
+            *v = Some(a);
+        };
+        let lens = |s: &mut CameraSpec, i: usize, f: &mut dyn FnMut(&mut LensSpec)| {
+            if let Some(LensField::Lenses(l)) = &mut s.lens {
+                if let Some(l) = l.get_mut(i) {
+                    f(l);
+                }
+            }
+        };
+        match self {
+            Knob::CenterX(None) => bump2(&mut s.center, 0),
+            Knob::CenterY(None) => bump2(&mut s.center, 1),
+            Knob::Radius(None) => bump(&mut s.radius),
+            Knob::Fov(None) => bump(&mut s.fov),
+            Knob::K(None, j) => bump4(&mut s.k, j),
+            Knob::CenterX(Some(i)) => lens(&mut s, i, &mut |l| bump2(&mut l.center, 0)),
+            Knob::CenterY(Some(i)) => lens(&mut s, i, &mut |l| bump2(&mut l.center, 1)),
+            Knob::Radius(Some(i)) => lens(&mut s, i, &mut |l| bump(&mut l.radius)),
+            Knob::Fov(Some(i)) => lens(&mut s, i, &mut |l| bump(&mut l.fov)),
+            Knob::K(Some(i), j) => lens(&mut s, i, &mut |l| bump4(&mut l.k, j)),
+            Knob::Yaw => bump(&mut s.camera_yaw),
+            Knob::Pitch => bump(&mut s.camera_pitch),
+            Knob::Roll => bump(&mut s.camera_roll),
+        }
+        s
+    }
+
+    /// The finite-difference step, in the value's unit.
+    fn step(self) -> f64 {
+        match self {
+            Knob::K(..) => 1e-5,
+            _ => 1e-3,
+        }
+    }
+}
+
+/// The camera model's uncertain values with their sigmas (those above zero).
+fn knobs(spec: &CameraSpec) -> Vec<(Knob, f64)> {
+    let mut out = Vec::new();
+    let mut lens = |l: Option<usize>, c: Option<[f64; 2]>, r: Option<f64>, f: Option<f64>, k: Option<[f64; 4]>| {
+        if let Some(c) = c {
+            out.push((Knob::CenterX(l), c[0]));
+            out.push((Knob::CenterY(l), c[1]));
+        }
+        if let Some(r) = r {
+            out.push((Knob::Radius(l), r));
+        }
+        if let Some(f) = f {
+            out.push((Knob::Fov(l), f));
+        }
+        if let Some(k) = k {
+            out.extend((0..4).map(|j| (Knob::K(l, j), k[j])));
+        }
+    };
+    match &spec.lens {
+        Some(LensField::Lenses(list)) => {
+            for (i, l) in list.iter().enumerate() {
+                lens(Some(i), l.center_sigma, l.radius_sigma, l.fov_sigma, l.k_sigma);
+            }
+        }
+        _ => lens(None, spec.center_sigma, spec.radius_sigma, spec.fov_sigma, spec.k_sigma),
+    }
+    for (knob, sig) in [(Knob::Yaw, spec.camera_yaw_sigma), (Knob::Pitch, spec.camera_pitch_sigma), (Knob::Roll, spec.camera_roll_sigma)] {
+        if let Some(sig) = sig {
+            out.push((knob, sig));
+        }
+    }
+    out.retain(|(_, s)| *s > 0.0);
+    out
+}
+
+/// The request's inputs as a flat vector (clicks, then the reference length), with their
+/// sigmas and sources, and back.
+fn params(req: &Request) -> (Vec<f64>, Vec<f64>, Vec<Source>) {
     let mut p = vec![req.feet.u, req.feet.v, req.head.u, req.head.v];
     let mut s = vec![req.click_sigma; 4];
+    let mut src = vec![Source::Clicks; 4];
     match req.reference {
         Reference::CameraHeight { height, sigma } => {
             p.push(height);
             s.push(sigma);
+            src.push(Source::Reference);
         }
         Reference::Tripod { spacing, sigma, foot } => {
             p.extend([foot.u, foot.v, spacing]);
             s.extend([req.click_sigma, req.click_sigma, sigma]);
+            src.extend([Source::Clicks, Source::Clicks, Source::Reference]);
         }
         Reference::Object { base, top, height, sigma } => {
             p.extend([base.u, base.v, top.u, top.v, height]);
             s.extend([req.click_sigma, req.click_sigma, req.click_sigma, req.click_sigma, sigma]);
+            src.extend([Source::Clicks, Source::Clicks, Source::Clicks, Source::Clicks, Source::Reference]);
         }
     }
     for (a, b) in &req.verticals {
         p.extend([a.u, a.v, b.u, b.v]);
         s.extend([req.click_sigma; 4]);
+        src.extend([Source::Clicks; 4]);
     }
-    (p, s)
+    (p, s, src)
 }
 
 fn with_params(req: &Request, p: &[f64]) -> Request {
@@ -351,56 +556,123 @@ fn with_params(req: &Request, p: &[f64]) -> Request {
     r
 }
 
-/// Measures, propagating every input's uncertainty to first order (numerical Jacobian).
-pub fn measure(camera: &Camera, req: &Request) -> Result<Measurement> {
+fn check_click_sigma(req: &Request) -> Result<()> {
     if !(req.click_sigma.is_finite() && req.click_sigma >= 0.0) {
         return Err(Error::param("--click-sigma", req.click_sigma, "must be zero or a positive number of pixels"));
     }
+    Ok(())
+}
+
+/// The gradient of (height, camera height, distance) along one input by central differences,
+/// one-sided where a step leaves the image or the lens; None when neither side evaluates.
+fn gradient(centre: [f64; 3], h: f64, eval: impl Fn(f64) -> Option<[f64; 3]>) -> Option<[f64; 3]> {
+    match (eval(h), eval(-h)) {
+        (Some(a), Some(b)) => Some([0, 1, 2].map(|k| (a[k] - b[k]) / (2.0 * h))),
+        (Some(a), None) => Some([0, 1, 2].map(|k| (a[k] - centre[k]) / h)),
+        (None, Some(b)) => Some([0, 1, 2].map(|k| (centre[k] - b[k]) / h)),
+        (None, None) => None,
+    }
+}
+
+fn triple(s: &Solution) -> [f64; 3] {
+    [s.height, s.camera_height, s.distance]
+}
+
+/// Measures with a known camera, propagating the clicks' and the reference's uncertainty to
+/// first order (numerical Jacobian).
+pub fn measure(camera: &Camera, req: &Request) -> Result<Measurement> {
+    check_click_sigma(req)?;
     let base = solve(camera, req)?;
-    let (p, sig) = params(req);
-    let mut var = [0.0f64; 3];
+    let mut acc = Accumulator::default();
+    request_terms(req, &base, &mut acc, |r| solve(camera, r).ok());
+    Ok(acc.finish(&base))
+}
+
+/// Measures on an image of `width` × `height` pixels whose camera is `spec`, propagating to
+/// first order every uncertainty: the clicks', the reference's, and the camera model's
+/// (`center_sigma`, `radius_sigma`, `fov_sigma`, `k_sigma`, `camera_yaw_sigma`,
+/// `camera_pitch_sigma`, `camera_roll_sigma` of the spec, or of its lenses). The result says
+/// how much each source contributes.
+pub fn measure_with_model(spec: &CameraSpec, width: u32, height: u32, req: &Request) -> Result<Measurement> {
+    check_click_sigma(req)?;
+    let spec = spec.with_defaults(width, height);
+    let camera = spec.build(width, height)?;
+    let base = solve(&camera, req)?;
+    let mut acc = Accumulator::default();
+    request_terms(req, &base, &mut acc, |r| solve(&camera, r).ok());
+    let centre = triple(&base);
+    for (knob, sigma) in knobs(&spec) {
+        let h = knob.step();
+        let eval = |delta: f64| {
+            let cam = knob.nudge(&spec, delta).build(width, height).ok()?;
+            solve(&cam, req).ok().map(|s| triple(&s))
+        };
+        let grad = gradient(centre, h, eval).ok_or_else(|| {
+            Error::param(
+                knob.name(),
+                sigma,
+                "varying the camera by it puts the clicks outside the lens; check the camera model",
+            )
+        })?;
+        acc.add(knob.source(), grad, sigma);
+    }
+    Ok(acc.finish(&base))
+}
+
+/// The clicks' and the reference length's terms.
+fn request_terms(req: &Request, base: &Solution, acc: &mut Accumulator, solve: impl Fn(&Request) -> Option<Solution>) {
+    let (p, sig, src) = params(req);
+    let centre = triple(base);
     for i in 0..p.len() {
         if sig[i] == 0.0 {
             continue;
         }
-        // Central difference; one-sided where a step leaves the image or the lens.
-        let h = if is_length_param(req, i) { 1e-4 * p[i].abs().max(1.0) } else { 1e-3 };
+        let h = if src[i] == Source::Reference { 1e-4 * p[i].abs().max(1.0) } else { 1e-3 };
         let eval = |delta: f64| {
             let mut q = p.clone();
             q[i] += delta;
-            solve(camera, &with_params(req, &q)).ok().map(|s| [s.height, s.camera_height, s.distance])
+            solve(&with_params(req, &q)).map(|s| triple(&s))
         };
-        let centre = [base.height, base.camera_height, base.distance];
-        let grad = match (eval(h), eval(-h)) {
-            (Some(a), Some(b)) => [0, 1, 2].map(|k| (a[k] - b[k]) / (2.0 * h)),
-            (Some(a), None) => [0, 1, 2].map(|k| (a[k] - centre[k]) / h),
-            (None, Some(b)) => [0, 1, 2].map(|k| (centre[k] - b[k]) / h),
-            (None, None) => [0.0; 3],
-        };
-        for k in 0..3 {
-            var[k] += (grad[k] * sig[i]).powi(2);
-        }
+        acc.add(src[i], gradient(centre, h, eval).unwrap_or([0.0; 3]), sig[i]);
     }
-    Ok(Measurement {
-        height: base.height,
-        height_sigma: var[0].sqrt(),
-        camera_height: base.camera_height,
-        camera_height_sigma: var[1].sqrt(),
-        ground_distance: base.distance,
-        ground_distance_sigma: var[2].sqrt(),
-        feet_depression: deg(base.depression),
-        head_elevation: deg(base.elevation),
-        azimuth: deg(base.azimuth),
-        tilt: deg(base.up.y.clamp(-1.0, 1.0).acos()),
-        up: [base.up.x, base.up.y, base.up.z],
-    })
 }
 
-fn is_length_param(req: &Request, i: usize) -> bool {
-    match req.reference {
-        Reference::CameraHeight { .. } => i == 4,
-        Reference::Tripod { .. } => i == 6,
-        Reference::Object { .. } => i == 8,
+/// Sums of squared first-order terms.
+#[derive(Default)]
+struct Accumulator {
+    var: [f64; 3],
+    height_by_source: [f64; 5],
+}
+
+impl Accumulator {
+    fn add(&mut self, source: Source, grad: [f64; 3], sigma: f64) {
+        for k in 0..3 {
+            self.var[k] += (grad[k] * sigma).powi(2);
+        }
+        let i = Source::ALL.iter().position(|&s| s == source).unwrap_or(0);
+        self.height_by_source[i] += (grad[0] * sigma).powi(2);
+    }
+
+    fn finish(&self, base: &Solution) -> Measurement {
+        let mut contributions = Contributions::default();
+        for (i, s) in Source::ALL.into_iter().enumerate() {
+            *contributions.slot(s) = self.height_by_source[i].sqrt();
+        }
+        Measurement {
+            height: base.height,
+            height_sigma: self.var[0].sqrt(),
+            camera_height: base.camera_height,
+            camera_height_sigma: self.var[1].sqrt(),
+            ground_distance: base.distance,
+            ground_distance_sigma: self.var[2].sqrt(),
+            feet_depression: deg(base.depression),
+            head_elevation: deg(base.elevation),
+            azimuth: deg(base.azimuth),
+            tilt: deg(base.up.y.clamp(-1.0, 1.0).acos()),
+            up: [base.up.x, base.up.y, base.up.z],
+            contributions,
+            dominant: contributions.dominant(),
+        }
     }
 }
 
