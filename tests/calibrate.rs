@@ -144,6 +144,11 @@ fn the_command_prints_json_writes_a_camera_block_and_a_picture() {
     let cfg = Config::parse(&text, Path::new("camera.toml")).unwrap();
     assert_eq!(cfg.camera.len(), 1);
     assert_eq!(cfg.camera[0].name.as_deref(), Some("f"));
+    // The uncertainties are fields too, for `measure` to propagate; the fov was not measured.
+    let cam = &cfg.camera[0];
+    assert!(cam.center_sigma.is_some() && cam.radius_sigma.is_some(), "{text}");
+    assert!(cam.camera_pitch_sigma.is_some() && cam.camera_roll_sigma.is_some(), "{text}");
+    assert_eq!(cam.fov_sigma, None);
     // Pasted under a [daemon] table, check-config accepts it.
     let full = format!("[daemon]\nledger = \"{}\"\noutput_dir = \"{}\"\n\n{text}", d("ledger.jsonl"), d("out"));
     std::fs::write(d("flat360.toml"), full).unwrap();

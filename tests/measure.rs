@@ -528,3 +528,147 @@ fn measure_rejects_impossible_clicks_and_references() {
         "--feet = 3,3: outside the lens",
     );
 }
+
+#[test]
+fn measure_takes_the_camera_and_its_uncertainties_from_calibrate_and_says_what_dominates() {
+    let dir = common::tempdir();
+    let d = |n: &str| dir.path().join(n).to_string_lossy().to_string();
+    common::run_ok(&[
+        "synth",
+        "-o",
+        &d("f.png"),
+        "--projection",
+        "fisheye",
+        "--size",
+        "1024x1024",
+        "--center",
+        "515.3,507.6",
+        "--radius",
+        "480",
+        "--fov",
+        "180",
+        "--camera-height",
+        "275",
+        "--pole",
+        "120,150,175,3",
+        "--scene-json",
+        &d("scene.json"),
+    ]);
+    // calibrate finds the circle and writes its uncertainty into the camera block.
+    common::run_ok(&["calibrate", &d("f.png"), "-o", &d("camera.toml")]);
+    let block = std::fs::read_to_string(d("camera.toml")).unwrap();
+    assert!(block.contains("center_sigma = [") && block.contains("radius_sigma = "), "{block}");
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d("scene.json")).unwrap()).unwrap();
+    let px = |k: usize| {
+        let p = &doc["landmarks"][k]["pixel"];
+        format!("{},{}", p[0].as_f64().unwrap(), p[1].as_f64().unwrap())
+    };
+    let base = [
+        "measure",
+        &d("f.png"),
+        "--config",
+        &d("camera.toml"),
+        "--camera",
+        "f",
+        "--feet",
+        &px(0),
+        "--head",
+        &px(1),
+        "--camera-height",
+        "275",
+        "--camera-height-sigma",
+        "2",
+        "--fov-sigma",
+        "1.5",
+        "--camera-pitch-sigma",
+        "0.5",
+        "--camera-roll-sigma",
+        "0.5",
+        "--click-sigma",
+        "1",
+    ]
+    .map(String::from)
+    .to_vec();
+    let args = |extra: &[&str]| -> Vec<String> { base.iter().cloned().chain(extra.iter().map(|s| s.to_string())).collect() };
+    let ledger = d("ledger.jsonl");
+    let a = args(&["--json", "--ledger", &ledger]);
+    let out = common::run_ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let h = m["height"].as_f64().unwrap();
+    let sigma = m["height_sigma"].as_f64().unwrap();
+    assert!((h - 175.0).abs() < 2.0 * sigma.max(0.5), "height {h} ± {sigma}");
+    let c = &m["height_sigma_contributions"];
+    let mut sum = 0.0;
+    for k in ["clicks", "circle", "lens", "tilt", "reference"] {
+        let x = c[k].as_f64().unwrap_or_else(|| panic!("{k} missing in {c}"));
+        assert!(x > 0.0, "{k} is zero in {c}");
+        sum += x * x;
+    }
+    assert!((sum.sqrt() - sigma).abs() < 1e-6 * sigma);
+    let dominant = m["dominant"].as_str().unwrap();
+    let largest = ["clicks", "circle", "lens", "tilt", "reference"]
+        .into_iter()
+        .max_by(|a, b| c[*a].as_f64().unwrap().total_cmp(&c[*b].as_f64().unwrap()))
+        .unwrap();
+    assert_eq!(dominant, largest);
+    assert!(m["camera_model"]["radius_sigma"].is_number(), "{m}");
+    eprintln!("rendered ceiling fisheye, calibrated circle: height {h:.1} ± {sigma:.2}, {c}, dominant {dominant}");
+
+    // The ledger keeps the model with its uncertainties and the contributions.
+    let text = std::fs::read_to_string(&ledger).unwrap();
+    let rec: serde_json::Value = text
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .find(|r| r["kind"] == "measure")
+        .expect("a measure record");
+    let body = &rec["body"];
+    assert!(body["camera_model"]["center_sigma"].is_array(), "{rec}");
+    assert_eq!(body["camera_model"]["fov_sigma"], 1.5);
+    assert_eq!(body["result"]["dominant"], dominant);
+    assert!(body["result"]["contributions"]["circle"].as_f64().unwrap() > 0.0);
+    common::run_ok(&["verify", &ledger]);
+    let py = std::process::Command::new("python3")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/verify_ledger.py"))
+        .arg(&ledger)
+        .output()
+        .unwrap();
+    assert!(py.status.success(), "verify_ledger.py: {}", String::from_utf8_lossy(&py.stderr));
+
+    // The text says which source dominates.
+    let out = common::run_ok(&base.iter().map(String::as_str).collect::<Vec<_>>());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("dominated by") && text.contains("height sigma from"), "{text}");
+
+    // Camera-model uncertainties belong to the original image, not a flattened view.
+    let bad = common::run(&[
+        "measure",
+        &d("f.png"),
+        "--view",
+        "flat",
+        "--feet",
+        "10,10",
+        "--head",
+        "10,5",
+        "--camera-height",
+        "275",
+        "--fov-sigma",
+        "1",
+    ]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("original image"));
+    let neg = common::run(&[
+        "measure",
+        &d("f.png"),
+        "--projection",
+        "fisheye",
+        "--feet",
+        &px(0),
+        "--head",
+        &px(1),
+        "--camera-height",
+        "275",
+        "--radius-sigma=-1",
+    ]);
+    assert!(!neg.status.success());
+    assert!(String::from_utf8_lossy(&neg.stderr).contains("radius_sigma"), "{}", String::from_utf8_lossy(&neg.stderr));
+}

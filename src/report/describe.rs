@@ -518,6 +518,58 @@ pub(super) fn method_paragraphs(m: &Methods) -> Vec<(String, String)> {
 }
 
 /// A measurement in words: value, uncertainty, what it covers and not, the reference used.
+/// The sources of a measurement's recorded contributions that are above zero, largest first,
+/// as (words, share).
+fn contributions(body: &Value) -> Option<Vec<(&'static str, f64)>> {
+    let c = body.get("result")?.get("contributions")?;
+    let mut v: Vec<(&'static str, f64)> = [
+        ("clicks", "the clicks"),
+        ("circle", "the image circle's centre and radius"),
+        ("lens", "the lens's field of view or coefficients"),
+        ("tilt", "the camera's tilt"),
+        ("reference", "the reference length"),
+    ]
+    .into_iter()
+    .filter_map(|(k, words)| num(c.get(k)).filter(|x| *x > 0.0).map(|x| (words, x)))
+    .collect();
+    v.sort_by(|a, b| b.1.total_cmp(&a.1));
+    Some(v)
+}
+
+fn covered_words(body: &Value) -> String {
+    let generic = "the stated uncertainty of every click (feet, head, the reference's clicks and the vertical segments) and of \
+                   the reference length, propagated to first order through the camera model and the levelling";
+    match contributions(body) {
+        Some(v) if !v.is_empty() => {
+            let parts: Vec<String> = v.iter().map(|(w, x)| format!("{w} ± {}", fmt(*x, 2))).collect();
+            format!(
+                "the stated uncertainties, propagated to first order through the camera model and the levelling; \
+                 each source's share of the height's standard deviation: {}; the largest is {}",
+                parts.join(", "),
+                v[0].0
+            )
+        }
+        _ => generic.into(),
+    }
+}
+
+fn uncovered_words(body: &Value) -> String {
+    let model_covered = contributions(body).is_some_and(|v| v.iter().any(|(w, _)| w.contains("circle") || w.contains("lens")));
+    let model = if model_covered {
+        "errors of the camera model beyond its stated uncertainties (a wrong lens model, a circle or field of view \
+         off by more than their sigmas; a part of the model given without an uncertainty is taken as exact)"
+    } else {
+        "errors of the lens model and of the camera's calibration (image-circle centre and radius, field of view), \
+         which are taken as exact"
+    };
+    format!(
+        "{model}; a camera height or reference length wrong beyond its stated uncertainty; the \
+         person's stance and posture (bent knees, head tilt, hair, headwear, footwear) and whether the feet and \
+         the reference stand on the same flat, level floor; whether the clicked points are the true feet and top \
+         of the head (the click uncertainty is the examiner's estimate)"
+    )
+}
+
 pub(super) fn measurement_facts(body: &Value) -> Vec<Fact> {
     let r = body.get("result");
     let g = |k: &str| num(r.and_then(|r| r.get(k)));
@@ -574,19 +626,8 @@ pub(super) fn measurement_facts(body: &Value) -> Vec<Fact> {
                 g("tilt").map_or("?".into(), |x| fmt(x, 2)),
             ),
         ),
-        Fact::plain(
-            "the uncertainty covers",
-            "the stated uncertainty of every click (feet, head, the reference's clicks and the vertical segments) and of \
-             the reference length, propagated to first order through the camera model and the levelling",
-        ),
-        Fact::plain(
-            "it does not cover",
-            "errors of the lens model and of the camera's calibration (image-circle centre and radius, field of view), \
-             which are taken as exact; a camera height or reference length wrong beyond its stated uncertainty; the \
-             person's stance and posture (bent knees, head tilt, hair, headwear, footwear) and whether the feet and \
-             the reference stand on the same flat, level floor; whether the clicked points are the true feet and top \
-             of the head (the click uncertainty is the examiner's estimate)",
-        ),
+        Fact::plain("the uncertainty covers", covered_words(body)),
+        Fact::plain("it does not cover", uncovered_words(body)),
     ]
 }
 
