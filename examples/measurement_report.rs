@@ -154,6 +154,103 @@ fn main() {
         }
     }
 
+    println!("\n## The camera model uncertain too\n");
+    println!("The examiner's camera model is itself measured (`flat360 calibrate`): each trial draws the");
+    println!("believed image-circle centre and radius, field of view, pitch and roll, and the reference");
+    println!("length from their stated sigmas around the truth, and the clicks as above; `measure`");
+    println!("propagates all of them (`measure_with_model`). Ceiling fisheye: true camera 190°, circle");
+    println!("off-centre, tilted 2° and −1.5°. 300 trials per scene; *clicks only* is the coverage the");
+    println!("click contribution alone would give — the sigma the tool reported before.\n");
+    println!("| scenes | σ clicks, centre, radius, fov, tilt, reference | within 1σ | within 2σ | clicks only, 2σ |");
+    println!("|---|---|---|---|---|");
+    let fish = Sigmas { click: 1.0, center: 2.0, radius: 3.0, fov: 1.5, tilt: 0.5, reference: 3.0 };
+    let fish_small = Sigmas { click: 1.0, center: 0.5, radius: 1.0, fov: 0.5, tilt: 0.2, reference: 1.0 };
+    let equi = Sigmas { click: 1.0, center: 0.0, radius: 0.0, fov: 0.0, tilt: 0.3, reference: 0.5 };
+    let fisheye_scenes: Vec<(Situation, flat360::config::CameraSpec, [u32; 2])> =
+        [(275.0, 150.0, 40.0, 175.0), (300.0, 300.0, 200.0, 160.0), (250.0, 80.0, 300.0, 180.0)]
+            .into_iter()
+            .map(|(hc, d, az, h)| {
+                let (s, t) = tilted_ceiling(hc, d, az, h);
+                (s, t, [2048, 2048])
+            })
+            .collect();
+    let thesis_scenes: Vec<(Situation, flat360::config::CameraSpec, [u32; 2])> =
+        [(150.0, 90.0, 30.0), (120.0, 120.0, -60.0), (180.0, 60.0, 0.0)]
+            .into_iter()
+            .map(|(hc, d, o)| {
+                let t = flat360::config::CameraSpec { camera_pitch: Some(0.0), camera_roll: Some(0.0), ..Default::default() };
+                let mut s = thesis(hc, d, o);
+                s.camera = t.build(5376, 2688).unwrap();
+                (s, t, [5376, 2688])
+            })
+            .collect();
+    for (label, scenes, sg, unit) in [
+        ("ceiling fisheye, camera height", &fisheye_scenes, &fish, "cm"),
+        ("ceiling fisheye, camera height", &fisheye_scenes, &fish_small, "cm"),
+        ("thesis grid, tripod", &thesis_scenes, &equi, "cm"),
+    ] {
+        let (mut in1, mut in2, mut clicks2, mut n) = (0, 0, 0, 0);
+        for (s, truth, [w, h]) in scenes {
+            for _ in 0..300 {
+                let spec = believed(truth, sg, &mut rng);
+                let req = jittered_request(s, sg, &mut rng);
+                let m = flat360::measure::measure_with_model(&spec, *w, *h, &req).expect("measurable scene");
+                let e = (m.height - s.subject.height).abs();
+                n += 1;
+                in1 += (e <= m.height_sigma) as usize;
+                in2 += (e <= 2.0 * m.height_sigma) as usize;
+                clicks2 += (e <= 2.0 * m.contributions.clicks) as usize;
+            }
+        }
+        let sig = if sg.center > 0.0 {
+            format!("{} px, {} px, {} px, {}°, {}°, {} {unit}", sg.click, sg.center, sg.radius, sg.fov, sg.tilt, sg.reference)
+        } else {
+            format!("{} px, —, —, —, {}°, {} {unit}", sg.click, sg.tilt, sg.reference)
+        };
+        println!(
+            "| {label}, {} | {sig} | {:.1} % | {:.1} % | {:.1} % |",
+            scenes.len(),
+            100.0 * in1 as f64 / n as f64,
+            100.0 * in2 as f64 / n as f64,
+            100.0 * clicks2 as f64 / n as f64
+        );
+    }
+    println!("\nWhich source dominates depends on where the person stands. A ceiling fisheye at 275 cm");
+    println!("(equidistant 180°), a 175 cm person, exact clicks, sigmas: clicks 1 px, centre 0.5 px,");
+    println!("radius 1 px, fov 1°, pitch and roll 0.3°, camera height 2 cm; each source's share of the");
+    println!("height's one sigma (cm; they add in quadrature):\n");
+    println!("| distance | height ± σ | clicks | circle | lens | tilt | reference | dominant |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for dist in [60.0, 150.0, 250.0, 400.0] {
+        let s = ceiling(275.0, dist, 40.0, 175.0);
+        let mut req = by_camera_height(&s, Clicking::Exact, 1.0, &mut rng);
+        req.reference = flat360::measure::Reference::CameraHeight { height: 275.0, sigma: 2.0 };
+        let spec = flat360::config::CameraSpec {
+            projection: Some(flat360::config::ProjectionKind::Fisheye),
+            lens: Some(flat360::config::LensField::Model(flat360::config::LensKind::Equidistant)),
+            fov: Some(180.0),
+            center_sigma: Some([0.5, 0.5]),
+            radius_sigma: Some(1.0),
+            fov_sigma: Some(1.0),
+            camera_pitch_sigma: Some(0.3),
+            camera_roll_sigma: Some(0.3),
+            ..Default::default()
+        };
+        let m = flat360::measure::measure_with_model(&spec, 2048, 2048, &req).expect("measurable scene");
+        let c = m.contributions;
+        println!(
+            "| {dist} cm | {:.1} ± {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} |",
+            m.height,
+            m.height_sigma,
+            c.clicks,
+            c.circle,
+            c.lens,
+            c.tilt,
+            c.reference,
+            m.dominant.map_or("—", |d| d.words())
+        );
+    }
+
     println!("\n## Levelling a tilted camera\n");
     println!("The thesis grid scene at 150 cm height, 90 cm depth, with the camera truly tilted but modelled");
     println!("as level; two studs (vertical poles elsewhere in the room) clicked as `--vertical` segments at");
@@ -203,6 +300,9 @@ fn main() {
     println!("Angles come from the clicked pixels through the image's camera model, after removing the tilt");
     println!("estimated from `--vertical` segments (the up direction is the least-squares intersection of");
     println!("the planes through each segment and the camera centre). The uncertainty is first-order");
-    println!("propagation of every click coordinate (σ = `--click-sigma`) and of the reference length");
-    println!("(σ = `--reference-sigma`) through the whole chain, with a numerical Jacobian.");
+    println!("propagation of every click coordinate (σ = `--click-sigma`), of the reference length");
+    println!("(σ = `--reference-sigma` or `--camera-height-sigma`) and of the camera model (`center_sigma`,");
+    println!("`radius_sigma`, `fov_sigma`, `k_sigma`, `camera_pitch_sigma`, `camera_roll_sigma` of the camera");
+    println!("block or the command line) through the whole chain, with a numerical Jacobian; `--json`");
+    println!("reports each source's share (`height_sigma_contributions`) and the `dominant` one.");
 }

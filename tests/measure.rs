@@ -140,36 +140,6 @@ fn the_reported_sigma_is_honest_under_jittered_clicks() {
     assert!((0.92..=0.98).contains(&coverage), "coverage {coverage}");
 }
 
-/// One-sigma uncertainties of every input of a Monte-Carlo case.
-struct Sigmas {
-    click: f64,
-    center: f64,
-    radius: f64,
-    fov: f64,
-    tilt: f64,
-    reference: f64,
-}
-
-/// The examiner's belief about a camera: the truth moved by one draw of each uncertainty,
-/// with the uncertainties written in the spec as `calibrate` writes them.
-fn believed(truth: &CameraSpec, sg: &Sigmas, rng: &mut Rng) -> CameraSpec {
-    let mut b = truth.clone();
-    if truth.projection == Some(ProjectionKind::Fisheye) {
-        let c = truth.center.unwrap();
-        b.center = Some([c[0] + sg.center * rng.gauss(), c[1] + sg.center * rng.gauss()]);
-        b.radius = Some(truth.radius.unwrap() + sg.radius * rng.gauss());
-        b.fov = Some(truth.fov.unwrap() + sg.fov * rng.gauss());
-        b.center_sigma = Some([sg.center; 2]);
-        b.radius_sigma = Some(sg.radius);
-        b.fov_sigma = Some(sg.fov);
-    }
-    b.camera_pitch = Some(truth.camera_pitch.unwrap_or(0.0) + sg.tilt * rng.gauss());
-    b.camera_roll = Some(truth.camera_roll.unwrap_or(0.0) + sg.tilt * rng.gauss());
-    b.camera_pitch_sigma = Some(sg.tilt);
-    b.camera_roll_sigma = Some(sg.tilt);
-    b
-}
-
 #[test]
 fn the_total_sigma_is_honest_when_every_input_is_jittered() {
     // Clicks, image circle, field of view, tilt and the reference length are all drawn from
@@ -177,18 +147,7 @@ fn the_total_sigma_is_honest_when_every_input_is_jittered() {
     // two sigmas in 90–99 % of the trials, and no single source may be left out.
     let mut rng = Rng(6);
     let fisheye = |hc: f64, dist: f64, az: f64, h: f64| {
-        let truth = CameraSpec {
-            projection: Some(ProjectionKind::Fisheye),
-            lens: Some(LensField::Model(LensKind::Equidistant)),
-            fov: Some(190.0),
-            center: Some([1031.0, 1012.0]),
-            radius: Some(1005.0),
-            camera_pitch: Some(2.0),
-            camera_roll: Some(-1.5),
-            ..CameraSpec::default()
-        };
-        let mut s = ceiling(hc, dist, az, h);
-        s.camera = truth.build(2048, 2048).unwrap();
+        let (s, truth) = tilted_ceiling(hc, dist, az, h);
         (s, truth, [2048u32, 2048])
     };
     let equirect = |hc: f64, depth: f64, off: f64| {
@@ -211,20 +170,7 @@ fn the_total_sigma_is_honest_when_every_input_is_jittered() {
     for ((s, truth, [w, h]), sg) in &cases {
         for _ in 0..300 {
             let spec = believed(truth, sg, &mut rng);
-            let mut req = if s.scene.tripod_spacing.is_some() {
-                by_tripod(s, Clicking::Jitter(sg.click), sg.click, &mut rng)
-            } else {
-                by_camera_height(s, Clicking::Jitter(sg.click), sg.click, &mut rng)
-            };
-            req.reference = match req.reference {
-                Reference::CameraHeight { height, .. } => {
-                    Reference::CameraHeight { height: height + sg.reference * rng.gauss(), sigma: sg.reference }
-                }
-                Reference::Tripod { spacing, foot, .. } => {
-                    Reference::Tripod { spacing: spacing + sg.reference * rng.gauss(), sigma: sg.reference, foot }
-                }
-                other => other,
-            };
+            let req = jittered_request(s, sg, &mut rng);
             let m = measure_with_model(&spec, *w, *h, &req).unwrap();
             let c = m.contributions;
             let sum = c.clicks.powi(2) + c.circle.powi(2) + c.lens.powi(2) + c.tilt.powi(2) + c.reference.powi(2);

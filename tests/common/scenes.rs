@@ -109,3 +109,69 @@ pub fn by_tripod(s: &Situation, how: Clicking, sigma: f64, rng: &mut Rng) -> Req
         click_sigma: sigma,
     }
 }
+
+/// One-sigma uncertainties of every input of a Monte-Carlo case.
+pub struct Sigmas {
+    pub click: f64,
+    pub center: f64,
+    pub radius: f64,
+    pub fov: f64,
+    pub tilt: f64,
+    pub reference: f64,
+}
+
+/// The examiner's belief about a camera: the truth moved by one draw of each uncertainty,
+/// with the uncertainties written in the spec as `calibrate` writes them.
+pub fn believed(truth: &CameraSpec, sg: &Sigmas, rng: &mut Rng) -> CameraSpec {
+    let mut b = truth.clone();
+    if truth.projection == Some(ProjectionKind::Fisheye) {
+        let c = truth.center.unwrap();
+        b.center = Some([c[0] + sg.center * rng.gauss(), c[1] + sg.center * rng.gauss()]);
+        b.radius = Some(truth.radius.unwrap() + sg.radius * rng.gauss());
+        b.fov = Some(truth.fov.unwrap() + sg.fov * rng.gauss());
+        b.center_sigma = Some([sg.center; 2]);
+        b.radius_sigma = Some(sg.radius);
+        b.fov_sigma = Some(sg.fov);
+    }
+    b.camera_pitch = Some(truth.camera_pitch.unwrap_or(0.0) + sg.tilt * rng.gauss());
+    b.camera_roll = Some(truth.camera_roll.unwrap_or(0.0) + sg.tilt * rng.gauss());
+    b.camera_pitch_sigma = Some(sg.tilt);
+    b.camera_roll_sigma = Some(sg.tilt);
+    b
+}
+
+/// A request whose clicks and reference length are drawn from their uncertainties.
+pub fn jittered_request(s: &Situation, sg: &Sigmas, rng: &mut Rng) -> Request {
+    let mut req = if s.scene.tripod_spacing.is_some() {
+        by_tripod(s, Clicking::Jitter(sg.click), sg.click, rng)
+    } else {
+        by_camera_height(s, Clicking::Jitter(sg.click), sg.click, rng)
+    };
+    req.reference = match req.reference {
+        Reference::CameraHeight { height, .. } => {
+            Reference::CameraHeight { height: height + sg.reference * rng.gauss(), sigma: sg.reference }
+        }
+        Reference::Tripod { spacing, foot, .. } => {
+            Reference::Tripod { spacing: spacing + sg.reference * rng.gauss(), sigma: sg.reference, foot }
+        }
+        other => other,
+    };
+    req
+}
+
+/// A ceiling fisheye whose true camera is off-centre, 190°, tilted (2°, −1.5°), with that spec.
+pub fn tilted_ceiling(hc: f64, dist: f64, az: f64, h: f64) -> (Situation, CameraSpec) {
+    let truth = CameraSpec {
+        projection: Some(ProjectionKind::Fisheye),
+        lens: Some(LensField::Model(LensKind::Equidistant)),
+        fov: Some(190.0),
+        center: Some([1031.0, 1012.0]),
+        radius: Some(1005.0),
+        camera_pitch: Some(2.0),
+        camera_roll: Some(-1.5),
+        ..CameraSpec::default()
+    };
+    let mut s = ceiling(hc, dist, az, h);
+    s.camera = truth.build(2048, 2048).unwrap();
+    (s, truth)
+}
