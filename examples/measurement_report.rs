@@ -178,7 +178,11 @@ fn main() {
         [(150.0, 90.0, 30.0), (120.0, 120.0, -60.0), (180.0, 60.0, 0.0)]
             .into_iter()
             .map(|(hc, d, o)| {
-                let t = flat360::config::CameraSpec { camera_pitch: Some(0.0), camera_roll: Some(0.0), ..Default::default() };
+                let t = flat360::config::CameraSpec {
+                    camera_pitch: Some(0.0),
+                    camera_roll: Some(0.0),
+                    ..Default::default()
+                };
                 let mut s = thesis(hc, d, o);
                 s.camera = t.build(5376, 2688).unwrap();
                 (s, t, [5376, 2688])
@@ -203,7 +207,10 @@ fn main() {
             }
         }
         let sig = if sg.center > 0.0 {
-            format!("{} px, {} px, {} px, {}°, {}°, {} {unit}", sg.click, sg.center, sg.radius, sg.fov, sg.tilt, sg.reference)
+            format!(
+                "{} px, {} px, {} px, {}°, {}°, {} {unit}",
+                sg.click, sg.center, sg.radius, sg.fov, sg.tilt, sg.reference
+            )
         } else {
             format!("{} px, —, —, —, {}°, {} {unit}", sg.click, sg.tilt, sg.reference)
         };

@@ -730,7 +730,12 @@ impl CameraSpec {
     fn check_sigmas(&self) -> Result<()> {
         let mut all: Vec<(String, f64)> = Vec::new();
         let mut add = |name: &str, v: &[f64]| all.extend(v.iter().map(|x| (name.to_string(), *x)));
-        let lens_sigmas = |add: &mut dyn FnMut(&str, &[f64]), prefix: &str, c: Option<[f64; 2]>, r: Option<f64>, f: Option<f64>, k: Option<[f64; 4]>| {
+        let lens_sigmas = |add: &mut dyn FnMut(&str, &[f64]),
+                           prefix: &str,
+                           c: Option<[f64; 2]>,
+                           r: Option<f64>,
+                           f: Option<f64>,
+                           k: Option<[f64; 4]>| {
             add(&format!("{prefix}center_sigma"), c.as_ref().map(|c| c.as_slice()).unwrap_or(&[]));
             add(&format!("{prefix}radius_sigma"), r.as_slice());
             add(&format!("{prefix}fov_sigma"), f.as_slice());

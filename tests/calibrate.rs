@@ -149,6 +149,8 @@ fn the_command_prints_json_writes_a_camera_block_and_a_picture() {
     assert!(cam.center_sigma.is_some() && cam.radius_sigma.is_some(), "{text}");
     assert!(cam.camera_pitch_sigma.is_some() && cam.camera_roll_sigma.is_some(), "{text}");
     assert_eq!(cam.fov_sigma, None);
+    let r_sigma = j["radius_sigma"].as_f64().unwrap();
+    assert!((cam.radius_sigma.unwrap() - r_sigma).abs() < 1e-3, "{text} vs {j}");
     // Pasted under a [daemon] table, check-config accepts it.
     let full = format!("[daemon]\nledger = \"{}\"\noutput_dir = \"{}\"\n\n{text}", d("ledger.jsonl"), d("out"));
     std::fs::write(d("flat360.toml"), full).unwrap();

@@ -174,7 +174,11 @@ fn the_total_sigma_is_honest_when_every_input_is_jittered() {
             let m = measure_with_model(&spec, *w, *h, &req).unwrap();
             let c = m.contributions;
             let sum = c.clicks.powi(2) + c.circle.powi(2) + c.lens.powi(2) + c.tilt.powi(2) + c.reference.powi(2);
-            assert!((sum.sqrt() - m.height_sigma).abs() < 1e-9 * m.height_sigma.max(1.0), "{c:?} vs {}", m.height_sigma);
+            assert!(
+                (sum.sqrt() - m.height_sigma).abs() < 1e-9 * m.height_sigma.max(1.0),
+                "{c:?} vs {}",
+                m.height_sigma
+            );
             assert!(c.clicks > 0.0 && c.reference > 0.0 && c.tilt >= 0.0);
             if truth.projection == Some(ProjectionKind::Fisheye) {
                 assert!(c.circle > 0.0 && c.lens > 0.0, "{c:?}");
@@ -223,7 +227,12 @@ fn clicks_alone_understate_the_sigma_when_the_lens_is_uncertain() {
     let full = measure_with_model(&spec, 2048, 2048, &req).unwrap();
     assert!((full.height - clicks_only.height).abs() < 1e-9);
     assert!((full.contributions.clicks - clicks_only.height_sigma).abs() < 1e-9);
-    assert!(full.height_sigma > 2.0 * clicks_only.height_sigma, "{} vs {}", full.height_sigma, clicks_only.height_sigma);
+    assert!(
+        full.height_sigma > 2.0 * clicks_only.height_sigma,
+        "{} vs {}",
+        full.height_sigma,
+        clicks_only.height_sigma
+    );
     assert_eq!(full.dominant, Some(Source::Lens), "{:?}", full.contributions);
     eprintln!("ceiling 275 cm, subject 300 cm away: {:?}, total ±{:.2}", full.contributions, full.height_sigma);
 }
@@ -535,7 +544,8 @@ fn measure_takes_the_camera_and_its_uncertainties_from_calibrate_and_says_what_d
     ]
     .map(String::from)
     .to_vec();
-    let args = |extra: &[&str]| -> Vec<String> { base.iter().cloned().chain(extra.iter().map(|s| s.to_string())).collect() };
+    let args =
+        |extra: &[&str]| -> Vec<String> { base.iter().cloned().chain(extra.iter().map(|s| s.to_string())).collect() };
     let ledger = d("ledger.jsonl");
     let a = args(&["--json", "--ledger", &ledger]);
     let out = common::run_ok(&a.iter().map(String::as_str).collect::<Vec<_>>());

@@ -106,7 +106,33 @@ fn click_text(c: Click) -> String {
 impl Calibration {
     /// The camera block this calibration stands for (the configuration's schema).
     pub fn spec(&self) -> CameraSpec {
-        spec_with(self, &self.params())
+        let mut s = spec_with(self, &self.params());
+        // The uncertainties of what was measured, as `-o camera.toml` writes them.
+        if let Some(t) = &self.tilt {
+            s.camera_yaw_sigma = Some(t.camera_yaw_sigma);
+            s.camera_pitch_sigma = Some(t.camera_pitch_sigma);
+            s.camera_roll_sigma = Some(t.camera_roll_sigma);
+        }
+        let found = self.circles_found;
+        match &mut s.lens {
+            Some(LensField::Lenses(lenses)) => {
+                for (l, c) in lenses.iter_mut().zip(&self.circles) {
+                    if found {
+                        l.center_sigma = Some(c.center_sigma);
+                        l.radius_sigma = Some(c.radius_sigma);
+                    }
+                    l.fov_sigma = self.fov_sigma;
+                }
+            }
+            _ => {
+                if found {
+                    s.center_sigma = Some(self.circles[0].center_sigma);
+                    s.radius_sigma = Some(self.circles[0].radius_sigma);
+                }
+                s.fov_sigma = self.fov_sigma;
+            }
+        }
+        s
     }
 
     /// The parameters that carry an uncertainty: each circle's centre and radius, then the fov.

@@ -51,7 +51,13 @@ pub struct MeasureArgs {
     pub verticals: Vec<[f64; 4]>,
     /// One-sigma uncertainty of --camera-height (the same as --reference-sigma for that
     /// reference).
-    #[arg(long, value_name = "CM", allow_negative_numbers = true, requires = "camera_height", conflicts_with = "reference_sigma")]
+    #[arg(
+        long,
+        value_name = "CM",
+        allow_negative_numbers = true,
+        requires = "camera_height",
+        conflicts_with = "reference_sigma"
+    )]
     pub camera_height_sigma: Option<f64>,
     /// Standard deviation of each click, pixels.
     #[arg(long, value_name = "PX", default_value_t = 1.0, allow_negative_numbers = true)]
@@ -137,7 +143,11 @@ fn model_spec(a: &MeasureArgs) -> Result<Option<CameraSpec>> {
     let mut spec = match (&a.config, &a.camera) {
         (Some(path), Some(name)) => {
             if a.cam.any() {
-                return Err(Error::param("--config", path.display(), "give either --config or camera options, not both"));
+                return Err(Error::param(
+                    "--config",
+                    path.display(),
+                    "give either --config or camera options, not both",
+                ));
             }
             let cfg = Config::load(path)?;
             let mut c = cfg.camera(name).cloned().ok_or_else(|| {
@@ -361,11 +371,8 @@ fn print_report(req: &Request, m: &Measurement) {
     );
     println!("(units are the reference's; clicks assumed ±{} px)", req.click_sigma);
     let c = &m.contributions;
-    let shares: Vec<String> = Source::ALL
-        .into_iter()
-        .filter(|&s| c.of(s) > 0.0)
-        .map(|s| format!("{} ±{:.1}", s.words(), c.of(s)))
-        .collect();
+    let shares: Vec<String> =
+        Source::ALL.into_iter().filter(|&s| c.of(s) > 0.0).map(|s| format!("{} ±{:.1}", s.words(), c.of(s))).collect();
     if !shares.is_empty() {
         println!("height sigma from {}", shares.join(", "));
     }

@@ -37,7 +37,7 @@ pub enum Command {
     /// Extract one frame of a recording, untouched and flattened, with its provenance.
     Extract(extract::ExtractArgs),
     /// Measure the height of a person or object from clicks on one image.
-    Measure(measure::MeasureArgs),
+    Measure(Box<measure::MeasureArgs>),
     /// Find a fisheye camera's image circle(s), field of view, lens model and tilt.
     Calibrate(calibrate::CalibrateArgs),
     /// Verify a provenance ledger: chain, hashes, checkpoints, signatures, files.
@@ -73,7 +73,7 @@ pub fn run(cli: Cli) -> Result<()> {
     }
     match cli.command {
         Command::Flatten(a) => flatten::run(a),
-        Command::Measure(a) => measure::run(a),
+        Command::Measure(a) => measure::run(*a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::Extract(a) => extract::run(a),
         Command::Synth(a) => synth::run(a),

@@ -490,7 +490,11 @@ fn knobs(spec: &CameraSpec) -> Vec<(Knob, f64)> {
         }
         _ => lens(None, spec.center_sigma, spec.radius_sigma, spec.fov_sigma, spec.k_sigma),
     }
-    for (knob, sig) in [(Knob::Yaw, spec.camera_yaw_sigma), (Knob::Pitch, spec.camera_pitch_sigma), (Knob::Roll, spec.camera_roll_sigma)] {
+    for (knob, sig) in [
+        (Knob::Yaw, spec.camera_yaw_sigma),
+        (Knob::Pitch, spec.camera_pitch_sigma),
+        (Knob::Roll, spec.camera_roll_sigma),
+    ] {
         if let Some(sig) = sig {
             out.push((knob, sig));
         }
@@ -646,8 +650,8 @@ struct Accumulator {
 
 impl Accumulator {
     fn add(&mut self, source: Source, grad: [f64; 3], sigma: f64) {
-        for k in 0..3 {
-            self.var[k] += (grad[k] * sigma).powi(2);
+        for (v, g) in self.var.iter_mut().zip(grad) {
+            *v += (g * sigma).powi(2);
         }
         let i = Source::ALL.iter().position(|&s| s == source).unwrap_or(0);
         self.height_by_source[i] += (grad[0] * sigma).powi(2);

@@ -537,7 +537,8 @@ fn contributions(body: &Value) -> Option<Vec<(&'static str, f64)>> {
 }
 
 fn covered_words(body: &Value) -> String {
-    let generic = "the stated uncertainty of every click (feet, head, the reference's clicks and the vertical segments) and of \
+    let generic =
+        "the stated uncertainty of every click (feet, head, the reference's clicks and the vertical segments) and of \
                    the reference length, propagated to first order through the camera model and the levelling";
     match contributions(body) {
         Some(v) if !v.is_empty() => {
@@ -554,7 +555,8 @@ fn covered_words(body: &Value) -> String {
 }
 
 fn uncovered_words(body: &Value) -> String {
-    let model_covered = contributions(body).is_some_and(|v| v.iter().any(|(w, _)| w.contains("circle") || w.contains("lens")));
+    let model_covered =
+        contributions(body).is_some_and(|v| v.iter().any(|(w, _)| w.contains("circle") || w.contains("lens")));
     let model = if model_covered {
         "errors of the camera model beyond its stated uncertainties (a wrong lens model, a circle or field of view \
          off by more than their sigmas; a part of the model given without an uncertainty is taken as exact)"
