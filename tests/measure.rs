@@ -628,3 +628,50 @@ fn measure_takes_the_camera_and_its_uncertainties_from_calibrate_and_says_what_d
     assert!(!neg.status.success());
     assert!(String::from_utf8_lossy(&neg.stderr).contains("radius_sigma"), "{}", String::from_utf8_lossy(&neg.stderr));
 }
+
+#[test]
+fn a_dual_fisheye_camera_propagates_each_lens_s_uncertainty() {
+    // Theta-like dual fisheye on a tripod: the subject in front of the first lens. Only that
+    // lens's circle and fov move the clicks, so only its sigmas contribute.
+    let mut rng = Rng(8);
+    let lens = |yaw: f64, cx: f64| flat360::config::LensSpec {
+        center: Some([cx, 480.0]),
+        radius: Some(470.0),
+        fov: Some(195.0),
+        yaw: Some(yaw),
+        ..Default::default()
+    };
+    let truth = CameraSpec {
+        projection: Some(ProjectionKind::DualFisheye),
+        lens: Some(LensField::Lenses(vec![lens(0.0, 480.0), lens(180.0, 1440.0)])),
+        ..CameraSpec::default()
+    };
+    let mut s = thesis(150.0, 150.0, 20.0);
+    s.camera = truth.build(1920, 960).unwrap();
+    let req = by_camera_height(&s, Clicking::Exact, 0.5, &mut rng);
+    let mut spec = truth.clone();
+    if let Some(LensField::Lenses(l)) = &mut spec.lens {
+        for (i, l) in l.iter_mut().enumerate() {
+            l.center_sigma = Some([1.0 + i as f64, 1.0]);
+            l.radius_sigma = Some(2.0);
+            l.fov_sigma = Some(1.0);
+        }
+    }
+    let m = measure_with_model(&spec, 1920, 960, &req).unwrap();
+    assert!((m.height - 180.0).abs() < 0.2, "{}", m.height);
+    let c = m.contributions;
+    assert!(c.circle > 0.0 && c.lens > 0.0 && c.clicks > 0.0, "{c:?}");
+    // The second lens's sigmas alone change nothing.
+    let mut second_only = truth.clone();
+    if let Some(LensField::Lenses(l)) = &mut second_only.lens {
+        l[1].center_sigma = Some([5.0, 5.0]);
+        l[1].fov_sigma = Some(3.0);
+    }
+    let m2 = measure_with_model(&second_only, 1920, 960, &req).unwrap();
+    assert!(m2.contributions.circle < 1e-9 && m2.contributions.lens < 1e-9, "{:?}", m2.contributions);
+    // A camera-level fov_sigma applies to each lens.
+    let shared = CameraSpec { fov_sigma: Some(1.0), ..truth.clone() };
+    let m3 = measure_with_model(&shared, 1920, 960, &req).unwrap();
+    assert!(m3.contributions.lens > 0.0);
+    eprintln!("dual fisheye: {:.1} ± {:.2}, {:?}", m.height, m.height_sigma, c);
+}
