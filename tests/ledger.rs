@@ -298,7 +298,12 @@ fn kill_dash_nine_during_heavy_writing_loses_nothing_acknowledged() {
         recorded.len(),
         records.len()
     );
-    assert!(recoveries >= 10, "each kill should be followed by a recovery ({recoveries})");
+    // Every session that got as far as its start record was killed, except the last: each is
+    // followed by exactly one recovery (a kill before a writer opened the ledger, as happens
+    // under load, leaves nothing to recover).
+    let starts = text.matches("\"kind\":\"start\"").count();
+    assert_eq!(recoveries, starts - 1, "each killed session should be followed by a recovery");
+    assert!(recoveries >= 3, "the kills barely hit a running writer ({recoveries} recoveries)");
 }
 
 #[test]
