@@ -72,6 +72,26 @@ fn config(root: &Path, ledger: &Path, out: &Path, watch: &Path, views: &str) -> 
     cfg
 }
 
+/// A watched camera in a fresh folder with one small view: the folder (kept alive by the
+/// returned guard), the watch folder, the ledger, the output folder and the configuration.
+struct Watched {
+    _root: tempfile::TempDir,
+    watch: PathBuf,
+    ledger: PathBuf,
+    out: PathBuf,
+    cfg: PathBuf,
+}
+
+fn watched() -> Watched {
+    let root = tempdir();
+    let r = root.path();
+    let (watch, ledger, out) = (r.join("rec"), r.join("ledger.jsonl"), r.join("out"));
+    std::fs::create_dir_all(&watch).unwrap();
+    let views = "[[camera.view]]\nname = \"front\"\nsize = [64, 48]\n";
+    let cfg = config(r, &ledger, &out, &watch, views);
+    Watched { _root: root, watch, ledger, out, cfg }
+}
+
 fn start(cfg: &Path, log: &Path) -> Child {
     common::bin()
         .args(["run", "--config", s(cfg)])
@@ -275,13 +295,7 @@ fn a_view_changed_after_an_interrupted_run_gets_new_still_names() {
 #[test]
 fn a_watched_recording_named_in_bytes_that_are_not_utf8_is_kept() {
     use std::os::unix::ffi::OsStrExt;
-    let root = tempdir();
-    let r = root.path();
-    let watch = r.join("rec");
-    std::fs::create_dir_all(&watch).unwrap();
-    let ledger = r.join("ledger.jsonl");
-    let views = "[[camera.view]]\nname = \"front\"\nsize = [64, 48]\n";
-    let cfg = config(r, &ledger, &r.join("out"), &watch, views);
+    let Watched { watch, ledger, cfg, _root, .. } = watched();
     let name = std::ffi::OsStr::from_bytes(b"bad\xff.mp4");
     clip(&watch.join(name), 10, "320x160", 0);
     for _ in 0..2 {
@@ -301,13 +315,7 @@ fn a_watched_recording_named_in_bytes_that_are_not_utf8_is_kept() {
 /// nobody recorded still fails, for both verifiers.
 #[test]
 fn a_recording_replaced_under_its_name_is_recorded_as_a_new_version() {
-    let root = tempdir();
-    let r = root.path();
-    let watch = r.join("rec");
-    std::fs::create_dir_all(&watch).unwrap();
-    let ledger = r.join("ledger.jsonl");
-    let views = "[[camera.view]]\nname = \"front\"\nsize = [64, 48]\n";
-    let cfg = config(r, &ledger, &r.join("out"), &watch, views);
+    let Watched { watch, ledger, cfg, _root, .. } = watched();
     let at = watch.join("lobby.mp4");
     clip(&at, 10, "320x160", 0);
     let first = flat360::provenance::record::sha256_file(&at).unwrap().0;
@@ -337,13 +345,7 @@ fn a_recording_replaced_under_its_name_is_recorded_as_a_new_version() {
 /// under `output_dir` and an operator's notes stay, however old.
 #[test]
 fn retention_deletes_only_recorded_outputs() {
-    let root = tempdir();
-    let r = root.path();
-    let watch = r.join("rec");
-    std::fs::create_dir_all(&watch).unwrap();
-    let (ledger, out) = (r.join("ledger.jsonl"), r.join("out"));
-    let views = "[[camera.view]]\nname = \"front\"\nsize = [64, 48]\n";
-    let cfg = config(r, &ledger, &out, &watch, views);
+    let Watched { watch, ledger, out, cfg, _root } = watched();
     clip(&watch.join("a.mp4"), 10, "320x160", 0);
     run_ok(&["run", "--config", s(&cfg), "--once"]);
     std::fs::write(out.join("notes.txt"), "chain of custody notes").unwrap();
