@@ -6,7 +6,7 @@ CARGO ?= cargo
 BIN := target/release/flat360
 DEMO := demo-out
 
-.PHONY: all deps build demo test lint fmt clean bench bench-report install soak fuzz
+.PHONY: all deps build demo test lint fmt clean bench bench-serve bench-report install soak fuzz
 
 all: build
 
@@ -35,6 +35,10 @@ clean:
 
 bench: build
 	@bash bench/run.sh
+
+# Only the examiner's workstation part of the benchmark (flat360 serve over HTTP).
+bench-serve: build
+	@bash bench/serve.sh
 
 # The report of a daemon's day: 100,000 outputs to PDF and HTML, timed (OUTPUTS=N for another size).
 bench-report: deps

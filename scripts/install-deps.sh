@@ -30,6 +30,9 @@ PACKAGES=(
   gstreamer1.0-plugins-bad
   gstreamer1.0-plugins-ugly
   gstreamer1.0-libav
+  # the real-browser test of `flat360 serve` (driven by playwright-core from tests/browser/)
+  chromium
+  nodejs
 )
 
 missing=()
@@ -51,4 +54,11 @@ fi
 if ! command -v cargo >/dev/null 2>&1; then
   echo "flat360: cargo (Rust toolchain) not found; install Rust from rustup first" >&2
   exit 1
+fi
+
+# playwright-core for the browser test, exactly as pinned in tests/browser/package-lock.json
+# (it drives /usr/bin/chromium; no browser is downloaded).
+BROWSER_DIR="$(dirname "$0")/../tests/browser"
+if [ ! -d "$BROWSER_DIR/node_modules/playwright-core" ]; then
+  (cd "$BROWSER_DIR" && npm ci --no-audit --no-fund --silent >/dev/null)
 fi

@@ -14,6 +14,7 @@
 //! - [`calibrate`]: image circles, lens field of view and model, tilt — from the footage;
 //! - [`synth`]: a ray-casting scene renderer that makes test fixtures;
 //! - [`report`]: the ledger as a PDF or HTML report for a court, with a CSV of every file;
+//! - [`serve`]: `flat360 serve` — the examiner's workstation in the browser (SPEC §9);
 //! - [`daemon`]: `flat360 run` — watched folders, streams, supervision, metrics;
 //! - [`cmds`]: one module per command-line verb, thin wiring over the above;
 //! - [`error`]: the error kinds every module returns.
@@ -36,6 +37,7 @@ pub mod pipeline;
 pub mod provenance;
 pub mod remap;
 pub mod report;
+pub mod serve;
 pub mod synth;
 
 pub use error::{Error, Result};

@@ -7,8 +7,7 @@ use crate::geometry::Camera;
 use crate::media::still;
 use crate::media::video::VideoFrame;
 use crate::media::video::{frame_at, to_rgb, FrameTarget};
-use crate::pipeline::render_views;
-use crate::pipeline::Rendered;
+use crate::pipeline::{flatten_video_frame, FlatView};
 use crate::provenance::{absolute, keys, Ledger};
 use crate::remap::LutCache;
 use crate::remap::Plane;
@@ -61,7 +60,7 @@ pub fn run(a: ExtractArgs) -> Result<()> {
     let source = a.video.to_string_lossy().to_string();
     let frame = frame_at(&source, a.at)?;
     let rgb = to_rgb(&frame.planes, frame.full_range)?;
-    let camera = cam.build(rgb.width, rgb.height)?;
+    let camera = cam.build(frame.width(), frame.height())?;
     let plans: Vec<ViewPlan> = specs
         .iter()
         .map(|v| {
@@ -71,7 +70,7 @@ pub fn run(a: ExtractArgs) -> Result<()> {
         .collect::<Result<_>>()?;
     let cache =
         LutCache::on_disk(cfg.daemon.cache_dir.clone().unwrap_or_else(|| std::env::temp_dir().join("flat360-cache")));
-    let rendered = render_views(&cache, &camera, &plans, &rgb)?;
+    let rendered = flatten_video_frame(&cache, &camera, &plans, &frame)?;
 
     let ledger_path = a.ledger.clone().or(cfg.daemon.ledger.clone());
     let key_path = a.signing_key.clone().or(cfg.daemon.signing_key.clone());
@@ -118,7 +117,7 @@ struct Extracted<'a> {
     camera: &'a Camera,
     plans: &'a [ViewPlan],
     specs: &'a [ViewSpec],
-    rendered: &'a [Rendered],
+    rendered: &'a [FlatView],
 }
 
 impl Extracted<'_> {
@@ -147,11 +146,11 @@ impl Extracted<'_> {
                 l.publish(original, &original_bytes, json!({ "view": "original", "frame": frame.index, "frame_sha256": frame.sha256(), "recipe": recipe(serde_json::Value::Null) }))?;
                 for ((plan, spec), r) in plans.iter().zip(specs).zip(rendered) {
                     let path = a.out.join(format!("frame_{nnnnnn}_{}.png", plan.name));
-                    let bytes = still::encode(&r.plane, crate::config::OutputFormat::Png, 95)?;
+                    let bytes = still::encode(&r.rgb, crate::config::OutputFormat::Png, 95)?;
                     l.publish(
                     &path,
                     &bytes,
-                    json!({ "view": plan.name, "frame": frame.index, "lut_sha256": r.lut.sha256(), "camera": camera, "plan": plan,
+                    json!({ "view": plan.name, "frame": frame.index, "lut_sha256": r.luts.luma.sha256(), "chroma_lut_sha256": r.luts.chroma.sha256(), "camera": camera, "plan": plan,
                             "recipe": recipe(serde_json::to_value(spec).unwrap_or_default()) }),
                 )?;
                 }
@@ -159,7 +158,7 @@ impl Extracted<'_> {
             None => {
                 still::write_atomic(original, &original_bytes)?;
                 for (plan, r) in plans.iter().zip(rendered) {
-                    still::write(&a.out.join(format!("frame_{nnnnnn}_{}.png", plan.name)), &r.plane, 95)?;
+                    still::write(&a.out.join(format!("frame_{nnnnnn}_{}.png", plan.name)), &r.rgb, 95)?;
                 }
             }
         }

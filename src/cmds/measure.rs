@@ -325,36 +325,13 @@ fn record(
     Ok(())
 }
 
-/// The camera model as given, in the configuration's field names and units (degrees), with
-/// its uncertainties.
 fn model_json(spec: &CameraSpec) -> serde_json::Value {
-    let mut c = spec.clone();
-    c.view.clear();
-    c.name = None;
-    c.source = None;
-    serde_json::to_value(c).unwrap_or_default()
+    crate::measure::model_json(spec)
 }
 
 /// The `--json` document.
 fn json_report(a: &MeasureArgs, model: Option<&CameraSpec>, req: &Request, m: &Measurement) -> serde_json::Value {
-    json!({
-        "height_sigma_contributions": m.contributions,
-        "dominant": m.dominant,
-        "camera_model": model.map(model_json),
-        "image": a.image,
-        "height": m.height,
-        "height_sigma": m.height_sigma,
-        "camera_height": m.camera_height,
-        "camera_height_sigma": m.camera_height_sigma,
-        "ground_distance": m.ground_distance,
-        "ground_distance_sigma": m.ground_distance_sigma,
-        "feet_depression_deg": m.feet_depression,
-        "head_elevation_deg": m.head_elevation,
-        "azimuth_deg": m.azimuth,
-        "tilt_deg": m.tilt,
-        "click_sigma_px": req.click_sigma,
-        "reference": req.reference,
-    })
+    crate::measure::json_document(json!(a.image), model, req, m)
 }
 
 fn print_report(req: &Request, m: &Measurement) {

@@ -9,6 +9,7 @@ pub mod ledger;
 pub mod measure;
 pub mod report;
 pub mod run;
+pub mod serve;
 pub mod synth;
 
 use crate::error::Result;
@@ -54,6 +55,8 @@ pub enum Command {
     CheckConfig(run::CheckConfigArgs),
     /// Per-camera counters of the running daemon.
     Status(run::StatusArgs),
+    /// The examiner's workstation: a page on loopback to look around, measure and export.
+    Serve(serve::ServeArgs),
     /// Render a synthetic room (floor, walls, poles, tripod) into any camera model.
     Synth(synth::SynthArgs),
 }
@@ -84,5 +87,6 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Keygen(a) => ledger::keygen(a),
         Command::Ledger(a) => ledger::run_ledger(a),
         Command::Report(a) => report::run(a),
+        Command::Serve(a) => serve::run(a),
     }
 }

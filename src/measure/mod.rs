@@ -680,6 +680,44 @@ impl Accumulator {
     }
 }
 
+/// The camera model as given, in the configuration's field names and units (degrees), with
+/// its uncertainties (name, source and views left out).
+pub fn model_json(spec: &CameraSpec) -> serde_json::Value {
+    let mut c = spec.clone();
+    c.view.clear();
+    c.name = None;
+    c.source = None;
+    serde_json::to_value(c).unwrap_or_default()
+}
+
+/// The document `measure --json` prints (and `serve`'s `/api/measure` answers); `image`
+/// names the clicked picture.
+pub fn json_document(
+    image: serde_json::Value,
+    model: Option<&CameraSpec>,
+    req: &Request,
+    m: &Measurement,
+) -> serde_json::Value {
+    serde_json::json!({
+        "height_sigma_contributions": m.contributions,
+        "dominant": m.dominant,
+        "camera_model": model.map(model_json),
+        "image": image,
+        "height": m.height,
+        "height_sigma": m.height_sigma,
+        "camera_height": m.camera_height,
+        "camera_height_sigma": m.camera_height_sigma,
+        "ground_distance": m.ground_distance,
+        "ground_distance_sigma": m.ground_distance_sigma,
+        "feet_depression_deg": m.feet_depression,
+        "head_elevation_deg": m.head_elevation,
+        "azimuth_deg": m.azimuth,
+        "tilt_deg": m.tilt,
+        "click_sigma_px": req.click_sigma,
+        "reference": req.reference,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

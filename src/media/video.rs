@@ -916,3 +916,145 @@ impl VideoWriter {
         self.octx.write_trailer().map_err(|e| Error::encode_from(&self.path, "FFmpeg", e))
     }
 }
+
+/// A recording opened for random access, for a player that moves around in it (`serve`): its
+/// frames' timestamps and keyframes are scanned once, then any run of frames is decoded from
+/// the keyframe before it. Frames are the ones [`frame_at`] gives (same index, same pixels).
+#[derive(Debug, Clone)]
+pub struct Recording {
+    path: PathBuf,
+    /// Distinct presentation timestamps in order (empty: untimed, decoded from the start).
+    pts: Vec<i64>,
+    /// Keyframes' presentation timestamps, in order.
+    keys: Vec<i64>,
+    timeline: Timeline,
+    /// Frame size.
+    pub size: (u32, u32),
+    /// The container's `creation_time` (the recorder's wall clock of the first frame), when
+    /// it has one, as written there.
+    pub start_time: Option<String>,
+}
+
+impl Recording {
+    /// Scans the recording at `path` (any name) without decoding it.
+    pub fn open(path: &Path) -> Result<Recording> {
+        let src = path.to_string_lossy().into_owned();
+        let opts = OpenOptions { file: Some(path.to_path_buf()), ..OpenOptions::default() };
+        let mut dec = Decoder::open(&src, &opts)?;
+        let start_time = dec.ictx.metadata().get("creation_time").map(str::to_string);
+        let mut packets = Vec::new();
+        let mut untimed = false;
+        loop {
+            let mut p = ff::Packet::empty();
+            match p.read(&mut dec.ictx) {
+                Ok(()) if p.stream() == dec.stream => match p.pts() {
+                    Some(pts) => packets.push(PacketInfo { pts, key: p.is_key() }),
+                    None => untimed = true,
+                },
+                Ok(()) => {}
+                Err(_) => break,
+            }
+        }
+        let mut sorted: Vec<i64> = packets.iter().map(|p| p.pts).collect();
+        sorted.sort_unstable();
+        sorted.dedup();
+        let timed = !untimed && sorted.len() == packets.len() && !sorted.is_empty();
+        if !timed {
+            sorted.clear();
+        }
+        let mut keys: Vec<i64> = packets.iter().filter(|p| p.key).map(|p| p.pts).collect();
+        keys.sort_unstable();
+        let timeline = Timeline::new(&sorted, dec.time_base, dec.frame_rate, dec.declared_frames);
+        Ok(Recording { path: path.to_path_buf(), pts: sorted, keys, timeline, size: dec.declared_size(), start_time })
+    }
+
+    /// Frames (0 = unknown).
+    pub fn frames(&self) -> u64 {
+        self.timeline.frames
+    }
+
+    /// Seconds from the first frame to the end of the last.
+    pub fn duration(&self) -> Option<f64> {
+        self.timeline.duration()
+    }
+
+    /// The stream's time base.
+    pub fn time_base(&self) -> (i32, i32) {
+        self.timeline.time_base
+    }
+
+    /// The nominal frame rate.
+    pub fn frame_rate(&self) -> Option<(i32, i32)> {
+        self.timeline.rate
+    }
+
+    /// The frame `target` names, as `extract --at` resolves it.
+    pub fn index_of(&self, target: FrameTarget) -> Result<u64> {
+        self.timeline.index_of(target, &self.path.to_string_lossy())
+    }
+
+    /// The presentation timestamp of frame `index`.
+    pub fn pts_of(&self, index: u64) -> Option<i64> {
+        self.pts.get(index as usize).copied()
+    }
+
+    /// Seconds of frame `index` after the first frame.
+    pub fn time_of(&self, index: u64) -> Option<f64> {
+        let first = *self.pts.first()?;
+        Some(self.timeline.seconds(self.pts_of(index)? - first))
+    }
+
+    /// The index of the keyframe at or before frame `index` (0 when untimed).
+    pub fn keyframe_before(&self, index: u64) -> u64 {
+        let Some(target) = self.pts_of(index) else { return 0 };
+        let k = self.keys.partition_point(|&p| p <= target);
+        match k.checked_sub(1).and_then(|i| self.keys.get(i)) {
+            Some(kp) => self.pts.binary_search(kp).map(|i| i as u64).unwrap_or(0),
+            None => 0,
+        }
+    }
+
+    /// Decodes frames `index ..= index + ahead` (fewer at the end), starting from the
+    /// keyframe before `index`; `each` gets every frame decoded on the way, from that
+    /// keyframe on, so a caller may keep the run. Frames carry their index in presentation
+    /// order.
+    pub fn decode_run(&self, index: u64, ahead: u64, each: &mut dyn FnMut(VideoFrame)) -> Result<()> {
+        let src = self.path.to_string_lossy().into_owned();
+        let opts = OpenOptions { file: Some(self.path.clone()), ..OpenOptions::default() };
+        let last = index.saturating_add(ahead);
+        let mut d = Decoder::open(&src, &opts)?;
+        if let (Some(target), Some(&first)) = (self.pts_of(index), self.pts.first()) {
+            let key = self.keys.iter().copied().filter(|&p| p <= target).max();
+            if let Some(kp) = key {
+                let ts = rescale(kp, d.time_base, ff::Rational(1, 1_000_000));
+                if d.ictx.seek(ts, ..ts.saturating_add(1)).is_ok() {
+                    d.decoder.flush();
+                    d.first_pts = Some(first);
+                    while let Some(mut f) = d.next_frame()? {
+                        let Some(k) = f.pts.and_then(|p| self.pts.binary_search(&p).ok()) else { continue };
+                        f.index = k as u64;
+                        if f.index > last {
+                            return Ok(());
+                        }
+                        let done = f.index == last;
+                        each(f);
+                        if done {
+                            return Ok(());
+                        }
+                    }
+                    return Ok(());
+                }
+            }
+        }
+        // Untimed, or the seek failed: from the start, counting.
+        while let Some(f) = d.next_frame()? {
+            if f.index > last {
+                break;
+            }
+            if f.index + ahead.max(8) >= index {
+                each(f);
+            }
+        }
+        Ok(())
+    }
+}

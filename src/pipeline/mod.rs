@@ -2,11 +2,13 @@
 //! step per view: fetch the view's remap table from the cache, build the antialiasing pyramid
 //! the table needs, remap. Video adds decode and encode stages around the same step.
 
+pub mod frame_views;
 pub mod frames;
 pub mod reproduce;
 pub mod stop;
 pub mod video;
 
+pub use frame_views::{flatten_video_frame, FlatView};
 pub use stop::Stop;
 
 use crate::config::ViewPlan;

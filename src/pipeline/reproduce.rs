@@ -6,7 +6,7 @@
 use crate::config::{CameraSpec, OutputFormat, ViewSpec};
 use crate::error::{Error, Result};
 use crate::media::still;
-use crate::pipeline::render_views;
+use crate::pipeline::{flatten_video_frame, render_views};
 use crate::provenance::{absolute, record};
 use crate::remap::LutCache;
 use serde_json::{json, Value};
@@ -79,28 +79,34 @@ fn recorded_frame(recipe: &Value, path: &Path) -> Result<crate::media::video::Vi
 
 fn extract_output(recipe: &Value, input: &Path) -> Result<Vec<u8>> {
     let frame = recorded_frame(recipe, input)?;
-    let rgb = crate::media::video::to_rgb(&frame.planes, frame.full_range)?;
     let (camera, view, format, quality) = specs(recipe)?;
-    let Some(view) = view else { return still::encode(&rgb, format, quality) };
-    let cam = camera.build(rgb.width, rgb.height)?;
-    let plan = view.build(&cam, "view")?;
-    let rendered = render_views(&LutCache::in_memory(), &cam, std::slice::from_ref(&plan), &rgb)?;
-    let plane = &rendered.first().ok_or_else(|| Error::Internal("nothing rendered".into()))?.plane;
-    still::encode(plane, format, quality)
+    let Some(view) = view else {
+        let rgb = crate::media::video::to_rgb(&frame.planes, frame.full_range)?;
+        return still::encode(&rgb, format, quality);
+    };
+    one_view(&frame, &camera, &view, format, quality)
 }
 
 fn video_frame_output(recipe: &Value, input: &Path) -> Result<Vec<u8>> {
     let frame = recorded_frame(recipe, input)?;
     let (camera, view, format, quality) = specs(recipe)?;
     let view = view.ok_or_else(|| Error::param("recipe.view", "missing", "needed"))?;
+    one_view(&frame, &camera, &view, format, quality)
+}
+
+/// One view of a video frame, flattened as every route flattens it.
+fn one_view(
+    frame: &crate::media::video::VideoFrame,
+    camera: &CameraSpec,
+    view: &ViewSpec,
+    format: OutputFormat,
+    quality: u8,
+) -> Result<Vec<u8>> {
     let cam = camera.build(frame.width(), frame.height())?;
     let plan = view.build(&cam, "view")?;
-    let luts = crate::pipeline::video::yuv_luts(&LutCache::in_memory(), &cam, &plan)?;
-    let bg = crate::pipeline::video::background_yuv(plan.background, frame.full_range);
-    let planes = crate::pipeline::video::render_yuv(&frame, &[(&luts, bg)])?;
-    let first = planes.first().ok_or_else(|| Error::Internal("nothing rendered".into()))?;
-    let rgb = crate::media::video::to_rgb(first, frame.full_range)?;
-    still::encode(&rgb, format, quality)
+    let views = flatten_video_frame(&LutCache::in_memory(), &cam, std::slice::from_ref(&plan), frame)?;
+    let first = views.first().ok_or_else(|| Error::Internal("nothing rendered".into()))?;
+    still::encode(&first.rgb, format, quality)
 }
 
 fn still_output(recipe: &Value, path: &Path) -> Result<Vec<u8>> {

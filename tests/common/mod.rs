@@ -6,6 +6,7 @@
 pub mod forge;
 pub mod reference;
 pub mod scenes;
+pub mod serve_kit;
 
 use flat360::remap::Plane;
 use std::path::{Path, PathBuf};
