@@ -252,3 +252,51 @@ fn the_real_theta_s_dual_fisheye_gives_plausible_circles() {
         assert!((l["radius"].as_f64().unwrap() - r).abs() < 10.0, "{l}");
     }
 }
+
+/// The angle between the relative orientations (lens 0 → lens 1) of two dual-fisheye cameras.
+fn relative_turn_error(truth: &CameraSpec, found: &CameraSpec, size: [u32; 2]) -> f64 {
+    use flat360::geometry::Projection;
+    let rel = |s: &CameraSpec| match s.build(size[0], size[1]).unwrap().projection {
+        Projection::DualFisheye([a, b]) => a.rotation.transpose().mul(&b.rotation),
+        other => panic!("not a dual fisheye: {other:?}"),
+    };
+    let q = rel(truth).transpose().mul(&rel(found));
+    let tr = q.0[0][0] + q.0[1][1] + q.0[2][2];
+    ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+#[test]
+fn a_misaligned_dual_fisheye_is_aligned_in_its_overlap() {
+    // Rendered with fov 200° and the second lens turned 1.2° in yaw, −0.8° in pitch and 0.6° in
+    // roll off its nominal 180°; calibrate starts from SPEC's layout (190°, exactly 180°).
+    let c = cases::DualCase::new("fov 200, turned", 200.0, [1.2, -0.8, 0.6]);
+    let (cal, e) = cases::run_dual(&c, true, false);
+    assert!(e.fov[0].abs() < 0.3, "fov off by {:.3}° (σ {:.3})", e.fov[0], e.fov_sigma[0]);
+    for k in 0..3 {
+        assert!(e.turn[k].abs() < 0.1, "turn {k} off by {:.3}° (σ {:.3})", e.turn[k], e.turn_sigma[k]);
+        assert!(e.turn_sigma[k] > 0.0 && e.turn_sigma[k] < 0.5, "σ {:?}", e.turn_sigma);
+    }
+    assert!(relative_turn_error(&c.spec(), &cal.spec(), c.size) < 0.1);
+    // Before, the same detail is seen pixels apart; after, the clear matches agree.
+    assert!(e.before_px > 5.0, "before {:.2} px", e.before_px);
+    if e.after_px.is_finite() {
+        assert!(e.after_px < e.before_px / 4.0, "after {:.2} px, before {:.2}", e.after_px, e.before_px);
+    }
+    // The camera block carries the fitted layout.
+    let spec = cal.spec();
+    let Some(LensField::Lenses(l)) = &spec.lens else { panic!("no lenses in {spec:?}") };
+    assert!((l[1].yaw.unwrap() - 181.2).abs() < 0.1 && (l[0].fov.unwrap() - 200.0).abs() < 0.3, "{l:?}");
+}
+
+#[test]
+fn a_dual_fisheye_relative_roll_is_searched_all_round() {
+    // No --lens-roll: lens 0 keeps roll 0 (which way is up is not in the overlap), and lens 1's
+    // roll relative to it is found; here the frame's layout differs from 0/0 by 180°.
+    let c = cases::DualCase {
+        roll: [-90.0, -90.0],
+        ..cases::DualCase::new("fov 196, rolls −90/−90", 196.0, [0.0, 0.7, 0.0])
+    };
+    let (cal, e) = cases::run_dual(&c, false, false);
+    assert!(e.fov[0].abs() < 0.3, "fov off by {:.3}°", e.fov[0]);
+    assert!(relative_turn_error(&c.spec(), &cal.spec(), c.size) < 0.15, "{:?}", cal.alignment);
+}

@@ -78,9 +78,45 @@ impl Brightness {
         Brightness { width: w, height: h, data: out }
     }
 
+    /// Separable Gaussian smoothing with standard deviation `sigma` pixels (±3σ taps, edges
+    /// clamped); `sigma` below 0.3 px returns a copy.
+    pub(super) fn blurred(&self, sigma: f64) -> Brightness {
+        if sigma < 0.3 {
+            return self.clone();
+        }
+        let (w, h) = (self.width, self.height);
+        let rad = (3.0 * sigma).ceil() as i64;
+        let k: Vec<f32> = (-rad..=rad).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32).collect();
+        let sum: f32 = k.iter().sum();
+        let k: Vec<f32> = k.iter().map(|v| v / sum).collect();
+        let mut tmp = vec![0.0f32; w * h];
+        for y in 0..h {
+            let row = &self.data[y * w..(y + 1) * w];
+            for x in 0..w {
+                let mut s = 0.0;
+                for (i, kv) in k.iter().enumerate() {
+                    let xx = (x as i64 + i as i64 - rad).clamp(0, w as i64 - 1) as usize;
+                    s += kv * row[xx];
+                }
+                tmp[y * w + x] = s;
+            }
+        }
+        let mut out = vec![0.0f32; w * h];
+        for y in 0..h {
+            for (i, kv) in k.iter().enumerate() {
+                let yy = (y as i64 + i as i64 - rad).clamp(0, h as i64 - 1) as usize;
+                let (src, dst) = (&tmp[yy * w..(yy + 1) * w], &mut out[y * w..(y + 1) * w]);
+                for (d, s) in dst.iter_mut().zip(src) {
+                    *d += kv * s;
+                }
+            }
+        }
+        Brightness { width: w, height: h, data: out }
+    }
+
     /// Bilinear sample at continuous coordinates (pixel (i, j) has its centre at (i+.5, j+.5));
     /// `None` outside the pixel centres' hull.
-    fn sample(&self, u: f64, v: f64) -> Option<f64> {
+    pub(super) fn sample(&self, u: f64, v: f64) -> Option<f64> {
         let (x, y) = (u - 0.5, v - 0.5);
         if !(x >= 0.0 && y >= 0.0 && x <= (self.width - 1) as f64 && y <= (self.height - 1) as f64) {
             return None;

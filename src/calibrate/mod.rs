@@ -7,6 +7,8 @@
 //!   the frame, burnt-in text and dark scenes (over a video, the brightest of many frames);
 //! - `plumb`: fov and model that make the clicked lines straight (great circles);
 //! - `tilt`: `measure`'s levelling from verticals, as `camera_yaw/pitch/roll`;
+//! - `overlap`: a dual fisheye's fields of view and relative orientation of its lenses, from
+//!   where both see (photometric, in the overlap band), and the misalignment before and after;
 //! - `annotate`: the picture of what was found.
 //!
 //! Pure computation on pixels already decoded: no I/O (the command does it). What this
@@ -15,11 +17,13 @@
 
 mod annotate;
 mod circle;
+mod overlap;
 mod plumb;
 mod tilt;
 
 pub use annotate::annotate;
 pub use circle::{Brightness, Circle};
+pub use overlap::{Alignment, FovFit, Misalignment, Pose};
 pub use plumb::{Candidate, LensFit};
 pub use tilt::Tilt;
 
@@ -40,8 +44,13 @@ pub struct Options {
     pub mount: Option<Mount>,
     /// Image circles given instead of found: (centre, radius), one per lens.
     pub circles: Vec<([f64; 2], f64)>,
-    /// Rotation of each dual-fisheye circle in the frame, degrees (a Theta S live frame: −90, 90).
-    pub lens_roll: [f64; 2],
+    /// Rotation of each dual-fisheye circle in the frame, degrees (a Theta S live frame: −90, 90);
+    /// `None`: 0, 0 for the first lens, the second's relative roll searched all round.
+    pub lens_roll: Option<[f64; 2]>,
+    /// Align a dual fisheye's lenses in their overlap (fov, relative orientation).
+    pub align: bool,
+    /// Each lens of a dual fisheye its own fov (default: one for both).
+    pub fov_per_lens: bool,
     /// Points along lines straight in the world, one list per line.
     pub lines: Vec<Vec<Click>>,
     /// Segments vertical in the world.
@@ -58,7 +67,9 @@ impl Default for Options {
             fov: None,
             mount: None,
             circles: Vec::new(),
-            lens_roll: [0.0, 0.0],
+            lens_roll: None,
+            align: true,
+            fov_per_lens: false,
             lines: Vec::new(),
             verticals: Vec::new(),
             click_sigma: 1.0,
@@ -91,8 +102,11 @@ pub struct Calibration {
     pub tilt: Option<Tilt>,
     /// The mount assumed.
     pub mount: Mount,
-    /// Rotation of each dual-fisheye circle in the frame, degrees.
+    /// Rotation of each dual-fisheye circle in the frame, degrees (as given or 0, 0; the
+    /// alignment's poses, when there is one, are what the camera block uses).
     pub lens_roll: [f64; 2],
+    /// A dual fisheye's alignment in the overlap, when it was made.
+    pub alignment: Option<Alignment>,
     /// The lines, each with the lens it was clicked in.
     pub lines: Vec<(usize, Vec<Click>)>,
     /// The verticals.
@@ -116,12 +130,15 @@ impl Calibration {
         let found = self.circles_found;
         match &mut s.lens {
             Some(LensField::Lenses(lenses)) => {
-                for (l, c) in lenses.iter_mut().zip(&self.circles) {
+                for (k, (l, c)) in lenses.iter_mut().zip(&self.circles).enumerate() {
                     if found {
                         l.center_sigma = Some(c.center_sigma);
                         l.radius_sigma = Some(c.radius_sigma);
                     }
-                    l.fov_sigma = self.fov_sigma;
+                    l.fov_sigma = match &self.alignment {
+                        Some(a) if a.fov_fit != FovFit::Fixed => Some(a.fov_sigma[k]),
+                        _ => self.fov_sigma,
+                    };
                 }
             }
             _ => {
@@ -161,14 +178,22 @@ fn spec_with(c: &Calibration, p: &[f64]) -> CameraSpec {
     let base = CameraSpec { camera_yaw: yaw, camera_pitch: pitch, camera_roll: roll, ..base };
     match c.projection {
         ProjectionKind::DualFisheye => {
-            let lens = |k: usize| LensSpec {
-                center: Some([p[3 * k], p[3 * k + 1]]),
-                radius: Some(p[3 * k + 2]),
-                fov: Some(fov),
-                lens: Some(c.lens),
-                yaw: Some(if k == 0 { 0.0 } else { 180.0 }),
-                roll: Some(c.lens_roll[k]),
-                ..LensSpec::default()
+            let lens = |k: usize| {
+                let (fov, pose) = match &c.alignment {
+                    // The aligned fovs, moved with the common value (for the tilt's propagation).
+                    Some(a) => (a.fov[k] + (fov - c.fov), a.pose[k]),
+                    None => (fov, Pose { yaw: if k == 0 { 0.0 } else { 180.0 }, pitch: 0.0, roll: c.lens_roll[k] }),
+                };
+                LensSpec {
+                    center: Some([p[3 * k], p[3 * k + 1]]),
+                    radius: Some(p[3 * k + 2]),
+                    fov: Some(fov),
+                    lens: Some(c.lens),
+                    yaw: Some(pose.yaw),
+                    pitch: (pose.pitch != 0.0).then_some(pose.pitch),
+                    roll: Some(pose.roll),
+                    ..LensSpec::default()
+                }
             };
             CameraSpec { lens: Some(LensField::Lenses(vec![lens(0), lens(1)])), ..base }
         }
@@ -304,10 +329,39 @@ pub fn calibrate(b: &Brightness, o: &Options) -> Result<Calibration> {
         lens_fit,
         tilt: None,
         mount,
-        lens_roll: o.lens_roll,
+        lens_roll: o.lens_roll.unwrap_or([0.0, 0.0]),
+        alignment: None,
         lines,
         verticals: o.verticals.clone(),
     };
+    if lenses == 2 && o.align {
+        let c = &cal.circles;
+        let start = overlap::Start {
+            model: plumb::model_of(cal.lens),
+            circles: [0, 1].map(|k| [c[k].center[0], c[k].center[1], c[k].radius]),
+            circle_sigmas: [0, 1].map(|k| [c[k].center_sigma[0], c[k].center_sigma[1], c[k].radius_sigma]),
+            fov: [cal.fov; 2],
+            roll: cal.lens_roll,
+            fov_fit: if o.fov.is_some() || cal.lens_fit.is_some() {
+                FovFit::Fixed
+            } else if o.fov_per_lens {
+                FovFit::PerLens
+            } else {
+                FovFit::Common
+            },
+            roll_given: o.lens_roll.is_some(),
+        };
+        let a = overlap::align(b, &start)?;
+        if a.fov_fit != FovFit::Fixed {
+            cal.fov = (a.fov[0] + a.fov[1]) / 2.0;
+            cal.fov_sigma = Some(if a.fov_fit == FovFit::Common {
+                a.fov_sigma[0]
+            } else {
+                0.5 * a.fov_sigma[0].hypot(a.fov_sigma[1])
+            });
+        }
+        cal.alignment = Some(a);
+    }
     // The camera must build (a fov the model cannot cover, a centre outside the frame).
     cal.spec().build(w, h)?;
     if !o.verticals.is_empty() {

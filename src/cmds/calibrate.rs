@@ -3,7 +3,7 @@
 //! uncertainties (SPEC §10); prints them, writes a camera block and an annotated picture.
 
 use super::args::{parse_array, parse_pair};
-use crate::calibrate::{annotate, calibrate, Brightness, Calibration, Options};
+use crate::calibrate::{annotate, calibrate, Alignment, Brightness, Calibration, FovFit, Misalignment, Options};
 use crate::config::{Config, LensKind, Mount, OutputFormat, ProjectionKind};
 use crate::error::{Error, Result};
 use crate::measure::Click;
@@ -47,6 +47,13 @@ pub struct CalibrateArgs {
     /// Rotation of each dual-fisheye circle in the frame, degrees (Theta S live frame: -90,90).
     #[arg(long, value_name = "R0,R1", value_parser = parse_pair, allow_negative_numbers = true)]
     pub lens_roll: Option<[f64; 2]>,
+    /// Dual fisheye: keep the layout (fov, lens orientations) instead of aligning the lenses in
+    /// their overlap.
+    #[arg(long)]
+    pub no_align: bool,
+    /// Dual fisheye: fit each lens its own fov in the overlap (default: one for both).
+    #[arg(long)]
+    pub fov_per_lens: bool,
     /// Standard deviation of each click, pixels.
     #[arg(long, value_name = "PX", default_value_t = 1.0, allow_negative_numbers = true)]
     pub click_sigma: f64,
@@ -131,6 +138,13 @@ fn options(a: &CalibrateArgs) -> Result<Options> {
     if a.lens_roll.is_some() && a.projection != ProjectionKind::DualFisheye {
         return Err(Error::param("--lens-roll", "given", "applies to --projection dual-fisheye only"));
     }
+    if (a.no_align || a.fov_per_lens) && a.projection != ProjectionKind::DualFisheye {
+        let flag = if a.no_align { "--no-align" } else { "--fov-per-lens" };
+        return Err(Error::param(flag, "given", "applies to --projection dual-fisheye only"));
+    }
+    if a.no_align && a.fov_per_lens {
+        return Err(Error::param("--fov-per-lens", "given", "fits the fovs in the overlap: not with --no-align"));
+    }
     let click = |p: [f64; 2]| Click { u: p[0], v: p[1] };
     Ok(Options {
         projection: a.projection,
@@ -138,7 +152,9 @@ fn options(a: &CalibrateArgs) -> Result<Options> {
         fov: a.fov,
         mount: a.mount,
         circles: a.center.iter().copied().zip(a.radius.iter().copied()).collect(),
-        lens_roll: a.lens_roll.unwrap_or([0.0, 0.0]),
+        lens_roll: a.lens_roll,
+        align: !a.no_align,
+        fov_per_lens: a.fov_per_lens,
         lines: a.lines.iter().map(|l| l.iter().map(|p| click(*p)).collect()).collect(),
         verticals: a.verticals.iter().map(|v| (click([v[0], v[1]]), click([v[2], v[3]]))).collect(),
         click_sigma: a.click_sigma,
@@ -267,15 +283,72 @@ pub fn json_report(a: &CalibrateArgs, c: &Calibration, seen: &str) -> Value {
                     o.insert("fov".into(), json!(r3(c.fov)));
                     o.insert("fov_sigma".into(), json!(c.fov_sigma.map(r3)));
                     o.insert("lens".into(), json!(c.lens.name()));
-                    o.insert("yaw".into(), json!(if k == 0 { 0.0 } else { 180.0 }));
-                    o.insert("roll".into(), json!(c.lens_roll[k]));
+                    match &c.alignment {
+                        Some(al) => {
+                            let (p, ps) = (al.pose[k], al.pose_sigma[k]);
+                            o.insert("fov".into(), json!(r3(al.fov[k])));
+                            o.insert("fov_sigma".into(), json!(sigma3(al.fov_sigma[k])));
+                            o.insert("yaw".into(), json!(r3(p.yaw)));
+                            o.insert("yaw_sigma".into(), json!(sigma3(ps.yaw)));
+                            o.insert("pitch".into(), json!(r3(p.pitch)));
+                            o.insert("pitch_sigma".into(), json!(sigma3(ps.pitch)));
+                            o.insert("roll".into(), json!(r3(p.roll)));
+                            o.insert("roll_sigma".into(), json!(sigma3(ps.roll)));
+                        }
+                        None => {
+                            o.insert("yaw".into(), json!(if k == 0 { 0.0 } else { 180.0 }));
+                            o.insert("pitch".into(), json!(0.0));
+                            o.insert("roll".into(), json!(c.lens_roll[k]));
+                        }
+                    }
                 }
                 l
             })
             .collect();
         m.insert("lenses".into(), Value::Array(lenses));
+        m.insert("alignment".into(), c.alignment.as_ref().map(alignment_json).unwrap_or(Value::Null));
     }
     doc
+}
+
+fn fit_name(f: FovFit) -> &'static str {
+    match f {
+        FovFit::Fixed => "kept",
+        FovFit::Common => "one for both lenses",
+        FovFit::PerLens => "each lens its own",
+    }
+}
+
+/// A sigma rounded to 3 decimals; an undetermined one (infinite) as null.
+fn sigma3(x: f64) -> Value {
+    if x.is_finite() {
+        json!(r3(x))
+    } else {
+        Value::Null
+    }
+}
+
+fn misalignment_json(m: &Misalignment) -> Value {
+    json!({
+        "deg": r3(m.deg), "deg_sigma": r3(m.deg_sigma), "px": r3(m.px), "px_sigma": r3(m.px_sigma),
+        "rms_deg": r3(m.rms_deg), "across_deg": r3(m.across_deg), "along_deg": r3(m.along_deg),
+        "sectors": m.sectors, "sectors_tried": m.sectors_tried,
+    })
+}
+
+/// The dual-fisheye alignment: how it was fitted, and the misalignment before and after.
+fn alignment_json(a: &Alignment) -> Value {
+    json!({
+        "fov_fit": a.fov_fit,
+        "roll_searched": a.roll_searched,
+        "roll_start": a.roll_start,
+        "band_deg": [r3(a.band_deg[0]), r3(a.band_deg[1])],
+        "samples": a.samples,
+        "correlation_before": r3(a.correlation_before),
+        "correlation_after": r3(a.correlation_after),
+        "misalignment_before": a.before.as_ref().map(misalignment_json),
+        "misalignment_after": a.after.as_ref().map(misalignment_json),
+    })
 }
 
 /// The summary for a person.
@@ -329,6 +402,15 @@ pub fn text_report(c: &Calibration, seen: &str) -> String {
                 );
             }
         }
+        _ if c.alignment.as_ref().is_some_and(|a| a.fov_fit != FovFit::Fixed) => {
+            let _ = writeln!(
+                s,
+                "field of view {:.2} ± {:.2}° (from the overlap), lens {}: not measured (give --line, or --lens)",
+                c.fov,
+                c.fov_sigma.unwrap_or(f64::NAN),
+                c.lens.name()
+            );
+        }
         _ => {
             let _ = writeln!(
                 s,
@@ -337,6 +419,51 @@ pub fn text_report(c: &Calibration, seen: &str) -> String {
                 c.lens.name()
             );
         }
+    }
+    if let Some(a) = &c.alignment {
+        let mis = |m: &Option<Misalignment>| match m {
+            Some(m) => format!(
+                "{:.2} ± {:.2}° ({:.1} ± {:.1} px; median of {} of {} sectors, rms {:.2}°)",
+                m.deg, m.deg_sigma, m.px, m.px_sigma, m.sectors, m.sectors_tried, m.rms_deg
+            ),
+            None => "not measurable (no sector of the overlap has a clear match)".into(),
+        };
+        let fovs = match a.fov_fit {
+            FovFit::Fixed => format!("fov {:.2}° kept", a.fov[0]),
+            FovFit::Common => format!("fov {:.2} ± {:.2}° (one for both lenses)", a.fov[0], a.fov_sigma[0]),
+            FovFit::PerLens => {
+                format!("fov {:.2} ± {:.2}° and {:.2} ± {:.2}°", a.fov[0], a.fov_sigma[0], a.fov[1], a.fov_sigma[1])
+            }
+        };
+        let (p, ps) = (a.pose[1], a.pose_sigma[1]);
+        let _ = writeln!(
+            s,
+            "dual-fisheye alignment in the overlap (band {:.1}° to {:.1}°): {fovs}; lens 1 yaw {:.3} ± {:.3}°, \
+             pitch {:.3} ± {:.3}°, roll {:.3} ± {:.3}° relative to lens 0{}",
+            a.band_deg[0],
+            a.band_deg[1],
+            p.yaw,
+            ps.yaw,
+            p.pitch,
+            ps.pitch,
+            p.roll,
+            ps.roll,
+            if a.roll_searched {
+                format!(
+                    " (roll searched all round; lens 0's roll {} is which way is up: give --lens-roll or --vertical)",
+                    a.pose[0].roll
+                )
+            } else {
+                format!(" (searched within 8° of the given {})", a.roll_start)
+            }
+        );
+        let _ = writeln!(s, "  misalignment before: {}", mis(&a.before));
+        let _ = writeln!(s, "  misalignment after:  {}", mis(&a.after));
+        let _ = writeln!(
+            s,
+            "  band correlation {:.3} before, {:.3} after (objects near the camera also differ by parallax: the lenses' centres are apart)",
+            a.correlation_before, a.correlation_after
+        );
     }
     match &c.tilt {
         Some(t) => {
@@ -381,7 +508,8 @@ pub fn camera_toml(c: &Calibration, name: &str, input: &Path) -> String {
     let _ = writeln!(s, "projection = \"{}\"", c.projection.name());
     let _ = writeln!(s, "mount = \"{}\"", c.mount.name());
     let fov_note = match c.fov_sigma {
-        Some(sig) => format!("# ± {:.2}° (plumb lines)", sig),
+        Some(sig) if c.lens_fit.is_some() => format!("# ± {:.2}° (plumb lines)", sig),
+        Some(sig) => format!("# ± {:.2}°", sig),
         None => "# not measured: the default (give --line to measure it)".into(),
     };
     let lens_note = match &c.lens_fit {
@@ -424,11 +552,57 @@ pub fn camera_toml(c: &Calibration, name: &str, input: &Path) -> String {
                 let _ = writeln!(s, "\n[[camera.lens]]");
                 let _ = writeln!(s, "center = [{}, {}]   {}", r3(ci.center[0]), r3(ci.center[1]), centre_note(k));
                 let _ = writeln!(s, "radius = {}   {}", r3(ci.radius), circle_note(k));
-                let _ = writeln!(s, "fov = {}   {fov_note}", r2(c.fov));
-                let _ = writeln!(s, "lens = \"{}\"   {lens_note}", c.lens.name());
-                let _ = writeln!(s, "yaw = {}", if k == 0 { 0.0 } else { 180.0 });
-                let _ = writeln!(s, "roll = {}", c.lens_roll[k]);
-                sigmas(&mut s, k);
+                match &c.alignment {
+                    Some(al) => {
+                        let (p, ps) = (al.pose[k], al.pose_sigma[k]);
+                        let how = if k == 0 { "# the reference lens" } else { "# ± {:.3}° (overlap)" };
+                        let note =
+                            |v: f64| if k == 0 { how.to_string() } else { how.replace("{:.3}", &format!("{v:.3}")) };
+                        let fov_note = match al.fov_fit {
+                            FovFit::Fixed => fov_note.clone(),
+                            _ => format!("# ± {:.3}° (overlap, {})", al.fov_sigma[k], fit_name(al.fov_fit)),
+                        };
+                        let _ = writeln!(s, "fov = {}   {fov_note}", r3(al.fov[k]));
+                        let _ = writeln!(s, "lens = \"{}\"   {lens_note}", c.lens.name());
+                        let _ = writeln!(s, "yaw = {}   {}", r3(p.yaw), note(ps.yaw));
+                        let _ = writeln!(s, "pitch = {}   {}", r3(p.pitch), note(ps.pitch));
+                        let roll_note = if k == 0 {
+                            if c.lens_roll == [0.0, 0.0] && !al.roll_searched {
+                                "# given".to_string()
+                            } else if al.roll_searched {
+                                "# not measured: which way is up (give --lens-roll or --vertical)".to_string()
+                            } else {
+                                "# given (--lens-roll)".to_string()
+                            }
+                        } else {
+                            note(ps.roll)
+                        };
+                        let _ = writeln!(s, "roll = {}   {roll_note}", r3(p.roll));
+                        let ci = &c.circles[k];
+                        if c.circles_found {
+                            let _ =
+                                writeln!(s, "center_sigma = [{}, {}]", r3(ci.center_sigma[0]), r3(ci.center_sigma[1]));
+                            let _ = writeln!(s, "radius_sigma = {}", r3(ci.radius_sigma));
+                        }
+                        match al.fov_fit {
+                            FovFit::Fixed => {
+                                if let Some(sig) = c.fov_sigma {
+                                    let _ = writeln!(s, "fov_sigma = {}", r3(sig));
+                                }
+                            }
+                            _ => {
+                                let _ = writeln!(s, "fov_sigma = {}", r3(al.fov_sigma[k]));
+                            }
+                        }
+                    }
+                    None => {
+                        let _ = writeln!(s, "fov = {}   {fov_note}", r2(c.fov));
+                        let _ = writeln!(s, "lens = \"{}\"   {lens_note}", c.lens.name());
+                        let _ = writeln!(s, "yaw = {}   # not aligned (--no-align)", if k == 0 { 0.0 } else { 180.0 });
+                        let _ = writeln!(s, "roll = {}", c.lens_roll[k]);
+                        sigmas(&mut s, k);
+                    }
+                }
             }
         }
         _ => {

@@ -7,7 +7,7 @@
 #![allow(dead_code)]
 
 use flat360::calibrate::{calibrate, Brightness, Calibration, Options};
-use flat360::config::{CameraSpec, LensField, LensKind, Mount, OutputFormat, ProjectionKind};
+use flat360::config::{CameraSpec, LensField, LensKind, LensSpec, Mount, OutputFormat, ProjectionKind};
 use flat360::geometry::{Camera, Mat3, Vec3};
 use flat360::measure::Click;
 use flat360::media::still;
@@ -250,6 +250,116 @@ pub fn run(c: &Case, with_lines: bool, with_verticals: bool) -> (Calibration, Er
         tilt_sigma,
         center_sigma: ci.center_sigma[0].hypot(ci.center_sigma[1]),
         radius_sigma_pct: ci.radius_sigma / c.radius * 100.0,
+    };
+    (cal, e)
+}
+
+/// A dual-fisheye frame of the room with a known layout: both circles, a common or per-lens
+/// fov, and the second lens turned off its nominal 180° by a known yaw, pitch and roll.
+#[derive(Debug, Clone)]
+pub struct DualCase {
+    pub name: &'static str,
+    pub size: [u32; 2],
+    pub circles: [([f64; 2], f64); 2],
+    pub fov: [f64; 2],
+    /// Each lens's roll in the frame (Theta S live layout: −90, 90).
+    pub roll: [f64; 2],
+    /// Lens 1's yaw − 180, pitch and roll change.
+    pub turn: [f64; 3],
+    pub noise: f64,
+    pub jpeg: Option<u8>,
+}
+
+impl DualCase {
+    pub fn new(name: &'static str, fov: f64, turn: [f64; 3]) -> DualCase {
+        DualCase {
+            name,
+            size: [960, 480],
+            circles: [([240.6, 239.2], 232.0), ([719.3, 241.7], 229.5)],
+            fov: [fov, fov],
+            roll: [-90.0, 90.0],
+            turn,
+            noise: 0.0,
+            jpeg: None,
+        }
+    }
+
+    pub fn spec(&self) -> CameraSpec {
+        let lens = |k: usize| LensSpec {
+            center: Some(self.circles[k].0),
+            radius: Some(self.circles[k].1),
+            fov: Some(self.fov[k]),
+            yaw: Some(if k == 0 { 0.0 } else { 180.0 + self.turn[0] }),
+            pitch: Some(if k == 0 { 0.0 } else { self.turn[1] }),
+            roll: Some(self.roll[k] + if k == 0 { 0.0 } else { self.turn[2] }),
+            ..LensSpec::default()
+        };
+        CameraSpec {
+            projection: Some(ProjectionKind::DualFisheye),
+            lens: Some(LensField::Lenses(vec![lens(0), lens(1)])),
+            ..CameraSpec::default()
+        }
+    }
+
+    pub fn render(&self) -> Plane {
+        let camera = self.spec().build(self.size[0], self.size[1]).expect("a valid dual case");
+        let mut img = scene().render(&camera, 2);
+        if self.noise > 0.0 {
+            let mut rng = Rng(0xD0A1 ^ (self.fov[0] * 1000.0) as u64);
+            let data: &mut [u8] = &mut img.data;
+            for px in data.iter_mut() {
+                *px = (*px as f64 + self.noise * rng.gauss()).round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        match self.jpeg {
+            Some(q) => {
+                let bytes = still::encode(&img, OutputFormat::Jpeg, q).expect("JPEG");
+                still::decode(&bytes, std::path::Path::new("case.jpg")).expect("JPEG back")
+            }
+            None => img,
+        }
+    }
+}
+
+/// What the alignment found against the truth: fov errors, lens 1's yaw/pitch/roll errors
+/// (degrees), their sigmas, and the misalignment before and after (pixels).
+#[derive(Debug, Clone)]
+pub struct DualErrors {
+    pub fov: [f64; 2],
+    pub fov_sigma: [f64; 2],
+    pub turn: [f64; 3],
+    pub turn_sigma: [f64; 3],
+    pub before_px: f64,
+    pub after_px: f64,
+    pub after_px_sigma: f64,
+}
+
+/// Calibrates the rendered dual case (circles found, alignment from the overlap).
+pub fn run_dual(c: &DualCase, roll_given: bool, per_lens: bool) -> (Calibration, DualErrors) {
+    let img = c.render();
+    let opts = Options {
+        projection: ProjectionKind::DualFisheye,
+        lens_roll: roll_given.then_some(c.roll),
+        fov_per_lens: per_lens,
+        ..Options::default()
+    };
+    let cal = calibrate(&Brightness::of_plane(&img), &opts).expect("calibrates");
+    let a = cal.alignment.clone().expect("aligned");
+    // Without the given roll, lens 0 keeps roll 0: lens 1's roll is then relative to that.
+    let r1 = if roll_given { c.roll[1] } else { c.roll[1] + c.roll[0] };
+    let wrap = |d: f64| (d + 180.0).rem_euclid(360.0) - 180.0;
+    let e = DualErrors {
+        fov: [a.fov[0] - c.fov[0], a.fov[1] - c.fov[1]],
+        fov_sigma: a.fov_sigma,
+        turn: [
+            wrap(a.pose[1].yaw - 180.0 - c.turn[0]),
+            a.pose[1].pitch - c.turn[1],
+            wrap(a.pose[1].roll - r1 - c.turn[2]),
+        ],
+        turn_sigma: [a.pose_sigma[1].yaw, a.pose_sigma[1].pitch, a.pose_sigma[1].roll],
+        before_px: a.before.map(|m| m.px).unwrap_or(f64::NAN),
+        after_px: a.after.map(|m| m.px).unwrap_or(f64::NAN),
+        after_px_sigma: a.after.map(|m| m.px_sigma).unwrap_or(f64::NAN),
     };
     (cal, e)
 }
