@@ -9,7 +9,7 @@
 #[path = "../tests/common/calibration_cases.rs"]
 mod cases;
 
-use cases::{run, Case};
+use cases::{run, run_dual, Case, DualCase};
 use flat360::config::LensKind;
 
 fn table() -> Vec<Case> {
@@ -47,6 +47,63 @@ fn table() -> Vec<Case> {
         ..Case::new("equisolid 190, cut off, pitch 5°, noise + JPEG q85", Equisolid, 190.0)
     });
     v
+}
+
+fn dual_table() -> Vec<(DualCase, bool, bool)> {
+    vec![
+        (DualCase::new("fov 200, lens 1 turned 1.2/−0.8/0.6°", 200.0, [1.2, -0.8, 0.6]), true, false),
+        (DualCase::new("fov 195, not turned", 195.0, [0.0, 0.0, 0.0]), true, false),
+        (DualCase::new("fov 205, turned −2/1/−1.5°", 205.0, [-2.0, 1.0, -1.5]), true, false),
+        (DualCase::new("fov 200, turned 1.2/−0.8/0.6°, roll searched", 200.0, [1.2, -0.8, 0.6]), false, false),
+        (
+            DualCase {
+                roll: [-90.0, -90.0],
+                ..DualCase::new("fov 196, rolls −90/−90, roll searched", 196.0, [0.0, 0.7, 0.0])
+            },
+            false,
+            false,
+        ),
+        (
+            DualCase {
+                noise: 3.0,
+                jpeg: Some(80),
+                ..DualCase::new("fov 198, turned 0.5/0.5/0.5°, noise + JPEG q80", 198.0, [0.5, 0.5, 0.5])
+            },
+            true,
+            false,
+        ),
+        (
+            DualCase {
+                fov: [197.0, 201.0],
+                ..DualCase::new("fov 197 and 201, --fov-per-lens", 197.0, [0.8, 0.0, 0.0])
+            },
+            true,
+            true,
+        ),
+    ]
+}
+
+fn dual() {
+    println!();
+    println!("| dual-fisheye case (960×480, from 190° and 180°) | fov error ° (σ) | lens 1 turn error ° | yaw / pitch / roll σ ° | misalignment before px | after px (σ) |");
+    println!("|---|---|---|---|---|---|");
+    for (c, roll_given, per_lens) in dual_table() {
+        let (_, e) = run_dual(&c, roll_given, per_lens);
+        let fov = if per_lens {
+            format!("{:+.3} ({:.3}), {:+.3} ({:.3})", e.fov[0], e.fov_sigma[0], e.fov[1], e.fov_sigma[1])
+        } else {
+            format!("{:+.3} ({:.3})", e.fov[0], e.fov_sigma[0])
+        };
+        let after = if e.after_px.is_finite() {
+            format!("{:.2} ({:.2})", e.after_px, e.after_px_sigma)
+        } else {
+            "no clear match".into()
+        };
+        println!(
+            "| {} | {fov} | {:.3} | {:.3} / {:.3} / {:.3} | {:.1} | {after} |",
+            c.name, e.turn_angle, e.turn_sigma[0], e.turn_sigma[1], e.turn_sigma[2], e.before_px
+        );
+    }
 }
 
 fn main() {
@@ -88,4 +145,5 @@ fn main() {
          lens model right in {} of {} cases",
         right_lens.0, right_lens.1
     );
+    dual();
 }

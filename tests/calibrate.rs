@@ -242,7 +242,14 @@ fn the_real_ceiling_fisheye_gives_a_plausible_circle() {
 #[test]
 fn the_real_theta_s_dual_fisheye_gives_plausible_circles() {
     let Some(p) = shared_data("theta_s_dualfisheye_kitchen.jpg") else { return };
-    let j = json(&run_ok(&["calibrate", p.to_str().unwrap(), "--projection", "dual-fisheye", "--json"]));
+    let j = json(&run_ok(&[
+        "calibrate",
+        p.to_str().unwrap(),
+        "--projection",
+        "dual-fisheye",
+        "--lens-roll=-90,90",
+        "--json",
+    ]));
     let lenses = j["lenses"].as_array().unwrap();
     assert_eq!(lenses.len(), 2);
     // SPEC §3's hand-measured values: (462, 480) r 462 and (1460, 474) r 460.
@@ -251,18 +258,16 @@ fn the_real_theta_s_dual_fisheye_gives_plausible_circles() {
         assert!((c[0].as_f64().unwrap() - cx).abs() < 15.0 && (c[1].as_f64().unwrap() - cy).abs() < 15.0, "{l}");
         assert!((l["radius"].as_f64().unwrap() - r).abs() < 10.0, "{l}");
     }
-}
-
-/// The angle between the relative orientations (lens 0 → lens 1) of two dual-fisheye cameras.
-fn relative_turn_error(truth: &CameraSpec, found: &CameraSpec, size: [u32; 2]) -> f64 {
-    use flat360::geometry::Projection;
-    let rel = |s: &CameraSpec| match s.build(size[0], size[1]).unwrap().projection {
-        Projection::DualFisheye([a, b]) => a.rotation.transpose().mul(&b.rotation),
-        other => panic!("not a dual fisheye: {other:?}"),
-    };
-    let q = rel(truth).transpose().mul(&rel(found));
-    let tr = q.0[0][0] + q.0[1][1] + q.0[2][2];
-    ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
+    // The overlap aligns the lenses: SPEC's 190° leaves the scene doubled several degrees
+    // apart at azimuth +90°; what remains after is small (parallax of near objects).
+    let a = &j["alignment"];
+    let fov = lenses[0]["fov"].as_f64().unwrap();
+    assert!((190.0..203.0).contains(&fov), "fov {fov}: {a}");
+    let before = a["misalignment_before"]["deg"].as_f64().unwrap();
+    let after = a["misalignment_after"]["deg"].as_f64().unwrap();
+    assert!(before > 4.0 && after < before / 3.0, "misalignment {before}° before, {after}° after: {a}");
+    assert!(a["correlation_after"].as_f64().unwrap() > a["correlation_before"].as_f64().unwrap(), "{a}");
+    assert!((lenses[1]["roll"].as_f64().unwrap() - 90.0).abs() < 8.0, "{a}");
 }
 
 #[test]
@@ -276,7 +281,7 @@ fn a_misaligned_dual_fisheye_is_aligned_in_its_overlap() {
         assert!(e.turn[k].abs() < 0.1, "turn {k} off by {:.3}° (σ {:.3})", e.turn[k], e.turn_sigma[k]);
         assert!(e.turn_sigma[k] > 0.0 && e.turn_sigma[k] < 0.5, "σ {:?}", e.turn_sigma);
     }
-    assert!(relative_turn_error(&c.spec(), &cal.spec(), c.size) < 0.1);
+    assert!(e.turn_angle < 0.1, "relative orientation off by {:.3}°", e.turn_angle);
     // Before, the same detail is seen pixels apart; after, the clear matches agree.
     assert!(e.before_px > 5.0, "before {:.2} px", e.before_px);
     if e.after_px.is_finite() {
@@ -298,5 +303,5 @@ fn a_dual_fisheye_relative_roll_is_searched_all_round() {
     };
     let (cal, e) = cases::run_dual(&c, false, false);
     assert!(e.fov[0].abs() < 0.3, "fov off by {:.3}°", e.fov[0]);
-    assert!(relative_turn_error(&c.spec(), &cal.spec(), c.size) < 0.15, "{:?}", cal.alignment);
+    assert!(e.turn_angle < 0.15, "relative orientation off by {:.3}°: {:?}", e.turn_angle, cal.alignment);
 }

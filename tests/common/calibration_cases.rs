@@ -332,6 +332,20 @@ pub struct DualErrors {
     pub before_px: f64,
     pub after_px: f64,
     pub after_px_sigma: f64,
+    /// Angle between the true and the found rotation from lens 0 to lens 1, degrees.
+    pub turn_angle: f64,
+}
+
+/// The angle between the relative orientations (lens 0 → lens 1) of two dual-fisheye cameras.
+pub fn relative_turn_error(truth: &CameraSpec, found: &CameraSpec, size: [u32; 2]) -> f64 {
+    use flat360::geometry::Projection;
+    let rel = |s: &CameraSpec| match s.build(size[0], size[1]).expect("builds").projection {
+        Projection::DualFisheye([a, b]) => a.rotation.transpose().mul(&b.rotation),
+        other => panic!("not a dual fisheye: {other:?}"),
+    };
+    let q = rel(truth).transpose().mul(&rel(found));
+    let tr = q.0[0][0] + q.0[1][1] + q.0[2][2];
+    ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
 /// Calibrates the rendered dual case (circles found, alignment from the overlap).
@@ -360,6 +374,7 @@ pub fn run_dual(c: &DualCase, roll_given: bool, per_lens: bool) -> (Calibration,
         before_px: a.before.map(|m| m.px).unwrap_or(f64::NAN),
         after_px: a.after.map(|m| m.px).unwrap_or(f64::NAN),
         after_px_sigma: a.after.map(|m| m.px_sigma).unwrap_or(f64::NAN),
+        turn_angle: relative_turn_error(&c.spec(), &cal.spec(), c.size),
     };
     (cal, e)
 }
