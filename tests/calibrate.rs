@@ -242,7 +242,14 @@ fn the_real_ceiling_fisheye_gives_a_plausible_circle() {
 #[test]
 fn the_real_theta_s_dual_fisheye_gives_plausible_circles() {
     let Some(p) = shared_data("theta_s_dualfisheye_kitchen.jpg") else { return };
-    let j = json(&run_ok(&["calibrate", p.to_str().unwrap(), "--projection", "dual-fisheye", "--json"]));
+    let j = json(&run_ok(&[
+        "calibrate",
+        p.to_str().unwrap(),
+        "--projection",
+        "dual-fisheye",
+        "--lens-roll=-90,90",
+        "--json",
+    ]));
     let lenses = j["lenses"].as_array().unwrap();
     assert_eq!(lenses.len(), 2);
     // SPEC §3's hand-measured values: (462, 480) r 462 and (1460, 474) r 460.
@@ -251,4 +258,50 @@ fn the_real_theta_s_dual_fisheye_gives_plausible_circles() {
         assert!((c[0].as_f64().unwrap() - cx).abs() < 15.0 && (c[1].as_f64().unwrap() - cy).abs() < 15.0, "{l}");
         assert!((l["radius"].as_f64().unwrap() - r).abs() < 10.0, "{l}");
     }
+    // The overlap aligns the lenses: SPEC's 190° leaves the scene doubled several degrees
+    // apart at azimuth +90°; what remains after is small (parallax of near objects).
+    let a = &j["alignment"];
+    let fov = lenses[0]["fov"].as_f64().unwrap();
+    assert!((190.0..203.0).contains(&fov), "fov {fov}: {a}");
+    let before = a["misalignment_before"]["deg"].as_f64().unwrap();
+    let after = a["misalignment_after"]["deg"].as_f64().unwrap();
+    assert!(before > 4.0 && after < before / 3.0, "misalignment {before}° before, {after}° after: {a}");
+    assert!(a["correlation_after"].as_f64().unwrap() > a["correlation_before"].as_f64().unwrap(), "{a}");
+    assert!((lenses[1]["roll"].as_f64().unwrap() - 90.0).abs() < 8.0, "{a}");
+}
+
+#[test]
+fn a_misaligned_dual_fisheye_is_aligned_in_its_overlap() {
+    // Rendered with fov 200° and the second lens turned 1.2° in yaw, −0.8° in pitch and 0.6° in
+    // roll off its nominal 180°; calibrate starts from SPEC's layout (190°, exactly 180°).
+    let c = cases::DualCase::new("fov 200, turned", 200.0, [1.2, -0.8, 0.6]);
+    let (cal, e) = cases::run_dual(&c, true, false);
+    assert!(e.fov[0].abs() < 0.3, "fov off by {:.3}° (σ {:.3})", e.fov[0], e.fov_sigma[0]);
+    for k in 0..3 {
+        assert!(e.turn[k].abs() < 0.1, "turn {k} off by {:.3}° (σ {:.3})", e.turn[k], e.turn_sigma[k]);
+        assert!(e.turn_sigma[k] > 0.0 && e.turn_sigma[k] < 0.5, "σ {:?}", e.turn_sigma);
+    }
+    assert!(e.turn_angle < 0.1, "relative orientation off by {:.3}°", e.turn_angle);
+    // Before, the same detail is seen pixels apart; after, the clear matches agree.
+    assert!(e.before_px > 5.0, "before {:.2} px", e.before_px);
+    if e.after_px.is_finite() {
+        assert!(e.after_px < e.before_px / 4.0, "after {:.2} px, before {:.2}", e.after_px, e.before_px);
+    }
+    // The camera block carries the fitted layout.
+    let spec = cal.spec();
+    let Some(LensField::Lenses(l)) = &spec.lens else { panic!("no lenses in {spec:?}") };
+    assert!((l[1].yaw.unwrap() - 181.2).abs() < 0.1 && (l[0].fov.unwrap() - 200.0).abs() < 0.3, "{l:?}");
+}
+
+#[test]
+fn a_dual_fisheye_relative_roll_is_searched_all_round() {
+    // No --lens-roll: lens 0 keeps roll 0 (which way is up is not in the overlap), and lens 1's
+    // roll relative to it is found; here the frame's layout differs from 0/0 by 180°.
+    let c = cases::DualCase {
+        roll: [-90.0, -90.0],
+        ..cases::DualCase::new("fov 196, rolls −90/−90", 196.0, [0.0, 0.7, 0.0])
+    };
+    let (cal, e) = cases::run_dual(&c, false, false);
+    assert!(e.fov[0].abs() < 0.3, "fov off by {:.3}°", e.fov[0]);
+    assert!(e.turn_angle < 0.15, "relative orientation off by {:.3}°: {:?}", e.turn_angle, cal.alignment);
 }
