@@ -231,7 +231,11 @@ fn every_endpoint_answers_and_pictures_are_extracts_bytes() {
     let pos = s.json(&format!("/api/position?{base}&at=1.3"));
     assert_eq!((pos["index"].as_u64(), pos["time"].as_f64()), (Some(13), Some(1.3)));
     assert_eq!(pos["keyframe"].as_u64(), Some(8));
-    assert!(pos.get("wall_clock").is_some() && pos["pts"].as_i64().is_some());
+    assert_eq!(
+        pos["wall_clock"], "2026-03-14T09:26:54.300Z",
+        "the recorder's clock: creation_time (whole seconds in MP4) + 1.3 s"
+    );
+    assert!(pos["pts"].as_i64().is_some());
     // Footprint and aim: the view's centre is where aiming there gives the view's direction.
     let fp = s.json(&format!("/api/footprint?{base}&azimuth=30&elevation=-10&hfov=80&size=640x360"));
     let c = fp["centre"].as_array().unwrap();

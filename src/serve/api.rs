@@ -281,8 +281,8 @@ fn plan_of(spec: &ViewSpec, camera: &Camera) -> std::result::Result<ViewPlan, Ap
     })
 }
 
-/// Renders one view of a located frame as every route does; `preview` makes it half size and
-/// bilinear (for dragging).
+/// Renders one view of a located frame as every route does; `preview` makes it half size,
+/// bilinear and without antialiasing (for dragging).
 pub(super) fn render(
     state: &State,
     l: &Located,
@@ -297,6 +297,9 @@ pub(super) fn render(
         let mut s = spec.clone();
         s.size = Some([even(w), even(h)]);
         s.interp = Some(Interp::Bilinear);
+        // No antialiasing pyramid of the whole frame for a preview: it would cost more than
+        // the preview saves.
+        s.antialias = Some(crate::remap::Antialias::Off);
         plan = plan_of(&s, &camera)?;
     }
     let cache = state.luts();

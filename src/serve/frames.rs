@@ -10,7 +10,7 @@ use std::collections::{HashMap, VecDeque};
 use std::sync::{Arc, Mutex};
 
 /// Frames kept after the asked one.
-pub(super) const AHEAD: u64 = 12;
+pub(super) const AHEAD: u64 = 4;
 /// Frames kept before the asked one (from the same decoded run).
 pub(super) const BEHIND: u64 = 6;
 /// Bytes of decoded pixels kept.

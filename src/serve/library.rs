@@ -183,3 +183,17 @@ pub(super) fn wall_clock(start: &str, seconds: f64) -> Option<String> {
         rem % 1000
     ))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::wall_clock;
+
+    #[test]
+    fn the_wall_clock_counts_across_midnight_and_leap_days() {
+        assert_eq!(wall_clock("2024-02-28T23:59:59.500000Z", 1.0).as_deref(), Some("2024-02-29T00:00:00.500Z"));
+        assert_eq!(wall_clock("2023-12-31 23:59:59Z", 0.25).as_deref(), Some("2023-12-31T23:59:59.250Z"));
+        assert_eq!(wall_clock("1999-12-31T23:59:59.999Z", 0.002).as_deref(), Some("2000-01-01T00:00:00.001Z"));
+        assert_eq!(wall_clock("yesterday", 1.0), None);
+        assert_eq!(wall_clock("2024-02-28", 1.0), None);
+    }
+}

@@ -79,7 +79,7 @@ function equirectDir([u, v], W, H) {
   await waitFull(12);
   await page.waitForFunction(() => document.getElementById("frameinfo").dataset.frame === "12");
   const info = await page.textContent("#frameinfo");
-  check(/frame 12\/19/.test(info) && /pts \d+/.test(info) && info.includes("00:00:01.200") && info.includes("wall clock"), "frame, pts, time and wall clock are shown: " + info);
+  check(/frame 12\/19/.test(info) && /pts \d+/.test(info) && info.includes("00:00:01.200") && info.includes("wall clock 2026-03-14T09:26:54.200Z"), "frame, pts, time and wall clock are shown: " + info);
   await page.keyboard.press("ArrowLeft");
   await waitFull(11);
   await shot("scrubbed-frame-11");

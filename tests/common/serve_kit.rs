@@ -68,6 +68,8 @@ pub fn fixture() -> Fixture {
         "8",
         "-pix_fmt",
         "yuv420p",
+        "-metadata",
+        "creation_time=2026-03-14T09:26:53Z",
         clip.to_str().unwrap(),
     ]);
     // Things that must not be reachable: a recording outside, a link to it from inside, a
