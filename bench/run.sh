@@ -120,3 +120,6 @@ printf '%-34s %10s %10s %8s\n' "1 bilinear view" "$f1" "$g1" "$(ratio "$g1" "$f1
 printf '%-34s %10s %10s %8s\n' "1 bicubic view" "$f2" "$g2" "$(ratio "$g2" "$f2")"
 printf '%-34s %10s %10s %8s\n' "4 bilinear views" "$f4" "$g4" "$(ratio "$g4" "$f4")"
 printf '%-34s %10s\n' "decode alone (ffmpeg -f null)" "$dec"
+
+# Decoding only what the views need (storyboards, every = N) and the four-view ratio.
+bash bench/decode.sh

@@ -31,6 +31,7 @@ fn frame_k(k0: u32) -> VideoFrame {
         time: 0.0,
         planes: [plane(3840, 1920, 0), plane(1920, 960, 1), plane(1920, 960, 2)],
         full_range: false,
+        key: true,
     }
 }
 

@@ -332,7 +332,9 @@ def show(p):
 # --- frames sidecars (docs/ledger.md "Frames") -------------------------------------------------
 
 SIDECAR_HEADER = "# flat360 frames 1: index pts sha256"
-SIDECAR_LINE = re.compile(r"(0|[1-9][0-9]*) (-|-?(?:0|[1-9][0-9]*)) ([0-9a-f]{64})\Z", re.ASCII)
+# Version 2: a frame not decoded ends its line with " packet" and holds its packet's SHA-256.
+SIDECAR_HEADER_V2 = "# flat360 frames 2: index pts sha256 [packet]"
+SIDECAR_LINE = re.compile(r"(0|[1-9][0-9]*) (-|-?(?:0|[1-9][0-9]*)) ([0-9a-f]{64})( packet)?\Z", re.ASCII)
 
 
 def frames_summary(body):
@@ -357,8 +359,9 @@ def frames_summary(body):
     return out
 
 
-def frame_leaf(sha_hex):
-    return leaf(bytes.fromhex(sha_hex))
+def frame_leaf(sha_hex, packet=False):
+    """A decoded frame's leaf is over its pixel hash; a frame not decoded's over b"packet" + its packet hash."""
+    return leaf((b"packet" if packet else b"") + bytes.fromhex(sha_hex))
 
 
 def check_sidecar(s, content):
@@ -370,22 +373,23 @@ def check_sidecar(s, content):
     if not text.endswith("\n"):
         raise Bad("the sidecar does not end with a newline")
     lines = text[:-1].split("\n")
-    if lines[0] != SIDECAR_HEADER:
-        raise Bad(f"the sidecar's first line is not {SIDECAR_HEADER!r}")
+    if lines[0] not in (SIDECAR_HEADER, SIDECAR_HEADER_V2):
+        raise Bad(f"the sidecar's first line is neither {SIDECAR_HEADER!r} nor {SIDECAR_HEADER_V2!r}")
+    v2 = lines[0] == SIDECAR_HEADER_V2
     lines = lines[1:]
     if len(lines) != s["count"]:
         raise Bad(f"the sidecar holds {len(lines)} frames, the record's count is {s['count']}")
     leaves, prev = [], None
     for k, line in enumerate(lines):
         m = SIDECAR_LINE.match(line)
-        if not m or int(m.group(1)) >= 2 ** 64 or (m.group(2) != "-" and not -(2 ** 63) <= int(m.group(2)) < 2 ** 63):
+        if not m or (m.group(4) and not v2) or int(m.group(1)) >= 2 ** 64 or (m.group(2) != "-" and not -(2 ** 63) <= int(m.group(2)) < 2 ** 63):
             raise Bad(f"line {k + 2} of the sidecar is not \"index pts sha256\"")
         index = int(m.group(1))
         # Increasing from first to last; one by one unless a live source's frames were dropped.
         if (k == 0 and index != s["first"]) or (prev is not None and index <= prev) or index > s["last"]:
             raise Bad(f"line {k + 2} of the sidecar has index {index}: indices must increase from first to last")
         prev = index
-        leaves.append(frame_leaf(m.group(3)))
+        leaves.append(frame_leaf(m.group(3), bool(m.group(4))))
     if prev != s["last"]:
         raise Bad(f"the sidecar's last index is {prev}, the record's last is {s['last']}")
     if mth(leaves).hex() != s["merkle_root"]:
@@ -708,6 +712,10 @@ def check_frame_proof(proof, trusted, bad):
         bad("frame.index is not a whole number")
     if not isinstance(sha, str) or not HEX64.match(sha):
         bad("frame.sha256 is not 64 lower-case hex digits")
+    hashed = frame.get("hashed")
+    if hashed not in (None, "packet"):
+        bad(f"frame.hashed = {hashed!r}: only \"packet\" is known")
+    packet = hashed == "packet"
     if not s["first"] <= index <= s["last"]:
         bad(f"frame.index {index} is outside the record's frames {s['first']}..={s['last']}")
     leaf_index = proof.get("leaf_index")
@@ -723,12 +731,13 @@ def check_frame_proof(proof, trusted, bad):
     path = proof.get("audit_path")
     if not isinstance(path, list) or not all(isinstance(h, str) and HEX64.match(h) for h in path):
         bad("audit_path must be a list of 64 hex digits")
-    if not verify_inclusion(leaf_index, s["count"], frame_leaf(sha), [bytes.fromhex(h) for h in path],
+    if not verify_inclusion(leaf_index, s["count"], frame_leaf(sha, packet), [bytes.fromhex(h) for h in path],
                             bytes.fromhex(s["merkle_root"])):
         bad("the frame's hash is not included in the frames record's Merkle root")
     recording = irec["body"].get("path") or irec["body"].get("url")
     signed = f"signed by trusted key {fp}" if trusted else "integrity only"
-    print(f"ok: frame {index} of {recording} (SHA-256 {irec['body'].get('sha256')}) has SHA-256 {sha}; "
+    what = "not been decoded (no view wanted it); its compressed packet has " if packet else ""
+    print(f"ok: frame {index} of {recording} (SHA-256 {irec['body'].get('sha256')}) has {what}SHA-256 {sha}; "
           f"records {irec['seq']} and {frec['seq']} are included in the tree of {size} records; {signed}")
     if not contiguous:
         print("note: frames of this live recording were dropped: the tree fixes the frame's place among the committed "

@@ -466,8 +466,14 @@ pub struct ViewSpec {
     pub output: Option<OutputFormat>,
     /// JPEG quality 1–100.
     pub quality: Option<u8>,
-    /// Every Nth frame.
-    pub every: Option<u32>,
+    /// Every Nth frame, or `"keyframes"` (only the frames the container marks as keyframes:
+    /// a storyboard, decoded without the frames between them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub every: Option<EverySpec>,
+    /// One frame every this many seconds of the recording's time (the first frame at or after
+    /// each multiple); not with `every`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub every_seconds: Option<f64>,
     /// Colour outside the lens, RGB.
     pub background: Option<[u8; 3]>,
 }
@@ -514,8 +520,90 @@ pub struct ViewPlan {
     pub output: OutputFormat,
     /// JPEG quality.
     pub quality: u8,
+    /// Which frames of a video it is rendered for.
+    pub every: Every,
+}
+
+/// `every` as the configuration writes it: a whole number of frames or `"keyframes"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EverySpec {
     /// Every Nth frame.
-    pub every: u32,
+    Frames(u32),
+    /// The keyframes.
+    Keyframes,
+}
+
+impl Serialize for EverySpec {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        match self {
+            EverySpec::Frames(n) => s.serialize_u32(*n),
+            EverySpec::Keyframes => s.serialize_str("keyframes"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for EverySpec {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<EverySpec, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = EverySpec;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a whole number of frames or \"keyframes\"")
+            }
+            fn visit_u64<E: serde::de::Error>(self, n: u64) -> std::result::Result<EverySpec, E> {
+                u32::try_from(n).map(EverySpec::Frames).map_err(|_| E::custom(format!("every = {n}: too many frames")))
+            }
+            fn visit_i64<E: serde::de::Error>(self, n: i64) -> std::result::Result<EverySpec, E> {
+                match u64::try_from(n) {
+                    Ok(n) => self.visit_u64(n),
+                    Err(_) => Err(E::custom(format!("every = {n}: must be at least 1"))),
+                }
+            }
+            fn visit_str<E: serde::de::Error>(self, t: &str) -> std::result::Result<EverySpec, E> {
+                match t {
+                    "keyframes" => Ok(EverySpec::Keyframes),
+                    _ => Err(E::custom(format!("every = \"{t}\": expected a whole number of frames or \"keyframes\""))),
+                }
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// Which frames of a video a view is rendered for. Frame indices count every frame of the
+/// recording in presentation order, decoded or not; times are seconds since the first
+/// frame's presentation time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Every {
+    /// Frames whose index is a multiple of N.
+    Frames(u32),
+    /// The first frame at or after each multiple of this many seconds.
+    Seconds(f64),
+    /// The frames the container marks as keyframes.
+    Keyframes,
+}
+
+impl Every {
+    /// Whether every frame is wanted.
+    pub fn is_all(&self) -> bool {
+        *self == Every::Frames(1)
+    }
+}
+
+impl Serialize for Every {
+    /// As recorded in a view's plan: a number, `"keyframes"` or `{"seconds": S}`.
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        match self {
+            Every::Frames(n) => s.serialize_u32(*n),
+            Every::Keyframes => s.serialize_str("keyframes"),
+            Every::Seconds(t) => {
+                let mut m = s.serialize_map(Some(1))?;
+                m.serialize_entry("seconds", t)?;
+                m.end()
+            }
+        }
+    }
 }
 
 fn finite(field: &str, v: Option<f64>, default: f64) -> Result<f64> {
@@ -887,10 +975,21 @@ impl ViewSpec {
         if !(1..=100).contains(&quality) {
             return Err(Error::param("quality", quality, "must be 1..=100"));
         }
-        let every = self.every.unwrap_or(1);
-        if every == 0 {
-            return Err(Error::param("every", every, "must be at least 1"));
-        }
+        let every = match (self.every, self.every_seconds) {
+            (Some(e), Some(t)) => {
+                let e = match e {
+                    EverySpec::Frames(n) => n.to_string(),
+                    EverySpec::Keyframes => "\"keyframes\"".into(),
+                };
+                return Err(Error::param("every_seconds", t, format!("cannot be combined with every = {e}")));
+            }
+            (Some(EverySpec::Frames(0)), None) => return Err(Error::param("every", 0, "must be at least 1")),
+            (Some(EverySpec::Frames(n)), None) => Every::Frames(n),
+            (Some(EverySpec::Keyframes), None) => Every::Keyframes,
+            (None, Some(t)) if t.is_finite() && t > 0.0 => Every::Seconds(t),
+            (None, Some(t)) => return Err(Error::param("every_seconds", t, "must be a positive number of seconds")),
+            (None, None) => Every::Frames(1),
+        };
         let name = self.name.clone().unwrap_or_else(|| default_name.to_string());
         check_name("name", &name)?;
         Ok(ViewPlan {

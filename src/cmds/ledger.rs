@@ -260,11 +260,12 @@ pub fn run_ledger(a: LedgerArgs) -> Result<()> {
                 let c = proof::check_frame(&p, &trusted).map_err(|reason| Error::decode(file.clone(), reason))?;
                 let (f, i) = (&c.frames_record, &c.input_record);
                 println!(
-                    "ok: frame {} of {}{} has SHA-256 {}: it is in the Merkle root of frames record {}; records {} and \
-                     {} are included in the tree of {} records with head {}{}",
+                    "ok: frame {} of {}{} has {}SHA-256 {}: it is in the Merkle root of frames record {}; records {} \
+                     and {} are included in the tree of {} records with head {}{}",
                     c.index,
                     c.input,
                     c.input_sha256.as_deref().map(|s| format!(" (SHA-256 {s})")).unwrap_or_default(),
+                    if c.packet { "not been decoded (no view wanted it); its compressed packet has " } else { "" },
                     c.sha256,
                     f.seq,
                     i.seq,

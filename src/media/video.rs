@@ -7,12 +7,14 @@
 //! debug output, so a damaged file gives flat360's one-line errors, not decoder chatter; the
 //! errors it would have printed are counted as damage instead ([`super::ffmpeg_log`]).
 
+use super::selection::{h264_disposable, intra_only, Selection};
 use crate::error::{Error, Result};
 use crate::remap::{Plane, Samples, SharedSamples};
 use ff::format::Pixel;
 use ff::software::scaling;
 use ffmpeg_next as ff;
 use sha2::{Digest, Sha256};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Once};
@@ -44,6 +46,34 @@ pub struct VideoFrame {
     pub planes: [Plane; 3],
     /// Full-range (JPEG) levels rather than limited (studio) range.
     pub full_range: bool,
+    /// The container marks it a keyframe.
+    pub key: bool,
+}
+
+/// A frame of the recording that was not decoded because no view wanted it and no wanted
+/// frame depends on it: counted in its place, known by its compressed packet.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SkippedFrame {
+    /// 0-based index in presentation order (as a full decode numbers it).
+    pub index: u64,
+    /// Presentation timestamp, as the container gave it.
+    pub pts: Option<i64>,
+    /// Seconds since the first frame's presentation time.
+    pub time: f64,
+    /// The container marks it a keyframe.
+    pub key: bool,
+    /// SHA-256 of the packet's bytes (what `ffprobe -show_packets -show_data_hash sha256`
+    /// prints as its `data_hash`), hex.
+    pub packet_sha256: String,
+}
+
+/// What the decoder gives for each frame of the recording, in presentation order.
+#[derive(Debug)]
+pub enum Item {
+    /// A decoded frame, with which views want it (`None`: no selection was set).
+    Decoded(VideoFrame, Option<Vec<bool>>),
+    /// A frame left undecoded.
+    Skipped(SkippedFrame),
 }
 
 impl VideoFrame {
@@ -200,6 +230,80 @@ pub struct Decoder {
     /// container's display matrix asks players to show the picture with, when not 0. flat360 flattens the picture
     /// as coded and records this beside its outputs.
     pub display_rotation: Option<f64>,
+    /// Which frames the views want ([`Decoder::select`]).
+    selection: Option<Selection>,
+    /// Leaving frames undecoded, when the selection allows it.
+    skipper: Option<Skipper>,
+    /// Keyframe flags of the packets sent, by pts, until their frames come out.
+    keys: BTreeMap<i64, bool>,
+}
+
+/// Packets read ahead of those sent to the decoder before a packet's place in presentation
+/// order is taken as known: H.264 and HEVC reorder at most 16 pictures.
+const REORDER_DEPTH: u64 = 16;
+
+/// What becomes of one frame of the recording when frames may be left undecoded.
+enum SlotState {
+    /// Its packet is not yet sent or skipped.
+    Ungated,
+    /// Left undecoded.
+    Skipped,
+    /// Sent to the decoder; its picture has not come out yet.
+    Sent,
+    /// Its picture.
+    Decoded(ff::frame::Video),
+    /// Sent, but the decoder gave no picture for it.
+    Lost,
+}
+
+/// One frame, numbered and chosen in presentation order.
+struct Slot {
+    /// The presentation order key (the pts, or a count where the container has none).
+    order: i64,
+    pts: Option<i64>,
+    index: u64,
+    time: f64,
+    key: bool,
+    wanted: Vec<bool>,
+    packet_sha256: String,
+    state: SlotState,
+    /// Pictures of later frames that came out while this one was waiting for its own.
+    passed: u64,
+}
+
+/// The state of a decoder that leaves undecoded what no view wants: packets are read
+/// [`REORDER_DEPTH`] ahead, numbered in presentation order (as a full decode numbers the
+/// frames), chosen by the [`Selection`] in that order, and only then sent to the decoder or
+/// skipped, in decoding order.
+struct Skipper {
+    intra: bool,
+    keyframes_only: bool,
+    h264: bool,
+    depth: u64,
+    /// Video packets read.
+    read: u64,
+    /// Read, not yet sent or skipped, in decoding order: (order, packet).
+    ahead: VecDeque<(i64, ff::Packet)>,
+    /// Read, not yet numbered: order → (read position, keyframe, has a pts).
+    unchosen: BTreeMap<i64, (u64, bool, Option<i64>)>,
+    /// Numbered, not yet given out, by index from `chosen_from`.
+    chosen: VecDeque<Slot>,
+    chosen_from: u64,
+    /// Order key → index, for the frames in `chosen`.
+    by_order: HashMap<i64, u64>,
+    /// The next index to give.
+    next_chosen: u64,
+    last_chosen_order: Option<i64>,
+    max_order: Option<i64>,
+    eof_read: bool,
+    drained: bool,
+}
+
+impl Skipper {
+    fn slot(&mut self, index: u64) -> Option<&mut Slot> {
+        let k = index.checked_sub(self.chosen_from)?;
+        self.chosen.get_mut(k as usize)
+    }
 }
 
 /// The counter-clockwise rotation in degrees of a display matrix (nine 16.16 fixed-point
@@ -309,7 +413,340 @@ impl Decoder {
             declared_frames,
             frame_rate,
             display_rotation,
+            selection: None,
+            skipper: None,
+            keys: BTreeMap::new(),
         })
+    }
+
+    /// Sets which frames the views want, before the first frame is asked for: frames are then
+    /// given out by [`Decoder::next_item`] with the views that want them, and — where the
+    /// container's timestamps fix each packet's place in presentation order, or the codec codes
+    /// every picture on its own — a frame no view wants is left undecoded when nothing wanted
+    /// depends on it: with only keyframes wanted the decoder skips the others
+    /// (`AVDISCARD_NONKEY`, and their packets are not sent), an intra-only codec (MJPEG)
+    /// decodes only wanted pictures, and an H.264 picture that is no reference (every slice
+    /// with `nal_ref_idc` 0) is not decoded unless wanted. A frame decoded only as a reference
+    /// is given out as skipped too (its pixels are not hashed). Numbering, times and
+    /// keyframe flags are those of a full decode.
+    pub fn select(&mut self, selection: Selection) {
+        let id = self.decoder.id();
+        let intra = intra_only(id);
+        let name = self.ictx.format().name().to_string();
+        let timed = ["mp4", "mov", "matroska", "avi", "mpegts", "rtsp", "rtp", "sdp", "flv", "nut"]
+            .iter()
+            .any(|n| name.split(',').any(|p| p == *n));
+        if !selection.wants_all() && (intra || timed) && self.next_index == 0 {
+            let keyframes_only = selection.keyframes_only();
+            if keyframes_only && !intra {
+                self.decoder.skip_frame(ff::Discard::NonKey);
+            }
+            self.skipper = Some(Skipper {
+                intra,
+                keyframes_only,
+                h264: id == ff::codec::Id::H264,
+                depth: if intra { 0 } else { REORDER_DEPTH },
+                read: 0,
+                ahead: VecDeque::new(),
+                unchosen: BTreeMap::new(),
+                chosen: VecDeque::new(),
+                chosen_from: 0,
+                by_order: HashMap::new(),
+                next_chosen: 0,
+                last_chosen_order: None,
+                max_order: None,
+                eof_read: false,
+                drained: false,
+            });
+        }
+        self.selection = Some(selection);
+    }
+
+    /// True when frames may be left undecoded ([`Decoder::select`]).
+    pub fn skips(&self) -> bool {
+        self.skipper.is_some()
+    }
+
+    /// The next frame of the recording, decoded or left undecoded, or `None` at the end.
+    pub fn next_item(&mut self) -> Result<Option<Item>> {
+        if self.skipper.is_some() {
+            return self.next_selected();
+        }
+        let Some(f) = self.next_frame()? else { return Ok(None) };
+        let wanted = self.selection.as_mut().map(|s| s.choose(f.index, f.time, f.key));
+        Ok(Some(Item::Decoded(f, wanted)))
+    }
+
+    fn next_selected(&mut self) -> Result<Option<Item>> {
+        if let Some(d) = &self.deadline {
+            d.touch();
+        }
+        let mut frame = ff::frame::Video::empty();
+        loop {
+            if let Some(item) = self.give_out()? {
+                return Ok(Some(item));
+            }
+            let Some(sk) = self.skipper.as_mut() else { return Ok(None) };
+            if sk.drained {
+                if sk.chosen.is_empty() {
+                    return Ok(None);
+                }
+                // Whatever is still waiting was never sent: nothing more can come.
+                for slot in sk.chosen.iter_mut() {
+                    if matches!(slot.state, SlotState::Sent | SlotState::Ungated) {
+                        slot.state = SlotState::Lost;
+                    }
+                }
+                continue;
+            }
+            match self.decoder.receive_frame(&mut frame) {
+                Ok(()) => {
+                    if let Some(d) = &self.deadline {
+                        d.touch();
+                    }
+                    let flagged = frame.is_corrupt() || frame.has_decode_errors();
+                    self.note_logged_errors(flagged);
+                    self.place(std::mem::replace(&mut frame, ff::frame::Video::empty()));
+                    continue;
+                }
+                Err(ff::Error::Eof) => {
+                    self.note_logged_errors(false);
+                    if let Some(sk) = self.skipper.as_mut() {
+                        sk.drained = true;
+                    }
+                    continue;
+                }
+                Err(ff::Error::Other { errno }) if errno == ff::util::error::EAGAIN => {}
+                Err(e) => {
+                    self.damage.push(Damage { at_frame: self.next_index, reason: format!("decoder: {e}") });
+                }
+            }
+            self.feed_selected()?;
+        }
+    }
+
+    /// A picture out of the decoder goes to the frame whose packet it came from (by pts; one
+    /// without a pts to the first frame waiting). A decoder that was not given every picture
+    /// may give them out of presentation order, so a frame still waiting is taken to have
+    /// got none only once the pictures of [`REORDER_DEPTH`] later frames have come out.
+    fn place(&mut self, frame: ff::frame::Video) {
+        let Some(sk) = self.skipper.as_mut() else { return };
+        let by_pts = frame.pts().and_then(|p| sk.by_order.get(&p).copied());
+        let target = by_pts
+            .filter(|&i| sk.slot(i).is_some_and(|s| matches!(s.state, SlotState::Sent)))
+            .or_else(|| sk.chosen.iter().find(|s| matches!(s.state, SlotState::Sent)).map(|s| s.index));
+        let Some(target) = target else { return };
+        for slot in sk.chosen.iter_mut() {
+            if slot.index >= target {
+                break;
+            }
+            if matches!(slot.state, SlotState::Sent) && by_pts.is_some() {
+                slot.passed += 1;
+                if slot.passed > REORDER_DEPTH {
+                    slot.state = SlotState::Lost;
+                }
+            }
+        }
+        if let Some(slot) = sk.slot(target) {
+            slot.state = SlotState::Decoded(frame);
+        }
+    }
+
+    /// Gives out the next frame in presentation order once its fate is known.
+    fn give_out(&mut self) -> Result<Option<Item>> {
+        let Some(sk) = self.skipper.as_mut() else { return Ok(None) };
+        let ready = sk
+            .chosen
+            .front()
+            .is_some_and(|s| matches!(s.state, SlotState::Skipped | SlotState::Decoded(_) | SlotState::Lost));
+        if !ready {
+            return Ok(None);
+        }
+        let Some(slot) = sk.chosen.pop_front() else { return Ok(None) };
+        sk.chosen_from = slot.index + 1;
+        sk.by_order.remove(&slot.order);
+        let skipped = |slot: &Slot| SkippedFrame {
+            index: slot.index,
+            pts: slot.pts,
+            time: slot.time,
+            key: slot.key,
+            packet_sha256: slot.packet_sha256.clone(),
+        };
+        let item = match slot.state {
+            SlotState::Decoded(frame) if slot.wanted.iter().any(|w| *w) => {
+                self.next_index = slot.index;
+                let mut f = self.convert(frame)?;
+                f.time = slot.time;
+                f.key = slot.key;
+                Item::Decoded(f, Some(slot.wanted))
+            }
+            SlotState::Lost => {
+                self.damage.push(Damage {
+                    at_frame: slot.index,
+                    reason: format!("the decoder gave no picture for frame {}", slot.index),
+                });
+                Item::Skipped(skipped(&slot))
+            }
+            _ => Item::Skipped(skipped(&slot)),
+        };
+        self.next_index = slot.index + 1;
+        Ok(Some(item))
+    }
+
+    /// Reads one packet of the video stream (or the end), numbers what is settled and sends
+    /// or skips what is numbered.
+    fn feed_selected(&mut self) -> Result<()> {
+        // A decoder that takes no more until its pictures are taken out gets them taken first.
+        if !self.gate() {
+            return Ok(());
+        }
+        let Some(sk) = self.skipper.as_mut() else { return Ok(()) };
+        if sk.eof_read {
+            if !self.eof_sent {
+                let _ = self.decoder.send_eof();
+                self.eof_sent = true;
+            } else if let Some(sk) = self.skipper.as_mut() {
+                // The decoder says neither "again" nor "end" after its end: take it as drained.
+                sk.drained = true;
+            }
+            return Ok(());
+        }
+        loop {
+            let mut packet = ff::Packet::empty();
+            match packet.read(&mut self.ictx) {
+                Ok(()) => {
+                    if packet.stream() != self.stream {
+                        continue;
+                    }
+                    self.take_packet(packet);
+                    break;
+                }
+                Err(e) => {
+                    if !matches!(e, ff::Error::Eof) {
+                        let reason = match &self.deadline {
+                            Some(d) if d.expired.load(Ordering::Relaxed) => {
+                                format!("stalled: no frame for {} s", d.limit_ms as f64 / 1000.0)
+                            }
+                            _ => format!("read error: {e}"),
+                        };
+                        self.damage.push(Damage { at_frame: self.next_index, reason });
+                    }
+                    if let Some(sk) = self.skipper.as_mut() {
+                        sk.eof_read = true;
+                    }
+                    break;
+                }
+            }
+        }
+        self.choose();
+        self.gate();
+        Ok(())
+    }
+
+    fn take_packet(&mut self, packet: ff::Packet) {
+        let Some(sk) = self.skipper.as_mut() else { return };
+        let seq = sk.read;
+        sk.read += 1;
+        let next = sk.max_order.map_or(0, |m| m.saturating_add(1));
+        let mut order = packet.pts().unwrap_or(next);
+        if sk.unchosen.contains_key(&order)
+            || sk.by_order.contains_key(&order)
+            || sk.last_chosen_order.is_some_and(|l| order <= l)
+        {
+            self.damage.push(Damage {
+                at_frame: sk.next_chosen,
+                reason: format!(
+                    "packet {seq}: presentation time {order} repeats or comes too late; counted after the others"
+                ),
+            });
+            order = next.max(sk.last_chosen_order.map_or(0, |l| l.saturating_add(1)));
+        }
+        sk.max_order = Some(sk.max_order.map_or(order, |m| m.max(order)));
+        sk.unchosen.insert(order, (seq, packet.is_key(), packet.pts()));
+        sk.ahead.push_back((order, packet));
+    }
+
+    /// Numbers the frames whose place in presentation order is settled and asks the selection
+    /// about each, in that order.
+    fn choose(&mut self) {
+        let (tb, rate) = (self.time_base, self.frame_rate);
+        let Some(sk) = self.skipper.as_mut() else { return };
+        while let Some((&order, &(seq, key, pts))) = sk.unchosen.first_key_value() {
+            if !sk.eof_read && sk.read - 1 - seq < sk.depth {
+                break;
+            }
+            sk.unchosen.remove(&order);
+            let index = sk.next_chosen;
+            sk.next_chosen += 1;
+            sk.last_chosen_order = Some(order);
+            if self.first_pts.is_none() {
+                self.first_pts = pts;
+            }
+            let time = match (pts, self.first_pts) {
+                (Some(p), Some(f)) => (p - f) as f64 * tb.numerator() as f64 / tb.denominator().max(1) as f64,
+                _ => rate.map(|(n, d)| index as f64 * d as f64 / n as f64).unwrap_or(0.0),
+            };
+            let wanted = self.selection.as_mut().map(|s| s.choose(index, time, key)).unwrap_or_default();
+            if sk.chosen.is_empty() {
+                sk.chosen_from = index;
+            }
+            sk.by_order.insert(order, index);
+            sk.chosen.push_back(Slot {
+                order,
+                pts,
+                index,
+                time,
+                key,
+                wanted,
+                packet_sha256: String::new(),
+                state: SlotState::Ungated,
+                passed: 0,
+            });
+        }
+    }
+
+    /// Sends or skips, in decoding order, the packets whose frames are numbered; false when
+    /// the decoder takes no more packets until its pictures are taken out.
+    fn gate(&mut self) -> bool {
+        loop {
+            let Some(sk) = self.skipper.as_mut() else { return true };
+            let Some(index) = sk.ahead.front().and_then(|(o, _)| sk.by_order.get(o).copied()) else { return true };
+            let Some((order, packet)) = sk.ahead.pop_front() else { return true };
+            let data = packet.data().unwrap_or(&[]);
+            let (intra, keyframes_only, h264) = (sk.intra, sk.keyframes_only, sk.h264);
+            let Some(slot) = sk.slot(index) else { continue };
+            if slot.packet_sha256.is_empty() {
+                slot.packet_sha256 = hex::encode(Sha256::digest(data));
+            }
+            let wanted = slot.wanted.iter().any(|w| *w);
+            let skip = !wanted && (intra || (keyframes_only && !packet.is_key()) || (h264 && h264_disposable(data)));
+            if skip {
+                slot.state = SlotState::Skipped;
+                continue;
+            }
+            match self.decoder.send_packet(&packet) {
+                Ok(()) => {
+                    if let Some(slot) = self.skipper.as_mut().and_then(|sk| sk.slot(index)) {
+                        slot.state = SlotState::Sent;
+                    }
+                    // One packet, then its pictures out: sent back to back, FFmpeg's H.264
+                    // decoder was seen to lose the last picture of a stream with pictures left out.
+                    return false;
+                }
+                Err(ff::Error::Other { errno }) if errno == ff::util::error::EAGAIN => {
+                    if let Some(sk) = self.skipper.as_mut() {
+                        sk.ahead.push_front((order, packet));
+                    }
+                    return false;
+                }
+                Err(e) => {
+                    self.damage.push(Damage { at_frame: index, reason: format!("packet rejected: {e}") });
+                    if let Some(slot) = self.skipper.as_mut().and_then(|sk| sk.slot(index)) {
+                        slot.state = SlotState::Lost;
+                    }
+                }
+            }
+        }
     }
 
     /// The frame size the stream declares (0 × 0 when it does not say); decoded frames say
@@ -397,6 +834,9 @@ impl Decoder {
                     if packet.stream() != self.stream {
                         continue;
                     }
+                    if let Some(p) = packet.pts() {
+                        self.keys.insert(p, packet.is_key());
+                    }
                     if let Err(e) = self.decoder.send_packet(&packet) {
                         self.damage.push(Damage { at_frame: self.next_index, reason: format!("packet rejected: {e}") });
                     }
@@ -430,6 +870,16 @@ impl Decoder {
         let full_range = matches!(fmt, Pixel::YUVJ420P | Pixel::YUVJ422P | Pixel::YUVJ444P)
             || frame.color_range() == ff::util::color::Range::JPEG;
         let pts = frame.timestamp().or(frame.pts());
+        let key = match frame.pts().and_then(|p| self.keys.remove(&p)) {
+            Some(k) => {
+                // Packets whose pictures came out before this one's got none: forget them.
+                if let Some(p) = frame.pts() {
+                    self.keys = self.keys.split_off(&p);
+                }
+                k
+            }
+            None => frame.is_key(),
+        };
         let yuv = if matches!(fmt, Pixel::YUV420P | Pixel::YUVJ420P) {
             frame
         } else {
@@ -482,10 +932,10 @@ impl Decoder {
         };
         let index = self.next_index;
         self.next_index += 1;
-        Ok(VideoFrame { index, pts, time_base: (tb.numerator(), tb.denominator()), time, planes, full_range })
+        Ok(VideoFrame { index, pts, time_base: (tb.numerator(), tb.denominator()), time, planes, full_range, key })
     }
 
-    /// Frames delivered so far.
+    /// Frames given out so far (decoded or, with a selection, left undecoded).
     pub fn frames_decoded(&self) -> u64 {
         self.next_index
     }

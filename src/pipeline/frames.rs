@@ -11,15 +11,16 @@
 //! Merkle leaves are the 32 raw bytes of each frame hash, in frame order.
 
 use crate::error::{Error, Result};
-use crate::media::video::VideoFrame;
-use crate::provenance::merkle::{leaf_hash, Frontier, Hash};
+use crate::media::video::{SkippedFrame, VideoFrame};
+use crate::provenance::frames::frame_leaf;
+use crate::provenance::merkle::Frontier;
 use crate::provenance::LedgerClient;
 use serde_json::json;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
 /// The sidecar's format is provenance's (it checks sidecars); this module writes it.
-pub use crate::provenance::frames::{parse_sidecar, SIDECAR_HEADER};
+pub use crate::provenance::frames::{parse_sidecar, SIDECAR_HEADER, SIDECAR_HEADER_V2};
 
 /// Frames per sidecar when a recording is longer (one hour at 30 fps).
 pub const DEFAULT_SEGMENT_FRAMES: u64 = 108_000;
@@ -33,8 +34,11 @@ pub struct Hashed {
     pub pts: Option<i64>,
     /// SHA-256 of the packed planes, hex.
     pub sha256: String,
-    /// Size, pixel format and time base, as recorded.
+    /// Size, pixel format and time base, as recorded (null for a frame not decoded).
     pub format: serde_json::Value,
+    /// The hash is of the frame's compressed packet: it was not decoded (or only as a
+    /// reference for others) and its pixels were not hashed.
+    pub packet: bool,
 }
 
 impl Hashed {
@@ -47,6 +51,18 @@ impl Hashed {
             format: json!({ "width": f.width(), "height": f.height(),
                             "pixel_format": if f.full_range { "yuvj420p" } else { "yuv420p" },
                             "time_base": format!("{}/{}", f.time_base.0, f.time_base.1) }),
+            packet: false,
+        }
+    }
+
+    /// A frame left undecoded, by its packet.
+    pub fn packet(f: &SkippedFrame) -> Hashed {
+        Hashed {
+            index: f.index,
+            pts: f.pts,
+            sha256: f.packet_sha256.clone(),
+            format: serde_json::Value::Null,
+            packet: true,
         }
     }
 }
@@ -63,6 +79,8 @@ pub struct FrameLog {
     first: Option<u64>,
     last: u64,
     format: Option<serde_json::Value>,
+    /// Frames of the segment committed by their packet.
+    packets: u64,
 }
 
 impl FrameLog {
@@ -77,6 +95,7 @@ impl FrameLog {
             first: None,
             last: 0,
             format: None,
+            packets: 0,
         }
     }
 
@@ -89,14 +108,17 @@ impl FrameLog {
     /// rendered: it was decoded, so it is committed too); commits a full segment.
     pub fn push_hash(&mut self, f: &Hashed, ledger: &LedgerClient) -> Result<()> {
         let hex = &f.sha256;
-        let mut raw: Hash = [0; 32];
-        hex::decode_to_slice(hex, &mut raw).map_err(|e| Error::Internal(format!("frame hash: {e}")))?;
-        self.frontier.push(leaf_hash(&raw));
+        let leaf = frame_leaf(hex, f.packet).ok_or_else(|| Error::Internal(format!("frame hash {hex:?}")))?;
+        self.frontier.push(leaf);
         let pts = f.pts.map_or("-".to_string(), |p| p.to_string());
-        let _ = writeln!(self.text, "{} {pts} {hex}", f.index);
+        let kind = if f.packet { " packet" } else { "" };
+        let _ = writeln!(self.text, "{} {pts} {hex}{kind}", f.index);
+        self.packets += u64::from(f.packet);
         self.first.get_or_insert(f.index);
         self.last = f.index;
-        self.format.get_or_insert_with(|| f.format.clone());
+        if !f.format.is_null() {
+            self.format.get_or_insert_with(|| f.format.clone());
+        }
         if self.frontier.size() >= self.segment_frames {
             self.commit(ledger)?;
         }
@@ -113,7 +135,11 @@ impl FrameLog {
             PathBuf::from(p)
         };
         let path = (1..).map(named).find(|p| !p.exists()).unwrap_or_else(|| named(1));
-        let body = format!("{SIDECAR_HEADER}\n{}", std::mem::take(&mut self.text));
+        // Version 1 when every frame was decoded and hashed (as before frames could be left
+        // undecoded), version 2 when some are committed by their packet.
+        let packets = std::mem::take(&mut self.packets);
+        let header = if packets > 0 { SIDECAR_HEADER_V2 } else { SIDECAR_HEADER };
+        let body = format!("{header}\n{}", std::mem::take(&mut self.text));
         let frontier = std::mem::take(&mut self.frontier);
         let mut record = json!({
             "view": "frame hashes",
@@ -123,6 +149,19 @@ impl FrameLog {
                 "leaf": "sha256 of the frame's packed Y, U, V planes (32 raw bytes)",
             },
         });
+        if packets > 0 {
+            if let Some(o) = record.get_mut("frames").and_then(|f| f.as_object_mut()) {
+                o.insert("decoded".into(), json!(frontier.size() - packets));
+                o.insert("not_decoded".into(), json!(packets));
+                o.insert(
+                    "leaf".into(),
+                    json!(
+                        "decoded: sha256 of the frame's packed Y, U, V planes (32 raw bytes); not decoded: \
+                           \"packet\" then the sha256 of its compressed packet (6 + 32 bytes)"
+                    ),
+                );
+            }
+        }
         if let (Some(frames), Some(format)) = (record.get_mut("frames"), self.format.take()) {
             crate::provenance::merge(frames, format);
         }

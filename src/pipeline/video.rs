@@ -7,8 +7,9 @@ use super::frames::{FrameLog, Hashed};
 use crate::config::{OutputFormat, ViewPlan};
 use crate::error::{Error, Result};
 use crate::geometry::Camera;
+use crate::media::selection::Selection;
 use crate::media::still;
-use crate::media::video::{to_rgb, Decoder, OpenOptions, VideoCodec, VideoFrame, VideoWriter};
+use crate::media::video::{to_rgb, Decoder, Item, OpenOptions, VideoCodec, VideoFrame, VideoWriter};
 use crate::provenance::{temp_name, LedgerClient};
 use crate::remap::{remap_together, Lut, LutCache, Plane, Pyramid};
 use crossbeam_channel::{bounded, Receiver, Sender};
@@ -273,6 +274,8 @@ pub struct VideoSummary {
     pub declared_frames: u64,
     /// Frames dropped because a stage fell behind a live source.
     pub dropped: u64,
+    /// Frames left undecoded because no view wanted them (counted in `frames`).
+    pub skipped: u64,
 }
 
 struct Rendered {
@@ -429,15 +432,27 @@ struct DecodeStage {
     stop: super::Stop,
     live: bool,
     dropped: Arc<AtomicU64>,
+    /// Frames left undecoded.
+    skipped: Arc<AtomicU64>,
     stats: Option<Arc<Stats>>,
-    /// Where the hashes of frames dropped behind a live source go (when frames are committed).
+    /// Where the commitments of frames that are not rendered go — dropped behind a live
+    /// source (their pixels) or left undecoded (their packets) — when frames are committed.
     dropped_hashes: Option<Sender<Hashed>>,
 }
+
+/// A decoded frame on its way to the views: which views want it (`None`: the remap stage
+/// asks its own selection) and when it was decoded.
+type Decoded = (VideoFrame, Option<Vec<bool>>, Instant);
 
 impl DecodeStage {
     /// Decodes frames into `frames` (dropping them when a live source runs ahead) after
     /// sending what the container declares to `info`; returns the damage seen.
-    fn run(self, info: Sender<StreamInfo>, frames: Sender<(VideoFrame, Instant)>) -> Result<Vec<(u64, String)>> {
+    fn run(
+        self,
+        info: Sender<StreamInfo>,
+        selection: Receiver<Option<Selection>>,
+        frames: Sender<Decoded>,
+    ) -> Result<Vec<(u64, String)>> {
         let mut decoder = Decoder::open(&self.source, &self.open)?;
         let _ = info.send(StreamInfo {
             declared: decoder.declared_frames,
@@ -449,9 +464,24 @@ impl DecodeStage {
         if let Some(r) = decoder.display_rotation {
             tracing::warn!(source = %crate::media::video::redacted(&self.source), rotation_degrees = r, "the container asks players to show the picture rotated; flat360 flattens it as coded and records the rotation with each output");
         }
+        // The views' choice of frames, once they are resolved (none when they could not be
+        // before the first frame: then every frame is decoded and the remap stage chooses).
+        if let Ok(Some(sel)) = selection.recv() {
+            decoder.select(sel);
+        }
         let mut size = None;
         while self.max_frames.is_none_or(|m| decoder.frames_decoded() < m) && !self.stop.is_stopped() {
-            let Some(f) = decoder.next_frame()? else { break };
+            let (f, wanted) = match decoder.next_item()? {
+                None => break,
+                Some(Item::Decoded(f, wanted)) => (f, wanted),
+                Some(Item::Skipped(k)) => {
+                    self.skipped.fetch_add(1, Ordering::Relaxed);
+                    if let Some(tx) = &self.dropped_hashes {
+                        let _ = tx.send(Hashed::packet(&k));
+                    }
+                    continue;
+                }
+            };
             if let Some(s) = &self.stats {
                 s.frames_in.fetch_add(1, Ordering::Relaxed);
             }
@@ -464,9 +494,9 @@ impl DecodeStage {
                 break;
             }
             if self.live && f.index > 0 {
-                match frames.try_send((f, Instant::now())) {
+                match frames.try_send((f, wanted, Instant::now())) {
                     Ok(()) => {}
-                    Err(crossbeam_channel::TrySendError::Full((f, _))) => {
+                    Err(crossbeam_channel::TrySendError::Full((f, _, _))) => {
                         if let Some(tx) = &self.dropped_hashes {
                             let _ = tx.send(Hashed::of(&f));
                         }
@@ -477,7 +507,7 @@ impl DecodeStage {
                     }
                     Err(crossbeam_channel::TrySendError::Disconnected(_)) => break,
                 }
-            } else if frames.send((f, Instant::now())).is_err() {
+            } else if frames.send((f, wanted, Instant::now())).is_err() {
                 break;
             }
         }
@@ -485,13 +515,29 @@ impl DecodeStage {
     }
 }
 
-/// The input camera, the views and their tables for frames of `w` × `h`.
-fn resolve(job: &VideoJob<'_>, w: u32, h: u32) -> Result<(Camera, Vec<VideoView>, Vec<YuvLuts>)> {
+/// The input camera and the views for frames of `w` × `h`.
+fn resolve_views(job: &VideoJob<'_>, w: u32, h: u32) -> Result<(Camera, Vec<VideoView>)> {
     let camera = (job.camera)(w, h)?;
     let views = (job.views)(&camera)?;
+    Ok((camera, views))
+}
+
+/// The tables of `views` for frames seen by `camera`.
+fn resolve_luts(job: &VideoJob<'_>, camera: &Camera, views: &[VideoView]) -> Result<Vec<YuvLuts>> {
     use rayon::prelude::*;
-    let luts = views.par_iter().map(|v| yuv_luts(job.cache, &camera, &v.plan)).collect::<Result<Vec<_>>>()?;
+    views.par_iter().map(|v| yuv_luts(job.cache, camera, &v.plan)).collect()
+}
+
+/// The input camera, the views and their tables for frames of `w` × `h`.
+fn resolve(job: &VideoJob<'_>, w: u32, h: u32) -> Result<(Camera, Vec<VideoView>, Vec<YuvLuts>)> {
+    let (camera, views) = resolve_views(job, w, h)?;
+    let luts = resolve_luts(job, &camera, &views)?;
     Ok((camera, views, luts))
+}
+
+/// Which frames the views want, with the job's own `every`.
+fn selection_of(job: &VideoJob<'_>, views: &[VideoView]) -> Selection {
+    Selection::new(views.iter().map(|v| v.plan.every).collect(), job.every)
 }
 
 /// The body every output record of view `v` shares: the resolved camera and view, the
@@ -542,6 +588,7 @@ fn joined<T>(h: std::thread::ScopedJoinHandle<'_, Result<T>>, stage: &str) -> Re
 /// Runs a video job to the end of the source.
 pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
     let dropped = Arc::new(AtomicU64::new(0));
+    let skipped = Arc::new(AtomicU64::new(0));
     let stage = DecodeStage {
         source: job.source.clone(),
         open: job.open.clone(),
@@ -549,27 +596,38 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
         stop: job.stop.clone().unwrap_or_default(),
         live: job.live,
         dropped: dropped.clone(),
+        skipped: skipped.clone(),
         stats: job.stats.clone(),
         dropped_hashes: None,
     };
+    // Drained by the remap stage at every frame, so it holds only the frames between two
+    // decoded ones.
     let (drop_tx, drop_rx) = crossbeam_channel::unbounded::<Hashed>();
-    let stage = DecodeStage { dropped_hashes: (job.live && job.frames.is_some()).then_some(drop_tx), ..stage };
+    let logged = job.frames.is_some() && job.ledger.is_some();
+    let stage = DecodeStage { dropped_hashes: logged.then_some(drop_tx), ..stage };
     let mut summary = VideoSummary::default();
     // The views live outside the thread scope so the writer threads can borrow them.
     let views_cell: std::sync::OnceLock<Vec<VideoView>> = std::sync::OnceLock::new();
     std::thread::scope(|s| -> Result<()> {
         let (itx, irx) = bounded::<StreamInfo>(1);
-        let (ftx, frx) = bounded::<(VideoFrame, Instant)>(QUEUE);
+        let (stx, srx) = bounded::<Option<Selection>>(1);
+        let (ftx, frx) = bounded::<Decoded>(QUEUE);
         // Decode stage: the decoder lives on its own thread (FFmpeg's scaler is not Send).
-        let decode = s.spawn(move || stage.run(itx, ftx));
-        // The tables are fetched for the size the stream declares while the decoder works on
-        // its first frames; the first frame confirms the size (or they are fetched again).
+        let decode = s.spawn(move || stage.run(itx, srx, ftx));
+        // The views are resolved for the size the stream declares, and the decoder told which
+        // frames they want; their tables are fetched while it works on its first frames. The
+        // first frame confirms the size (or they are fetched again).
         let info = irx.recv().ok();
-        let early = match info.as_ref().map(|i| i.size) {
-            Some((w, h)) if w > 0 && h > 0 => resolve(&job, w, h).ok().map(|r| ((w, h), r)),
+        let early_views = match info.as_ref().map(|i| i.size) {
+            Some((w, h)) if w > 0 && h > 0 => resolve_views(&job, w, h).ok().map(|r| ((w, h), r)),
             _ => None,
         };
-        let (Some(info), Ok((first, first_at))) = (info, frx.recv()) else {
+        let _ = stx.send(early_views.as_ref().map(|(_, (_, v))| selection_of(&job, v)));
+        let early = early_views.and_then(|(size, (camera, views))| {
+            let luts = resolve_luts(&job, &camera, &views).ok()?;
+            Some((size, (camera, views, luts)))
+        });
+        let (Some(info), Ok((first, first_wanted, first_at))) = (info, frx.recv()) else {
             drop(frx);
             joined(decode, "decoder")?;
             return Err(Error::decode(PathBuf::from(&job.source), "no frame could be decoded"));
@@ -597,7 +655,7 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
             sinks.push(s.spawn(move || sink_thread(v, rx, ledger, (base, info.time_base, info.rate), stats)));
         }
         // Remap stage (this thread; each remap runs on rayon).
-        let frames = std::iter::once((first, first_at)).chain(frx.iter());
+        let frames = std::iter::once((first, first_wanted, first_at)).chain(frx.iter());
         let remapped =
             remap_frames(&job, views, (&luts, &bgs), &senders, (frames, &drop_rx), bar.as_ref(), &mut summary);
         drop(frx);
@@ -621,6 +679,8 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
         first_err.map_or(Ok(()), Err)
     })?;
     summary.dropped = dropped.load(Ordering::Relaxed);
+    summary.skipped = skipped.load(Ordering::Relaxed);
+    summary.frames += summary.skipped;
     let declared = summary.declared_frames;
     if declared > 0 && summary.frames < declared && job.max_frames.is_none() {
         summary.damage.push((
@@ -637,13 +697,14 @@ fn remap_frames(
     views: &[VideoView],
     (luts, bgs): (&[YuvLuts], &[[u8; 3]]),
     senders: &[Sender<Rendered>],
-    (decoded, dropped): (impl Iterator<Item = (VideoFrame, Instant)>, &Receiver<Hashed>),
+    (decoded, dropped): (impl Iterator<Item = Decoded>, &Receiver<Hashed>),
     bar: Option<&indicatif::ProgressBar>,
     summary: &mut VideoSummary,
 ) -> Result<()> {
     let mut frames = job.frames.as_ref().map(|(prefix, n)| FrameLog::new(prefix.clone(), &job.source, *n));
     let mut pending: std::collections::VecDeque<Hashed> = std::collections::VecDeque::new();
-    for (f, decoded_at) in decoded {
+    let mut own = selection_of(job, views);
+    for (f, wanted, decoded_at) in decoded {
         summary.frames += 1;
         if let Some(s) = &job.stats {
             s.lag_ms.store(decoded_at.elapsed().as_millis() as u64, Ordering::Relaxed);
@@ -661,7 +722,8 @@ fn remap_frames(
                 }
             }
         }
-        process_frame(job, views, (luts, bgs), senders, &f, frames.as_mut(), summary)?;
+        let wanted = wanted.unwrap_or_else(|| own.choose(f.index, f.time, f.key));
+        process_frame(job, views, (luts, bgs), senders, (&f, &wanted), frames.as_mut(), summary)?;
     }
     match (&job.ledger, frames.as_mut()) {
         (Some(l), Some(log)) => {
@@ -680,19 +742,28 @@ fn process_frame(
     views: &[VideoView],
     (luts, bgs): (&[YuvLuts], &[[u8; 3]]),
     senders: &[Sender<Rendered>],
-    f: &VideoFrame,
+    (f, wanted): (&VideoFrame, &[bool]),
     frames: Option<&mut FrameLog>,
     summary: &mut VideoSummary,
 ) -> Result<()> {
-    if let (Some(l), Some(log)) = (&job.ledger, frames) {
-        log.push(f, l)?;
-    }
-    if !f.index.is_multiple_of(job.every.max(1)) {
-        return Ok(());
-    }
-    let wanted: Vec<usize> = (0..views.len()).filter(|&k| f.index.is_multiple_of(views[k].plan.every as u64)).collect();
+    // The frame's hash is computed beside its views, and committed (which may wait for a
+    // segment's sidecar to be durable) only once they are on their way to the writers: the
+    // ledger's work is never on the path between a decoded frame and its views.
+    let log = job.ledger.as_ref().zip(frames);
+    let wanted: Vec<usize> = (0..views.len()).filter(|&k| wanted.get(k).copied().unwrap_or(false)).collect();
     let args: Vec<(&YuvLuts, [u8; 3])> = wanted.iter().map(|&k| (&luts[k], bgs[k])).collect();
-    let planes = render_yuv(f, &args)?;
+    let (hashed, planes) = rayon::join(
+        || log.is_some().then(|| Hashed::of(f)),
+        || if args.is_empty() { Ok(Vec::new()) } else { render_yuv(f, &args) },
+    );
+    let commit = |hashed: Option<Hashed>| match (log, hashed) {
+        (Some((l, log)), Some(h)) => log.push_hash(&h, l),
+        _ => Ok(()),
+    };
+    if wanted.is_empty() {
+        return commit(hashed);
+    }
+    let planes = planes?;
     summary.processed += 1;
     if let Some(s) = &job.stats {
         s.frames_out.fetch_add(1, Ordering::Relaxed);
@@ -703,7 +774,7 @@ fn process_frame(
             .send(r)
             .map_err(|_| Error::Internal(format!("view '{}': its writer stopped", views[k].plan.name)))?;
     }
-    Ok(())
+    commit(hashed)
 }
 
 /// The background colour in the frame's YUV levels (BT.601).

@@ -9,6 +9,12 @@
 //! each packed row after row without padding — what `ffmpeg -i … -f framehash -hash sha256
 //! -pix_fmt yuv420p` prints for it. Merkle leaf i is `SHA-256(0x00 ‖ 32 raw bytes of frame
 //! i's hash)`, interior nodes as for the ledger's checkpoints.
+//!
+//! Version 2 (header `# flat360 frames 2: index pts sha256 [packet]`) is written when some
+//! frames were not decoded (no view wanted them, docs/ledger.md "Frames not decoded"): such a
+//! frame's line ends with ` packet` and holds the SHA-256 of its compressed packet instead of
+//! its pixels, and its leaf is `SHA-256(0x00 ‖ "packet" ‖ 32 raw bytes)`, so the tree commits
+//! which frames were decoded and hashed and which were not.
 
 use super::merkle::{leaf_hash, root, Hash};
 use super::record::is_hex;
@@ -16,6 +22,25 @@ use serde_json::Value;
 
 /// The sidecar's first line.
 pub const SIDECAR_HEADER: &str = "# flat360 frames 1: index pts sha256";
+
+/// The first line of a sidecar where some frames are committed by their packet.
+pub const SIDECAR_HEADER_V2: &str = "# flat360 frames 2: index pts sha256 [packet]";
+
+/// The marker of a frame committed by its packet, in its sidecar line and its leaf.
+pub const PACKET: &str = "packet";
+
+/// One line of a sidecar.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Line {
+    /// The frame's index.
+    pub index: u64,
+    /// Its presentation timestamp.
+    pub pts: Option<i64>,
+    /// The SHA-256 (hex) of its pixels, or of its packet when `packet`.
+    pub sha256: String,
+    /// Not decoded: committed by its compressed packet.
+    pub packet: bool,
+}
 
 /// The `tree` member of a frames record.
 pub const TREE: &str = "rfc6962-sha256";
@@ -25,21 +50,34 @@ fn plain_decimal(s: &str) -> bool {
     !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()) && (s == "0" || !s.starts_with('0'))
 }
 
-/// The lines of a sidecar after its header: (index, pts, sha256 hex). Every line, the header
-/// included, ends with `\n`; numbers are plain decimal (a pts may have a `-` sign).
+/// The lines of a sidecar after its header: (index, pts, sha256 hex) — of decoded frames'
+/// pixels, or of packets where [`parse_lines`] says so. Every line, the header included, ends
+/// with `\n`; numbers are plain decimal (a pts may have a `-` sign).
 pub fn parse_sidecar(text: &str) -> std::result::Result<Vec<(u64, Option<i64>, String)>, String> {
+    Ok(parse_lines(text)?.into_iter().map(|l| (l.index, l.pts, l.sha256)).collect())
+}
+
+/// The lines of a sidecar of either version after its header.
+pub fn parse_lines(text: &str) -> std::result::Result<Vec<Line>, String> {
     let body = text.strip_suffix('\n').ok_or("the sidecar does not end with a newline")?;
     let mut lines = body.split('\n');
-    if lines.next() != Some(SIDECAR_HEADER) {
-        return Err(format!("the first line is not \"{SIDECAR_HEADER}\""));
-    }
+    let v2 = match lines.next() {
+        Some(SIDECAR_HEADER) => false,
+        Some(SIDECAR_HEADER_V2) => true,
+        _ => return Err(format!("the first line is neither \"{SIDECAR_HEADER}\" nor \"{SIDECAR_HEADER_V2}\"")),
+    };
     lines
         .enumerate()
         .map(|(k, l)| {
             let bad = || format!("line {}: expected \"index pts sha256\", got {l:?}", k + 2);
             let mut parts = l.split(' ');
-            let (Some(i), Some(p), Some(h), None) = (parts.next(), parts.next(), parts.next(), parts.next()) else {
+            let (Some(i), Some(p), Some(h)) = (parts.next(), parts.next(), parts.next()) else {
                 return Err(bad());
+            };
+            let packet = match (parts.next(), parts.next()) {
+                (None, _) => false,
+                (Some(PACKET), None) if v2 => true,
+                _ => return Err(bad()),
             };
             if !plain_decimal(i) || !(p == "-" || plain_decimal(p.strip_prefix('-').unwrap_or(p))) {
                 return Err(bad());
@@ -49,7 +87,7 @@ pub fn parse_sidecar(text: &str) -> std::result::Result<Vec<(u64, Option<i64>, S
             if !is_hex(h, 64) {
                 return Err(bad());
             }
-            Ok((index, pts, h.to_string()))
+            Ok(Line { index, pts, sha256: h.to_string(), packet })
         })
         .collect()
 }
@@ -106,30 +144,35 @@ pub fn summary(body: &Value) -> std::result::Result<Summary, String> {
     Ok(Summary { input, first, last, count, merkle_root })
 }
 
-/// The Merkle leaf of a frame's hash (hex).
-pub fn frame_leaf(sha256_hex: &str) -> Option<Hash> {
+/// The Merkle leaf of a frame's hash (hex): of its 32 raw bytes for a decoded frame, of
+/// `packet` and the 32 raw bytes for a frame committed by its packet.
+pub fn frame_leaf(sha256_hex: &str, packet: bool) -> Option<Hash> {
     let mut raw: Hash = [0; 32];
     hex::decode_to_slice(sha256_hex, &mut raw).ok()?;
-    Some(leaf_hash(&raw))
+    Some(match packet {
+        false => leaf_hash(&raw),
+        true => leaf_hash(&[PACKET.as_bytes(), &raw[..]].concat()),
+    })
 }
 
-/// A sidecar that agrees with its record: the frames (index, sha256 hex) and their leaves.
-pub type Checked = (Vec<(u64, String)>, Vec<Hash>);
+/// A sidecar that agrees with its record: the frames (index, sha256 hex, committed by its
+/// packet) and their leaves.
+pub type Checked = (Vec<(u64, String, bool)>, Vec<Hash>);
 
 /// Checks a sidecar's text against its record's summary — as many lines as `count`, indices
 /// increasing from `first` to `last` (one by one unless frames of a live source were
 /// dropped), the Merkle root recomputed equal to `merkle_root` — and returns the frames
 /// (index, sha256 hex) and their leaves. The error names the member at fault and both values.
 pub fn check_sidecar(s: &Summary, text: &str) -> std::result::Result<Checked, String> {
-    let lines = parse_sidecar(text)?;
+    let lines = parse_lines(text)?;
     if lines.len() as u64 != s.count {
         return Err(format!("the sidecar holds {} frames, the record's count is {}", lines.len(), s.count));
     }
-    let mut frames: Vec<(u64, String)> = Vec::with_capacity(lines.len());
+    let mut frames: Vec<(u64, String, bool)> = Vec::with_capacity(lines.len());
     let mut leaves = Vec::with_capacity(lines.len());
-    for (k, (index, _, h)) in lines.into_iter().enumerate() {
+    for (k, Line { index, sha256: h, packet, .. }) in lines.into_iter().enumerate() {
         let line = k + 2;
-        let after = frames.last().map(|(i, _)| *i);
+        let after = frames.last().map(|(i, _, _)| *i);
         let wrong = match (k, after) {
             (0, _) if index != s.first => Some(format!("the record's first is {}", s.first)),
             (_, Some(prev)) if index <= prev => Some(format!("the line before has index {prev}")),
@@ -142,10 +185,10 @@ pub fn check_sidecar(s: &Summary, text: &str) -> std::result::Result<Checked, St
                 s.first, s.last
             ));
         }
-        leaves.push(frame_leaf(&h).ok_or_else(|| format!("line {line}: not a SHA-256"))?);
-        frames.push((index, h));
+        leaves.push(frame_leaf(&h, packet).ok_or_else(|| format!("line {line}: not a SHA-256"))?);
+        frames.push((index, h, packet));
     }
-    if let Some((i, _)) = frames.last().filter(|(i, _)| *i != s.last) {
+    if let Some((i, _, _)) = frames.last().filter(|(i, _, _)| *i != s.last) {
         return Err(format!("the sidecar's last index is {i}, the record's last is {}", s.last));
     }
     let got = hex::encode(root(&leaves));
@@ -191,7 +234,7 @@ mod tests {
             "{SIDECAR_HEADER}\n{}",
             hs.iter().enumerate().map(|(i, h)| format!("{} - {h}\n", i + 3)).collect::<String>()
         );
-        let leaves: Vec<Hash> = hs.iter().map(|h| frame_leaf(h).unwrap()).collect();
+        let leaves: Vec<Hash> = hs.iter().map(|h| frame_leaf(h, false).unwrap()).collect();
         let body = json!({ "frames": { "input": "x", "first": 3, "last": 7, "count": 5,
             "merkle_root": hex::encode(root(&leaves)), "tree": TREE } });
         let s = summary(&body).unwrap();
@@ -205,7 +248,7 @@ mod tests {
         assert!(check_sidecar(&longer, &text).unwrap_err().contains("last"));
         // A live source's dropped frames: indices with gaps, still increasing.
         let gaps = format!("{SIDECAR_HEADER}\n3 - {}\n5 - {}\n9 - {}\n", hs[0], hs[1], hs[2]);
-        let three: Vec<Hash> = hs[..3].iter().map(|h| frame_leaf(h).unwrap()).collect();
+        let three: Vec<Hash> = hs[..3].iter().map(|h| frame_leaf(h, false).unwrap()).collect();
         let g = Summary { first: 3, last: 9, count: 3, merkle_root: hex::encode(root(&three)), ..s.clone() };
         assert!(!g.contiguous() && s.contiguous());
         assert_eq!(check_sidecar(&g, &gaps).unwrap().0.len(), 3);
@@ -214,5 +257,22 @@ mod tests {
         let other = Summary { merkle_root: "00".repeat(32), ..s };
         assert!(check_sidecar(&other, &text).unwrap_err().contains("merkle_root"));
         assert!(summary(&json!({ "frames": { "first": 3, "last": 7, "count": 4 } })).is_err());
+    }
+
+    #[test]
+    fn frames_not_decoded_are_committed_as_packets() {
+        let hs: Vec<String> = (0..3).map(|i| super::super::record::sha256_hex(&[i])).collect();
+        let text = format!("{SIDECAR_HEADER_V2}\n0 0 {}\n1 512 {} packet\n2 1024 {} packet\n", hs[0], hs[1], hs[2]);
+        let leaves: Vec<Hash> = hs.iter().enumerate().map(|(k, h)| frame_leaf(h, k > 0).unwrap()).collect();
+        assert_ne!(leaves[1], frame_leaf(&hs[1], false).unwrap(), "the tree tells a packet from pixels");
+        let s = Summary { input: "x".into(), first: 0, last: 2, count: 3, merkle_root: hex::encode(root(&leaves)) };
+        let (frames, _) = check_sidecar(&s, &text).unwrap();
+        assert_eq!(frames.iter().map(|f| f.2).collect::<Vec<_>>(), vec![false, true, true]);
+        // The same hashes claimed as pixels do not meet the root; "packet" only in version 2.
+        let as_pixels = format!("{SIDECAR_HEADER_V2}\n0 0 {}\n1 512 {}\n2 1024 {}\n", hs[0], hs[1], hs[2]);
+        assert!(check_sidecar(&s, &as_pixels).unwrap_err().contains("merkle_root"));
+        let v1 = text.replacen(SIDECAR_HEADER_V2, SIDECAR_HEADER, 1);
+        assert!(parse_lines(&v1).is_err());
+        assert!(parse_lines(&format!("{SIDECAR_HEADER_V2}\n0 0 {} pixels\n", hs[0])).is_err());
     }
 }

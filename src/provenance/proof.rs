@@ -277,7 +277,7 @@ pub fn prove_frame(ledger: &Path, input: &str, frame: u64, root: Option<&Path>) 
     let text = std::str::from_utf8(&bytes).map_err(|_| Error::decode(sidecar.clone(), "frames sidecar: not UTF-8"))?;
     let (list, leaves) = frames::check_sidecar(&s, text)
         .map_err(|e| Error::decode(sidecar.clone(), format!("frames sidecar of record {}: {e}", f.seq)))?;
-    let Some(k) = list.iter().position(|(i, _)| *i == frame) else {
+    let Some(k) = list.iter().position(|(i, _, _)| *i == frame) else {
         return Err(Error::param(
             "--frame",
             frame,
@@ -288,11 +288,17 @@ pub fn prove_frame(ledger: &Path, input: &str, frame: u64, root: Option<&Path>) 
             ),
         ));
     };
-    let (index, sha) = list.get(k).cloned().ok_or_else(|| Error::Internal("frame outside its sidecar".into()))?;
+    let (index, sha, packet) =
+        list.get(k).cloned().ok_or_else(|| Error::Internal("frame outside its sidecar".into()))?;
     let path = inclusion_path(k, &leaves);
+    // A frame not decoded is proven by its packet's hash, and the proof says so.
+    let frame = match packet {
+        false => json!({ "index": index, "sha256": sha }),
+        true => json!({ "index": index, "sha256": sha, "hashed": frames::PACKET }),
+    };
     Ok(json!({
         "format": FRAME_FORMAT,
-        "frame": { "index": index, "sha256": sha },
+        "frame": frame,
         "leaf_index": k,
         "frame_count": s.count,
         "merkle_root": s.merkle_root,
@@ -307,8 +313,10 @@ pub fn prove_frame(ledger: &Path, input: &str, frame: u64, root: Option<&Path>) 
 pub struct CheckedFrame {
     /// The frame's index in its recording.
     pub index: u64,
-    /// The SHA-256 of its decoded pixels (hex).
+    /// The SHA-256 of its decoded pixels (hex), or of its compressed packet when `packet`.
     pub sha256: String,
+    /// The frame was not decoded: `sha256` is its packet's.
+    pub packet: bool,
     /// The recording as its input record names it (path or URL).
     pub input: String,
     /// The recording's SHA-256 (hex), when its input record has one (a stream has not).
@@ -356,6 +364,11 @@ pub fn check_frame(proof: &Value, trusted: &[VerifyingKey]) -> std::result::Resu
         .and_then(Value::as_str)
         .filter(|h| is_hex(h, 64))
         .ok_or("frame.sha256 is not 64 lower-case hex digits")?;
+    let packet = match frame.get("hashed") {
+        None => false,
+        Some(Value::String(h)) if h == frames::PACKET => true,
+        Some(h) => return Err(format!("frame.hashed = {h}: only \"{}\" is known", frames::PACKET)),
+    };
     if !(s.first..=s.last).contains(&index) {
         return Err(format!("frame.index {index} is outside the record's frames {}..={}", s.first, s.last));
     }
@@ -380,7 +393,7 @@ pub fn check_frame(proof: &Value, trusted: &[VerifyingKey]) -> std::result::Resu
     for h in proof.get("audit_path").and_then(Value::as_array).ok_or("audit_path missing")? {
         path.push(h.as_str().and_then(hex32).ok_or("audit_path holds something other than 64 hex digits")?);
     }
-    let leaf = frames::frame_leaf(sha).ok_or("frame.sha256 is not a SHA-256")?;
+    let leaf = frames::frame_leaf(sha, packet).ok_or("frame.sha256 is not a SHA-256")?;
     if !verify_inclusion(leaf_index, s.count, &leaf, &path, &root) {
         return Err("the frame's hash is not included in the frames record's Merkle root".into());
     }
@@ -388,6 +401,7 @@ pub fn check_frame(proof: &Value, trusted: &[VerifyingKey]) -> std::result::Resu
     Ok(CheckedFrame {
         index,
         sha256: sha.to_string(),
+        packet,
         input: s_of("path").or_else(|| s_of("url")).unwrap_or_default(),
         input_sha256: s_of("sha256"),
         index_proven: s.contiguous(),
