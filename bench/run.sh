@@ -121,5 +121,8 @@ printf '%-34s %10s %10s %8s\n' "1 bicubic view" "$f2" "$g2" "$(ratio "$g2" "$f2"
 printf '%-34s %10s %10s %8s\n' "4 bilinear views" "$f4" "$g4" "$(ratio "$g4" "$f4")"
 printf '%-34s %10s\n' "decode alone (ffmpeg -f null)" "$dec"
 
+# Decoding only what the views need (storyboards, every = N) and the four-view ratio.
+bash bench/decode.sh
+
 # The examiner's workstation over HTTP (bench/serve.sh).
 bash bench/serve.sh
