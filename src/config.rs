@@ -170,6 +170,118 @@ pub struct Config {
     /// The cameras, each with its views.
     #[serde(default)]
     pub camera: Vec<CameraSpec>,
+    /// Several instances sharing the work through NATS JetStream; one process when absent.
+    #[serde(default)]
+    pub cluster: Option<ClusterSpec>,
+}
+
+/// The `[cluster]` table: the NATS JetStream server(s) the instances share, and who this
+/// instance is. Credentials are kept out of logs and the ledger.
+#[derive(Debug, Clone, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ClusterSpec {
+    /// Server URL(s), e.g. "nats://10.0.0.5:4222" or a list of them.
+    pub nats: Option<NatsUrls>,
+    /// Prefix of the streams and buckets (default "flat360"): clusters that share a server
+    /// keep apart by it.
+    pub name: Option<String>,
+    /// This instance's name (default: the host name); names its ledger `ledger_dir/<instance>.jsonl`.
+    pub instance: Option<String>,
+    /// The shared folder of the instances' ledgers.
+    pub ledger_dir: Option<PathBuf>,
+    /// NATS user name (kept out of logs and the ledger).
+    pub username: Option<String>,
+    /// NATS password (kept out of logs and the ledger).
+    pub password: Option<String>,
+    /// NATS token (kept out of logs and the ledger).
+    pub token: Option<String>,
+    /// A NATS credentials file (JWT and NKey seed).
+    pub credentials: Option<PathBuf>,
+    /// A job not acknowledged (nor its progress) for this long goes to another instance (s, default 30).
+    pub ack_wait_seconds: Option<f64>,
+    /// Attempts at a recording before it is recorded as failed (default 3).
+    pub max_deliver: Option<u32>,
+    /// A stream camera's lease lasts this long unless renewed (s, default 6).
+    pub lease_seconds: Option<f64>,
+}
+
+/// One server URL or several.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(untagged)]
+pub enum NatsUrls {
+    /// One URL.
+    One(String),
+    /// Several (a NATS cluster).
+    Many(Vec<String>),
+}
+
+impl NatsUrls {
+    /// The URLs as a list.
+    pub fn list(&self) -> Vec<String> {
+        match self {
+            NatsUrls::One(u) => vec![u.clone()],
+            NatsUrls::Many(v) => v.clone(),
+        }
+    }
+}
+
+impl ClusterSpec {
+    fn check(&self) -> Result<()> {
+        let urls = self.nats.as_ref().map(NatsUrls::list).unwrap_or_default();
+        if urls.is_empty() {
+            return Err(Error::param(
+                "cluster.nats",
+                "missing",
+                "name the NATS server, e.g. \"nats://127.0.0.1:4222\"",
+            ));
+        }
+        for u in &urls {
+            let scheme = u.split_once("://").map(|(s, _)| s.to_ascii_lowercase());
+            if !matches!(scheme.as_deref(), Some("nats") | Some("tls")) {
+                return Err(Error::param(
+                    "cluster.nats",
+                    format!("\"{}\"", redact_userinfo(u)),
+                    "expected nats://HOST:PORT or tls://HOST:PORT",
+                ));
+            }
+        }
+        for (field, v) in [("cluster.name", &self.name), ("cluster.instance", &self.instance)] {
+            if let Some(n) = v {
+                if n.is_empty()
+                    || n.len() > 64
+                    || !n.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+                {
+                    return Err(Error::param(field, format!("\"{n}\""), "1 to 64 letters, digits, '-' or '_'"));
+                }
+            }
+        }
+        if self.ledger_dir.is_none() {
+            return Err(Error::param("cluster.ledger_dir", "missing", "the instances' ledgers go to a shared folder"));
+        }
+        for (field, v) in
+            [("cluster.ack_wait_seconds", self.ack_wait_seconds), ("cluster.lease_seconds", self.lease_seconds)]
+        {
+            if let Some(x) = v {
+                if !(x.is_finite() && (0.5..=3600.0).contains(&x)) {
+                    return Err(Error::param(field, x, "must be 0.5 to 3600 seconds"));
+                }
+            }
+        }
+        if self.max_deliver == Some(0) {
+            return Err(Error::param("cluster.max_deliver", 0, "must be at least 1 attempt"));
+        }
+        Ok(())
+    }
+}
+
+/// A URL with its user name and password replaced by `***` (for logs and errors).
+pub fn redact_userinfo(url: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else { return url.to_string() };
+    let authority = &rest[..rest.find('/').unwrap_or(rest.len())];
+    match authority.rfind('@') {
+        Some(at) => format!("{scheme}://***@{}", &rest[at + 1..]),
+        None => url.to_string(),
+    }
 }
 
 /// The `[daemon]` table.
@@ -1022,6 +1134,9 @@ impl Config {
         if d.checkpoint_every == Some(0) {
             return Err(Error::param("daemon.checkpoint_every", 0, "must be at least 1 record"));
         }
+        if let Some(c) = &self.cluster {
+            c.check()?;
+        }
         if let Some(t) = d.threads.filter(|t| *t > MAX_THREADS) {
             return Err(Error::param("daemon.threads", t, format!("at most {MAX_THREADS} (0 = all cores)")));
         }
@@ -1116,8 +1231,11 @@ impl Config {
             out.push(format!("{}: {e}", path.display()));
         }
         for (i, cam) in cfg.camera.iter().enumerate() {
-            let no_views =
-                Config { daemon: DaemonSpec::default(), camera: vec![CameraSpec { view: Vec::new(), ..cam.clone() }] };
+            let no_views = Config {
+                daemon: DaemonSpec::default(),
+                camera: vec![CameraSpec { view: Vec::new(), ..cam.clone() }],
+                cluster: None,
+            };
             let mut report = |e: Error| {
                 let field = match &e {
                     Error::Parameter { field, .. } => field.clone(),

@@ -14,6 +14,7 @@
 //! - [`calibrate`]: image circles, lens field of view and model, tilt — from the footage;
 //! - [`synth`]: a ray-casting scene renderer that makes test fixtures;
 //! - [`report`]: the ledger as a PDF or HTML report for a court, with a CSV of every file;
+//! - [`cluster`]: many instances sharing cameras and archives through NATS JetStream;
 //! - [`daemon`]: `flat360 run` — watched folders, streams, supervision, metrics;
 //! - [`cmds`]: one module per command-line verb, thin wiring over the above;
 //! - [`error`]: the error kinds every module returns.
@@ -25,6 +26,7 @@
 #![deny(unsafe_code)]
 
 pub mod calibrate;
+pub mod cluster;
 pub mod cmds;
 pub mod config;
 pub mod daemon;

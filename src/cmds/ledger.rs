@@ -60,7 +60,23 @@ pub(crate) fn trusted_keys(public_keys: &[PathBuf], trust: &[PathBuf]) -> Result
 #[derive(Debug, Args)]
 pub struct VerifyArgs {
     /// The ledger (JSON Lines).
-    pub ledger: PathBuf,
+    #[arg(required_unless_present = "cluster")]
+    pub ledger: Option<PathBuf>,
+    /// Verify every instance ledger (`*.jsonl`) of a cluster's shared ledger folder and
+    /// cross-check them (see docs/cluster.md).
+    #[arg(long, value_name = "DIR", conflicts_with = "ledger")]
+    pub cluster: Option<PathBuf>,
+    /// With --cluster: the cluster's configuration, for its watched folders, output folder and
+    /// NATS server (the checkpoint witness stream and the job queue).
+    #[arg(long, value_name = "FILE", requires = "cluster")]
+    pub config: Option<PathBuf>,
+    /// With --cluster: the witnessed checkpoints from a file (written by --export-witness)
+    /// instead of NATS.
+    #[arg(long, value_name = "FILE", requires = "cluster")]
+    pub witness: Option<PathBuf>,
+    /// With --cluster: write the checkpoints the stream witnessed to FILE.
+    #[arg(long, value_name = "FILE", requires = "config")]
+    pub export_witness: Option<PathBuf>,
     /// Re-create every output from its recorded input and parameters and compare bytes.
     #[arg(long)]
     pub reproduce: bool,
@@ -100,10 +116,19 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
     };
     let reproduce =
         |recipe: &serde_json::Value, input: &std::path::Path| crate::pipeline::reproduce::output_bytes(recipe, input);
-    let r = verify(&a.ledger, &opts, if a.reproduce { Some(&reproduce) } else { None })?;
+    if let Some(dir) = &a.cluster {
+        let files = super::cluster::ClusterFiles {
+            config: a.config.as_deref(),
+            witness: a.witness.as_deref(),
+            export: a.export_witness.as_deref(),
+        };
+        return super::cluster::verify_cluster(dir, &files, &opts);
+    }
+    let ledger = a.ledger.clone().unwrap_or_default();
+    let r = verify(&ledger, &opts, if a.reproduce { Some(&reproduce) } else { None })?;
     println!(
         "ok: {} — {} records, {} checkpoints, {} signatures, {} key rotations, {} files re-hashed{}{}{}",
-        a.ledger.display(),
+        ledger.display(),
         r.records,
         r.checkpoints,
         r.signatures,
@@ -140,7 +165,7 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
     if let Some(n) = r.kept_checkpoint {
         println!(
             "the kept checkpoint {} is record {n} of the ledger",
-            a.checkpoint.as_deref().unwrap_or(&a.ledger).display()
+            a.checkpoint.as_deref().unwrap_or(&ledger).display()
         );
     }
     if !r.clean_end {

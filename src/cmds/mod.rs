@@ -3,6 +3,7 @@
 
 pub mod args;
 pub mod calibrate;
+pub mod cluster;
 pub mod extract;
 pub mod flatten;
 pub mod ledger;

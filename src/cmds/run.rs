@@ -69,11 +69,17 @@ pub struct StatusArgs {
     /// The daemon's configuration file.
     #[arg(long, value_name = "FILE")]
     pub config: PathBuf,
+    /// The cluster's instances, leases, job queue and lag (from NATS) instead.
+    #[arg(long)]
+    pub cluster: bool,
 }
 
 /// Prints the running daemon's per-camera counters.
 pub fn status(a: StatusArgs) -> Result<()> {
     let cfg = Config::load(&a.config)?;
+    if a.cluster {
+        return super::cluster::status_cluster(&cfg);
+    }
     let path = daemon::status_path(&cfg);
     let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
     let doc: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::decode(path.clone(), e.to_string()))?;

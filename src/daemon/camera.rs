@@ -24,6 +24,8 @@ pub(super) struct Shared {
     /// Watched path → the SHA-256 it was last recorded with: a different one is a new version
     /// of the file (a recorder that overwrites), recorded as superseding the old.
     pub(super) versions: Mutex<HashMap<String, String>>,
+    /// The cluster this instance shares its work with (`[cluster]`); none on its own.
+    pub(super) cluster: Option<Arc<crate::cluster::Cluster>>,
 }
 
 /// What the ledger says the daemon did before (see [`Shared`]).

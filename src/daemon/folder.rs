@@ -3,6 +3,7 @@
 
 use super::camera::{camera_job, camera_views, CameraRun, Naming, Shared};
 use super::clock::Clock;
+use crate::cluster::{Claim, Cluster, Delivery};
 use crate::error::{Error, Result};
 use crate::media::video;
 use crate::pipeline::video::run;
@@ -153,6 +154,11 @@ impl FolderScan {
         ready
     }
 
+    /// The size and modification time a file not yet taken was last seen with.
+    pub(super) fn version(&self, path: &Path) -> Option<(u64, Option<SystemTime>)> {
+        self.pending.get(path).map(|s| (s.size, s.modified))
+    }
+
     /// Marks a settled file as taken in the version last seen.
     pub(super) fn take(&mut self, path: &Path) {
         if let Some(s) = self.pending.remove(path) {
@@ -241,6 +247,17 @@ impl Watch {
                 if cam.stop.is_stopped() {
                     return;
                 }
+                if let Some(cl) = &shared.cluster {
+                    // In a cluster a settled file is a job for whichever instance takes it.
+                    let (size, modified) = scan.version(&path).unwrap_or_default();
+                    scan.take(&path);
+                    let abs = crate::provenance::absolute(&path);
+                    if let Err(e) = cl.publish_job(&cam.name, &abs, size, modified) {
+                        tracing::warn!(camera = %cam.name, file = %path.display(), error = %e, "job not published; will try again");
+                        scan.retry(&path, clock.now() + JOB_RETRY);
+                    }
+                    continue;
+                }
                 scan.take(&path);
                 match process_file(shared, cam, &path) {
                     Ok(_) => {
@@ -269,8 +286,17 @@ impl Watch {
                     }
                 }
             }
-            if self.once && scan.all_taken() {
+            let mut worked = false;
+            if let Some(cl) = &shared.cluster {
+                worked = take_job(shared, cam, cl, self.poll);
+                if self.once && scan.all_taken() && !worked && cl.pending(&cam.name).is_ok_and(|n| n == 0) {
+                    return;
+                }
+            } else if self.once && scan.all_taken() {
                 return;
+            }
+            if worked {
+                continue;
             }
             crossbeam_channel::select! {
                 recv(events) -> p => named.extend(p.ok()),
@@ -281,13 +307,141 @@ impl Watch {
     }
 }
 
-fn file_sha256(path: &Path) -> Result<(String, u64)> {
+/// A settled file whose job could not be published (NATS unreachable) is published again,
+/// not before this.
+const JOB_RETRY: Duration = Duration::from_secs(2);
+
+/// Takes the camera's next job from the cluster, waiting up to `wait`, and works on it.
+/// Returns whether a job was taken.
+fn take_job(shared: &Shared, cam: &CameraRun, cl: &Cluster, wait: Duration) -> bool {
+    if cam.stop.is_stopped() {
+        return false;
+    }
+    match cl.next_job(&cam.name, wait) {
+        Ok(Some(d)) => {
+            if let Err(e) = work_on(shared, cam, cl, &d) {
+                tracing::warn!(camera = %cam.name, file = %d.job.path.display(), error = %e, "job put back");
+                let _ = cl.put_back(&d, Duration::from_secs(2));
+            }
+            true
+        }
+        Ok(None) => false,
+        Err(e) => {
+            tracing::debug!(camera = %cam.name, error = %e, "no job taken (NATS unreachable?)");
+            false
+        }
+    }
+}
+
+/// Whether `instance`'s ledger (in the shared ledger folder) records content `sha` as
+/// processed: a holder that died after recording it and before saying so to NATS.
+fn finished_by(cl: &Cluster, instance: &str, sha: &str) -> bool {
+    let path = cl.settings.ledger_dir.join(format!("{instance}.jsonl"));
+    crate::provenance::read_records(&path)
+        .map(|rs| rs.iter().any(|r| r.kind == "processed" && r.body["sha256"].as_str() == Some(sha)))
+        .unwrap_or(false)
+}
+
+/// One delivered job: claims its content across the cluster and flattens it, records it as
+/// a duplicate or a failure, or puts it back; acknowledges it once the outcome is recorded.
+fn work_on(shared: &Shared, cam: &CameraRun, cl: &Cluster, d: &Delivery) -> Result<()> {
+    let path = d.job.path.clone();
+    if !path.exists() {
+        tracing::warn!(camera = %cam.name, file = %path.display(), "the job's file is gone; dropped");
+        return cl.finished(d);
+    }
+    let _ = cl.progress(d);
+    let (sha, size) = match file_sha256(&path) {
+        Ok(v) => v,
+        Err(e) => {
+            // Not a fault of the recording (permissions, a mount): tried again later.
+            tracing::warn!(camera = %cam.name, file = %path.display(), error = %e, "cannot read; will try again");
+            return cl.put_back(d, RETRY);
+        }
+    };
+    let abs = crate::provenance::absolute(&path);
+    let key = abs.to_string_lossy().to_string();
+    note_version(shared, cam, &abs, &key, &sha)?;
+    let recorded = |k: &str| shared.done.lock().map(|d| d.contains_key(k)).unwrap_or(false);
+    let held = match cl.claim(&sha, &key)? {
+        Claim::Ours(held) => held,
+        Claim::Done { path: first, state, .. } => {
+            if first != key && !recorded(&format!("{key}\0{sha}")) {
+                if state == "processed" {
+                    record_duplicate(shared, cam, &abs, &sha, &first)?;
+                } else {
+                    let reason = format!("the same content as {first}, which failed");
+                    shared.ledger.append("failed", about(cam, &abs, json!({ "sha256": sha, "reason": reason })))?;
+                    shared.remember(&key, &sha, "duplicate");
+                }
+            }
+            return cl.finished(d);
+        }
+        Claim::Busy { instance } => {
+            tracing::debug!(camera = %cam.name, file = %key, holder = %instance, "content being worked on elsewhere");
+            return cl.put_back(d, cl.settings.ack_wait);
+        }
+        Claim::Stale { left, revision } => {
+            let Some(held) = cl.take_over(&sha, &key, &left, revision)? else {
+                return cl.put_back(d, Duration::from_secs(1));
+            };
+            if left.instance != cl.settings.instance && finished_by(cl, &left.instance, &sha) {
+                cl.settle_claim(&held, "processed")?;
+                return cl.finished(d);
+            }
+            if left.attempts >= cl.settings.max_deliver {
+                let reason = format!(
+                    "{} attempts did not finish (the instances working on it stopped in the middle)",
+                    left.attempts
+                );
+                fail(shared, cam, &abs, &sha, &reason)?;
+                cl.settle_claim(&held, "failed")?;
+                return cl.finished(d);
+            }
+            tracing::info!(camera = %cam.name, file = %key, from = %left.instance, attempt = held.attempts, "taking over an unfinished recording");
+            held
+        }
+    };
+    let confirm = || {
+        (0..5).any(|k| {
+            if k > 0 {
+                std::thread::sleep(Duration::from_millis(500 << k));
+            }
+            cl.still_held(&held).unwrap_or(false)
+        })
+    };
+    let outcome = cl.while_working(d, &held, || flatten(shared, cam, &path, &sha, size, &confirm));
+    match outcome {
+        Ok(Outcome::Processed) => {
+            cl.settle_claim(&held, "processed")?;
+            cl.finished(d)
+        }
+        Ok(Outcome::Failed) => {
+            cl.settle_claim(&held, "failed")?;
+            cl.finished(d)
+        }
+        // Its delivery is the other instance's now: neither acknowledged nor put back here.
+        Ok(Outcome::Lost) => Ok(()),
+        Ok(Outcome::Interrupted) => {
+            cl.settle_claim(&held, "released")?;
+            cl.put_back(d, Duration::ZERO)
+        }
+        Err(e) => {
+            let _ = cl.settle_claim(&held, "released");
+            let wait = if e.out_of_space() { SPACE_RETRY } else { RETRY };
+            tracing::warn!(camera = %cam.name, file = %key, error = %e, retry_in_s = wait.as_secs(), "not finished; put back");
+            cl.put_back(d, wait)
+        }
+    }
+}
+
+pub(super) fn file_sha256(path: &Path) -> Result<(String, u64)> {
     crate::provenance::record::sha256_file(path).map_err(|e| Error::io(path, e))
 }
 
 /// A record body about the watched file `abs`: its path written without loss (the bytes of
 /// a name that is not UTF-8 kept beside it), with `camera` and `more`.
-fn about(cam: &CameraRun, abs: &Path, more: serde_json::Value) -> serde_json::Value {
+pub(super) fn about(cam: &CameraRun, abs: &Path, more: serde_json::Value) -> serde_json::Value {
     let mut body = json!({ "camera": cam.name });
     if let Some(o) = body.as_object_mut() {
         crate::provenance::paths::put(o, "path", abs);
@@ -298,7 +452,7 @@ fn about(cam: &CameraRun, abs: &Path, more: serde_json::Value) -> serde_json::Va
 
 /// Records that the file at `key` now holds other content than it was last recorded with (a
 /// recorder that overwrites, a file that grew): both versions' records then verify.
-fn note_version(shared: &Shared, cam: &CameraRun, abs: &Path, key: &str, sha: &str) -> Result<()> {
+pub(super) fn note_version(shared: &Shared, cam: &CameraRun, abs: &Path, key: &str, sha: &str) -> Result<()> {
     let lock = || shared.versions.lock().map_err(|_| Error::Internal("the file versions lock was poisoned".into()));
     let before = lock()?.get(key).cloned();
     match before {
@@ -329,12 +483,50 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
     };
     if let Some(((prev_path, status), recorded_duplicate)) = known {
         if prev_path != key && status == "processed" && !recorded_duplicate {
-            shared.ledger.append("duplicate", about(cam, &abs, json!({ "sha256": sha, "same_as": prev_path })))?;
-            shared.remember(&key, &sha, "duplicate");
-            tracing::info!(camera = %cam.name, file = %key, same_as = %prev_path, "duplicate content; not processed again");
+            record_duplicate(shared, cam, &abs, &sha, &prev_path)?;
         }
         return Ok(false);
     }
+    Ok(flatten(shared, cam, path, &sha, size, &|| true)? == Outcome::Processed)
+}
+
+/// Records that the file at `abs` has the content already processed as `prev_path`.
+pub(super) fn record_duplicate(shared: &Shared, cam: &CameraRun, abs: &Path, sha: &str, prev_path: &str) -> Result<()> {
+    let key = abs.to_string_lossy();
+    shared.ledger.append("duplicate", about(cam, abs, json!({ "sha256": sha, "same_as": prev_path })))?;
+    shared.remember(&key, sha, "duplicate");
+    tracing::info!(camera = %cam.name, file = %key, same_as = %prev_path, "duplicate content; not processed again");
+    Ok(())
+}
+
+/// How one attempt at a recording ended (as recorded).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Outcome {
+    /// Flattened; `processed` recorded.
+    Processed,
+    /// Set aside; `failed` recorded.
+    Failed,
+    /// Cut short by a stop; `interrupted` recorded, to be taken up again.
+    Interrupted,
+    /// Finished here, but `confirm` said another instance had taken it over: `interrupted`
+    /// recorded instead of `processed` (the outputs written are recorded either way).
+    Lost,
+}
+
+/// Flattens one recording whose content is `sha` (this instance holds it): records its
+/// input, outputs and outcome. `confirm` is asked just before `processed` is recorded whether
+/// the recording is still this instance's to finish.
+pub(super) fn flatten(
+    shared: &Shared,
+    cam: &CameraRun,
+    path: &Path,
+    sha: &str,
+    size: u64,
+    confirm: &dyn Fn() -> bool,
+) -> Result<Outcome> {
+    let abs = crate::provenance::absolute(path);
+    let key = abs.to_string_lossy().to_string();
+    let sha = sha.to_string();
     tracing::info!(camera = %cam.name, file = %key, "processing");
     shared.ledger.append("input", about(cam, &abs, json!({ "size": size, "sha256": sha, "command": "run" })))?;
     // Outputs are named after the file and its content, so a file that grew and is processed
@@ -365,6 +557,19 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
         });
     }
     match result {
+        Ok(s) if s.damage.is_empty() && !stopped && !confirm() => {
+            shared.ledger.append(
+                "interrupted",
+                about(
+                    cam,
+                    &abs,
+                    json!({ "sha256": sha, "frames": s.frames,
+                    "reason": "another instance took the recording over" }),
+                ),
+            )?;
+            tracing::warn!(camera = %cam.name, file = %key, "finished, but another instance had taken it over; recorded as interrupted");
+            Ok(Outcome::Lost)
+        }
         Ok(s) if s.damage.is_empty() && !stopped => {
             shared.ledger.append(
                 "processed",
@@ -372,12 +577,12 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
             )?;
             shared.remember(&key, &sha, "processed");
             tracing::info!(camera = %cam.name, file = %key, frames = s.frames, outputs = s.outputs, "processed");
-            Ok(true)
+            Ok(Outcome::Processed)
         }
         Ok(s) if stopped => {
             // Cut short by shutdown or reload: recorded, and taken up again next time.
             shared.ledger.append("interrupted", about(cam, &abs, json!({ "sha256": sha, "frames": s.frames })))?;
-            Ok(false)
+            Ok(Outcome::Interrupted)
         }
         Ok(s) => {
             let reason = s.damage.iter().take(5).map(|(f, r)| format!("frame {f}: {r}")).collect::<Vec<_>>().join("; ");
@@ -387,13 +592,13 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
     }
 }
 
-fn fail(shared: &Shared, cam: &CameraRun, abs: &Path, sha: &str, reason: &str) -> Result<bool> {
+pub(super) fn fail(shared: &Shared, cam: &CameraRun, abs: &Path, sha: &str, reason: &str) -> Result<Outcome> {
     cam.stats.errors.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let key = abs.to_string_lossy();
     tracing::warn!(camera = %cam.name, file = %key, %reason, "set aside");
     shared.ledger.append("failed", about(cam, abs, json!({ "sha256": sha, "reason": reason })))?;
     shared.remember(&key, sha, "failed");
-    Ok(false)
+    Ok(Outcome::Failed)
 }
 
 #[cfg(test)]

@@ -21,7 +21,12 @@ use std::time::Duration;
 
 /// The status file beside the outputs, read by `flat360 status`.
 pub fn status_path(cfg: &Config) -> PathBuf {
-    cfg.daemon.output_dir.clone().unwrap_or_else(|| PathBuf::from("flat360-out")).join(".flat360-status.json")
+    let dir = cfg.daemon.output_dir.clone().unwrap_or_else(|| PathBuf::from("flat360-out"));
+    // Instances of a cluster share the output folder: each has its own status file.
+    match cfg.cluster.as_ref().and_then(|c| crate::cluster::Settings::new(c, None).ok()) {
+        Some(s) => dir.join(format!(".flat360-status.{}.json", s.instance)),
+        None => dir.join(".flat360-status.json"),
+    }
 }
 
 /// The running cameras' counters, by name.

@@ -8,6 +8,7 @@
 
 mod camera;
 pub mod clock;
+mod cluster;
 mod fleet;
 mod folder;
 pub mod metrics;
@@ -36,6 +37,30 @@ pub struct RunOptions {
     pub config: PathBuf,
     /// Process what the watched folders hold, then exit.
     pub once: bool,
+}
+
+/// The cluster settings of `[cluster]`, if any.
+fn cluster_settings(cfg: &Config) -> Result<Option<crate::cluster::Settings>> {
+    cfg.cluster.as_ref().map(|c| crate::cluster::Settings::new(c, None)).transpose()
+}
+
+/// The ledger this process writes: `daemon.ledger`, or in a cluster `ledger_dir/<instance>.jsonl`.
+fn ledger_path(cfg: &Config) -> Result<Option<PathBuf>> {
+    Ok(match cluster_settings(cfg)? {
+        Some(s) => Some(s.ledger_path()),
+        None => cfg.daemon.ledger.clone(),
+    })
+}
+
+/// The signing key: `daemon.signing_key`, where `{instance}` is this instance's name (in a
+/// cluster each instance signs with its own key).
+fn signing_key_path(cfg: &Config) -> Option<PathBuf> {
+    let k = cfg.daemon.signing_key.as_ref()?;
+    let instance = cluster_settings(cfg).ok().flatten().map(|s| s.instance);
+    match (k.to_str(), instance) {
+        (Some(t), Some(i)) if t.contains("{instance}") => Some(PathBuf::from(t.replace("{instance}", &i))),
+        _ => Some(k.clone()),
+    }
 }
 
 /// What the ledger says was done before: processed, failed and duplicate files by content,
@@ -74,7 +99,14 @@ fn done_from_ledger(path: &Path) -> Result<camera::Memory> {
 pub fn preflight(cfg: &Config) -> Vec<Error> {
     let d = &cfg.daemon;
     let mut problems = Vec::new();
-    match &d.ledger {
+    let ledger = match ledger_path(cfg) {
+        Ok(l) => l,
+        Err(e) => {
+            problems.push(e);
+            None
+        }
+    };
+    match &ledger {
         None => problems.push(Error::param("daemon.ledger", "missing", "the daemon needs a ledger")),
         Some(l) if l.is_dir() => {
             problems.push(Error::param("daemon.ledger", l.display(), "is a folder; name the ledger file in it"))
@@ -92,7 +124,7 @@ pub fn preflight(cfg: &Config) -> Vec<Error> {
     if let Some(c) = &d.cache_dir {
         problems.extend(creatable("daemon.cache_dir", c));
     }
-    if let Some(k) = &d.signing_key {
+    if let Some(k) = &signing_key_path(cfg) {
         if let Err(e) = keys::read_signing(k) {
             problems.push(Error::param("daemon.signing_key", k.display(), e.to_string()));
         }
@@ -115,7 +147,7 @@ fn creatable(field: &str, dir: &Path) -> Option<Error> {
 
 /// Deletes the temporary files (`.NAME.tmp.PID`) that writes left under `root` when their
 /// process was killed; a file of a process still running is left alone.
-fn remove_stray_temporaries(root: &Path) {
+fn remove_stray_temporaries(root: &Path, min_age: Option<std::time::Duration>) {
     let mut stack = vec![root.to_path_buf()];
     let mut removed = 0u64;
     while let Some(dir) = stack.pop() {
@@ -132,7 +164,12 @@ fn remove_stray_temporaries(root: &Path) {
                 let digits = pid.split('.').next().unwrap_or(pid);
                 digits.parse::<u32>().ok()
             });
-            if let Some(pid) = pid {
+            // Another machine's process is not in /proc here: in a cluster a temporary file is
+            // also left alone until it has not changed for `min_age`.
+            let young = min_age.is_some_and(|age| {
+                e.metadata().and_then(|m| m.modified()).ok().and_then(|m| m.elapsed().ok()).is_none_or(|t| t < age)
+            });
+            if let (Some(pid), false) = (pid, young) {
                 if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
                     removed += u64::from(std::fs::remove_file(e.path()).is_ok());
                 }
@@ -150,12 +187,17 @@ pub fn run(opts: RunOptions) -> Result<()> {
     if let Some(e) = preflight(&cfg).into_iter().next() {
         return Err(e);
     }
-    let (Some(ledger_path), Some(output_dir)) = (cfg.daemon.ledger.clone(), cfg.daemon.output_dir.clone()) else {
+    let settings = cluster_settings(&cfg)?;
+    let (Some(ledger_path), Some(output_dir)) = (ledger_path(&cfg)?, cfg.daemon.output_dir.clone()) else {
         return Err(Error::param("daemon.ledger", "missing", "the daemon needs a ledger and an output folder"));
     };
     std::fs::create_dir_all(&output_dir).map_err(|e| Error::io(&output_dir, e))?;
-    let key = cfg.daemon.signing_key.as_deref().map(keys::read_signing).transpose()?;
+    if let Some(dir) = ledger_path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    let key = signing_key_path(&cfg).as_deref().map(keys::read_signing).transpose()?;
     let memory = done_from_ledger(&ledger_path)?;
+    let before = if settings.is_some() && ledger_path.exists() { read_records(&ledger_path)? } else { Vec::new() };
     let (mut ledger, recovery) = Ledger::open(&ledger_path, key)?;
     if let Some(n) = cfg.daemon.checkpoint_every {
         ledger.set_checkpoint_every(n);
@@ -165,12 +207,17 @@ pub fn run(opts: RunOptions) -> Result<()> {
     }
     // The ledger's recovery has completed or recorded its unfinished renames: what is left of
     // writes cut short by a kill is debris.
-    remove_stray_temporaries(&output_dir);
+    let min_age = settings.as_ref().map(|_| std::time::Duration::from_secs(600));
+    remove_stray_temporaries(&output_dir, min_age);
     let config_sha = crate::provenance::record::sha256_file(&opts.config).map(|(s, _)| s).unwrap_or_default();
-    ledger.append(
-        "config",
-        json!({ "path": crate::provenance::absolute(&opts.config).to_string_lossy(), "sha256": config_sha }),
-    )?;
+    let mut config_body =
+        json!({ "path": crate::provenance::absolute(&opts.config).to_string_lossy(), "sha256": config_sha });
+    if let Some(s) = &settings {
+        // Who this ledger's writer is in the cluster (the server URLs without credentials).
+        config_body["cluster"] = json!({ "name": s.name, "instance": s.instance, "nats": s.shown_urls() });
+    }
+    ledger.append("config", config_body)?;
+    let cluster = settings.map(cluster::connect).transpose()?;
     let writer = LedgerWriter::spawn(ledger);
     let cache = match &cfg.daemon.cache_dir {
         Some(d) => LutCache::on_disk(d),
@@ -182,6 +229,12 @@ pub fn run(opts: RunOptions) -> Result<()> {
         output_dir,
         done: Mutex::new(memory.done),
         versions: Mutex::new(memory.versions),
+        cluster: cluster.clone(),
+    });
+    let housekeeping_stop = crate::pipeline::Stop::new();
+    let housekeeping = cluster.as_ref().and_then(|cl| {
+        cluster::record_unfinished(&shared, &before);
+        cluster::housekeeping(cl.clone(), ledger_path.clone(), housekeeping_stop.clone())
     });
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -194,6 +247,13 @@ pub fn run(opts: RunOptions) -> Result<()> {
         shared.clone(),
     ));
     drop(shared);
+    housekeeping_stop.stop();
+    if let Some(h) = housekeeping {
+        let _ = h.join();
+    }
     writer.close()?;
+    if let Some(cl) = &cluster {
+        cluster::final_witness(cl, &ledger_path);
+    }
     result
 }

@@ -1,0 +1,314 @@
+//! Several instances sharing one folder through a real NATS JetStream server (started here on
+//! a free loopback port with a temporary store): each recording flattened exactly once across
+//! the cluster, duplicates by content and a junk file recorded, every ledger verifying and the
+//! cluster cross-check passing; `kill -9` in the middle of a long file: another instance
+//! finishes it, the killed one records its interruption when it starts again.
+
+mod common;
+
+use common::{run_ok, tempdir};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// A nats-server with JetStream, killed when dropped.
+struct Nats {
+    child: Child,
+    port: u16,
+}
+
+impl Nats {
+    fn start(store: &Path) -> Nats {
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        Nats::on(store, port)
+    }
+
+    fn on(store: &Path, port: u16) -> Nats {
+        let child = Command::new("nats-server")
+            .args(["-js", "-a", "127.0.0.1", "-p", &port.to_string(), "-sd", store.to_str().unwrap()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("nats-server (scripts/install-deps.sh installs it)");
+        let t = Instant::now();
+        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(t.elapsed() < Duration::from_secs(10), "nats-server did not start");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        Nats { child, port }
+    }
+}
+
+impl Drop for Nats {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn clip(dir: &Path, name: &str, frames: u32, seed: &str) -> PathBuf {
+    let eq = dir.join(format!("{name}.png"));
+    run_ok(&["synth", "-o", eq.to_str().unwrap(), "--size", "320x160", "--supersample", "1", "--camera-height", seed]);
+    let out = dir.join(name);
+    let st = Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-loop", "1", "-framerate", "30", "-i", eq.to_str().unwrap()])
+        .args(["-vf", "scroll=horizontal=0.01,format=yuv420p", "-frames:v", &frames.to_string()])
+        .args(["-c:v", "libx264", "-g", "15"])
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    out
+}
+
+/// The same pictures in a container with other metadata: other bytes, cheaply.
+fn variant(src: &Path, out: &Path, tag: usize) {
+    let st = Command::new("ffmpeg")
+        .args([
+            "-v",
+            "error",
+            "-y",
+            "-i",
+            src.to_str().unwrap(),
+            "-c",
+            "copy",
+            "-metadata",
+            &format!("title=take {tag}"),
+        ])
+        .arg(out)
+        .status()
+        .unwrap();
+    assert!(st.success());
+}
+
+fn config(root: &Path, instance: &str, port: u16, watch: &Path, ack_wait: f64) -> PathBuf {
+    let cfg = root.join(format!("{instance}.toml"));
+    let text = format!(
+        "[daemon]\noutput_dir = \"{r}/out\"\ncache_dir = \"{r}/cache\"\nsettle_seconds = 0.5\npoll_seconds = 0.2\ncheckpoint_every = 25\n\
+         [cluster]\nnats = \"nats://127.0.0.1:{port}\"\nname = \"test\"\ninstance = \"{instance}\"\nledger_dir = \"{r}/ledger\"\n\
+         ack_wait_seconds = {ack_wait}\nmax_deliver = 3\n\
+         [[camera]]\nname = \"lobby\"\nsource = {{ watch = \"{w}\", pattern = \"*.mp4\" }}\n\
+         [[camera.view]]\nname = \"front\"\nsize = [160, 90]\nevery = 10\n\
+         [[camera.view]]\nname = \"ring\"\ntype = \"cylindrical\"\nsize = [320, 100]\noutput = \"mkv\"\n",
+        r = root.display(),
+        w = watch.display()
+    );
+    std::fs::write(&cfg, text).unwrap();
+    cfg
+}
+
+fn start(cfg: &Path, log: &Path) -> Child {
+    common::bin()
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .env("FLAT360_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(log).unwrap())
+        .spawn()
+        .unwrap()
+}
+
+fn term(child: &mut Child) {
+    let _ = Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+    let t = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        assert!(t.elapsed() < Duration::from_secs(15), "an instance did not stop after SIGTERM");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Records of `kind` in every ledger of the folder: (instance, body).
+fn records(ledger_dir: &Path, kind: &str) -> Vec<(String, serde_json::Value)> {
+    let mut out = Vec::new();
+    let Ok(rd) = std::fs::read_dir(ledger_dir) else { return out };
+    for e in rd.flatten() {
+        let p = e.path();
+        if p.extension().is_none_or(|x| x != "jsonl") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&p).unwrap_or_default();
+        for line in text.lines() {
+            let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else { continue };
+            if v["kind"] == kind {
+                out.push((p.file_stem().unwrap().to_string_lossy().to_string(), v["body"].clone()));
+            }
+        }
+    }
+    out
+}
+
+fn wait_for(what: &str, timeout: Duration, mut cond: impl FnMut() -> bool) {
+    let t = Instant::now();
+    while !cond() {
+        assert!(t.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn verify_cluster(ledger_dir: &Path, cfg: &Path) -> String {
+    let out = common::bin()
+        .args(["verify", "--cluster", ledger_dir.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "verify --cluster failed: {text}");
+    text
+}
+
+#[test]
+fn three_instances_flatten_each_recording_once() {
+    let root = tempdir();
+    let r = root.path();
+    let (watch, src, ledger_dir) = (r.join("incoming"), r.join("src"), r.join("ledger"));
+    for d in [&watch, &src, &r.join("nats")] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    let nats = Nats::start(&r.join("nats"));
+    let bases = [clip(&src, "a.mp4", 20, "150"), clip(&src, "b.mp4", 20, "140"), clip(&src, "c.mp4", 20, "130")];
+    // 24 recordings of distinct content, 4 duplicates by content under other names, one
+    // written slowly, one junk: 30 files.
+    let mut distinct = Vec::new();
+    for k in 0..24 {
+        let p = src.join(format!("rec{k:02}.mp4"));
+        variant(&bases[k % 3], &p, k);
+        distinct.push(p);
+    }
+    let slow = src.join("slow.mp4");
+    variant(&bases[0], &slow, 99);
+    let cfgs: Vec<PathBuf> = ["n1", "n2", "n3"].iter().map(|i| config(r, i, nats.port, &watch, 3.0)).collect();
+    let mut daemons: Vec<Child> =
+        cfgs.iter().enumerate().map(|(i, c)| start(c, &r.join(format!("n{}.log", i + 1)))).collect();
+
+    for (k, p) in distinct.iter().enumerate() {
+        std::fs::copy(p, watch.join(p.file_name().unwrap())).unwrap();
+        if k % 6 == 5 {
+            std::thread::sleep(Duration::from_millis(300));
+        }
+    }
+    for k in [1usize, 7, 12, 20] {
+        std::fs::copy(&distinct[k], watch.join(format!("copy_of_{k:02}.mp4"))).unwrap();
+    }
+    std::fs::write(watch.join("junk.mp4"), b"this is not a recording").unwrap();
+    let bytes = std::fs::read(&slow).unwrap();
+    let mut f = std::fs::File::create(watch.join("slow.mp4")).unwrap();
+    for chunk in bytes.chunks(bytes.len() / 4 + 1) {
+        f.write_all(chunk).unwrap();
+        f.flush().unwrap();
+        std::thread::sleep(Duration::from_millis(250));
+    }
+    drop(f);
+
+    let settled = || {
+        records(&ledger_dir, "processed").len()
+            + records(&ledger_dir, "duplicate").len()
+            + records(&ledger_dir, "failed").len()
+    };
+    wait_for("30 recordings accounted for", Duration::from_secs(150), || settled() >= 30);
+    // Anything still in flight would show here as a 31st record.
+    std::thread::sleep(Duration::from_secs(2));
+    for d in &mut daemons {
+        term(d);
+    }
+    let processed = records(&ledger_dir, "processed");
+    let mut shas: Vec<&str> = processed.iter().map(|(_, b)| b["sha256"].as_str().unwrap()).collect();
+    shas.sort();
+    shas.dedup();
+    assert_eq!(
+        (processed.len(), shas.len()),
+        (25, 25),
+        "each distinct recording processed exactly once: {processed:?}"
+    );
+    let dups = records(&ledger_dir, "duplicate");
+    assert_eq!(dups.len(), 4, "{dups:?}");
+    let failed = records(&ledger_dir, "failed");
+    assert_eq!(failed.len(), 1, "{failed:?}");
+    assert!(failed[0].1["path"].as_str().unwrap().ends_with("junk.mp4"));
+    let workers: std::collections::BTreeSet<&str> = processed.iter().map(|(i, _)| i.as_str()).collect();
+    assert!(workers.len() >= 2, "the work was shared: {workers:?}");
+    // Each ledger verifies, every file and output is accounted for, checkpoints witnessed.
+    let text = verify_cluster(&ledger_dir, &cfgs[0]);
+    assert!(text.contains("cluster ok: 3 instance ledgers"), "{text}");
+    assert!(text.contains("25 processed exactly once, 1 failed; 4 duplicates"), "{text}");
+    assert!(text.contains("30 watched files accounted for"), "{text}");
+    assert!(!text.contains(" 0 checkpoints match the witness stream"), "{text}");
+    // A ledger cut back after its checkpoints were witnessed no longer matches the stream.
+    let victim = ledger_dir.join("n1.jsonl");
+    let full = std::fs::read_to_string(&victim).unwrap();
+    let lines: Vec<&str> = full.lines().collect();
+    let last_cp = lines.iter().rposition(|l| l.contains("\"kind\":\"checkpoint\"")).unwrap();
+    let export = r.join("witness.jsonl");
+    let out = common::bin()
+        .args(["verify", "--cluster", ledger_dir.to_str().unwrap(), "--config", cfgs[0].to_str().unwrap()])
+        .args(["--export-witness", export.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    std::fs::write(&victim, lines[..last_cp - 1].iter().map(|l| format!("{l}\n")).collect::<String>()).unwrap();
+    drop(nats);
+    let out = common::bin()
+        .args(["verify", "--cluster", ledger_dir.to_str().unwrap(), "--witness", export.to_str().unwrap()])
+        .args(["--allow-open-tail"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("no longer has"), "a cut-back ledger passed: {err}");
+}
+
+#[test]
+fn kill_nine_in_the_middle_another_instance_finishes() {
+    let root = tempdir();
+    let r = root.path();
+    let (watch, src, ledger_dir) = (r.join("incoming"), r.join("src"), r.join("ledger"));
+    for d in [&watch, &src, &r.join("nats")] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    let nats = Nats::start(&r.join("nats"));
+    let long = clip(&src, "long.mp4", 900, "135");
+    let cfg_a = config(r, "a", nats.port, &watch, 2.0);
+    let cfg_b = config(r, "b", nats.port, &watch, 2.0);
+    let mut a = start(&cfg_a, &r.join("a.log"));
+    std::fs::copy(&long, watch.join("long.mp4")).unwrap();
+    // `a` takes the file and writes some of its outputs; then it is killed.
+    wait_for("a started the long file", Duration::from_secs(60), || {
+        records(&ledger_dir, "output").iter().any(|(i, b)| i == "a" && b["view"] == "front")
+    });
+    let mut b = start(&cfg_b, &r.join("b.log"));
+    std::thread::sleep(Duration::from_millis(300));
+    let _ = a.kill();
+    let _ = a.wait();
+    let killed = Instant::now();
+    assert!(records(&ledger_dir, "processed").is_empty(), "killed before it finished");
+    wait_for("b finished the long file", Duration::from_secs(90), || !records(&ledger_dir, "processed").is_empty());
+    let failover = killed.elapsed();
+    eprintln!("failover: b finished the file {:.1} s after a was killed", failover.as_secs_f64());
+    let processed = records(&ledger_dir, "processed");
+    assert_eq!(processed.len(), 1);
+    assert_eq!(processed[0].0, "b");
+    assert_eq!(processed[0].1["frames"], 900);
+    // The killed instance comes back: it records that its attempt did not finish, and does
+    // not take the file up again.
+    let mut a = start(&cfg_a, &r.join("a2.log"));
+    wait_for("a recorded its interruption", Duration::from_secs(20), || {
+        records(&ledger_dir, "interrupted").iter().any(|(i, _)| i == "a")
+    });
+    std::thread::sleep(Duration::from_secs(2));
+    term(&mut a);
+    term(&mut b);
+    assert_eq!(records(&ledger_dir, "processed").len(), 1, "recorded once");
+    let recovery = records(&ledger_dir, "recovery");
+    assert!(recovery.iter().any(|(i, _)| i == "a"), "a's restart recorded its recovery");
+    // b's video of the whole file is complete: 900 frames.
+    let mkv: Vec<_> =
+        records(&ledger_dir, "output").into_iter().filter(|(i, o)| i == "b" && o["view"] == "ring").collect();
+    assert_eq!(mkv.len(), 1, "{mkv:?}");
+    let probe = Command::new("ffprobe")
+        .args(["-v", "error", "-count_frames", "-select_streams", "v:0", "-show_entries", "stream=nb_read_frames"])
+        .args(["-of", "csv=p=0", mkv[0].1["path"].as_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(String::from_utf8_lossy(&probe.stdout).trim(), "900");
+    let text = verify_cluster(&ledger_dir, &cfg_a);
+    assert!(text.contains("1 processed exactly once"), "{text}");
+    assert!(text.contains("1 attempts interrupted"), "{text}");
+    drop(nats);
+}
