@@ -2,7 +2,8 @@
 //! a free loopback port with a temporary store): each recording flattened exactly once across
 //! the cluster, duplicates by content and a junk file recorded, every ledger verifying and the
 //! cluster cross-check passing; `kill -9` in the middle of a long file: another instance
-//! finishes it, the killed one records its interruption when it starts again.
+//! finishes it, the killed one records its interruption when it starts again; a live stream
+//! camera whose owner is killed moves to another instance within the lease, the gap recorded.
 
 mod common;
 
@@ -311,4 +312,75 @@ fn kill_nine_in_the_middle_another_instance_finishes() {
     assert!(text.contains("1 processed exactly once"), "{text}");
     assert!(text.contains("1 attempts interrupted"), "{text}");
     drop(nats);
+}
+
+/// GStreamer's RTSP server on loopback (scripts/rtsp_server.py), killed when dropped.
+struct Rtsp(Child);
+
+impl Drop for Rtsp {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn a_stream_camera_moves_when_its_owner_is_killed() {
+    use std::io::BufRead;
+    let root = tempdir();
+    let r = root.path();
+    let (src, ledger_dir) = (r.join("src"), r.join("ledger"));
+    for d in [&src, &r.join("nats")] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    let nats = Nats::start(&r.join("nats"));
+    let clip = clip(&src, "live.mp4", 300, "140");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut child = Command::new("/usr/bin/python3")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/rtsp_server.py"))
+        .args([clip.to_str().unwrap(), &port.to_string()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("python3 with GStreamer's RTSP server (scripts/install-deps.sh)");
+    let mut line = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    assert_eq!(line.trim(), "ready");
+    let _rtsp = Rtsp(child);
+    let cfg = |instance: &str| {
+        let p = r.join(format!("{instance}.toml"));
+        std::fs::write(
+            &p,
+            format!(
+                "[daemon]\noutput_dir = \"{d}/out\"\nreconnect_min_seconds = 0.3\nreconnect_max_seconds = 1.0\nsegment_seconds = 2\n\
+                 [cluster]\nnats = \"nats://127.0.0.1:{np}\"\nname = \"live\"\ninstance = \"{instance}\"\nledger_dir = \"{d}/ledger\"\nlease_seconds = 3\n\
+                 [[camera]]\nname = \"door\"\nsource = {{ url = \"rtsp://127.0.0.1:{port}/clip\", timeout_seconds = 5 }}\n\
+                 [[camera.view]]\nname = \"front\"\nsize = [160, 90]\nevery = 15\n",
+                d = r.display(),
+                np = nats.port
+            ),
+        )
+        .unwrap();
+        p
+    };
+    let (cfg_a, cfg_b) = (cfg("a"), cfg("b"));
+    let mut a = start(&cfg_a, &r.join("a.log"));
+    wait_for("a owns the camera", Duration::from_secs(30), || {
+        records(&ledger_dir, "output").iter().any(|(i, _)| i == "a")
+    });
+    let mut b = start(&cfg_b, &r.join("b.log"));
+    std::thread::sleep(Duration::from_secs(3));
+    assert!(records(&ledger_dir, "connect").iter().all(|(i, _)| i == "a"), "one owner at a time");
+    let _ = a.kill();
+    let _ = a.wait();
+    let killed = Instant::now();
+    wait_for("b took the camera over", Duration::from_secs(10), || {
+        records(&ledger_dir, "connect").iter().any(|(i, _)| i == "b")
+    });
+    let failover = killed.elapsed();
+    eprintln!("stream failover: b connected {:.1} s after a was killed", failover.as_secs_f64());
+    assert!(failover <= Duration::from_secs(10));
+    let gaps = records(&ledger_dir, "gap");
+    assert!(gaps.iter().any(|(i, g)| i == "b" && g["reason"].as_str().unwrap().contains("taken over")), "{gaps:?}");
+    term(&mut b);
 }

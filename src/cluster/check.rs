@@ -231,3 +231,80 @@ pub fn cross_check(ledgers: &[InstanceLedger], scope: &Scope<'_>) -> Result<Summ
     }
     Ok(s)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::provenance::Ledger;
+    use serde_json::json;
+
+    /// A ledger of `instance` in `dir` with the given daemon records.
+    fn ledger(dir: &Path, instance: &str, records: &[(&str, serde_json::Value)]) -> InstanceLedger {
+        let path = dir.join(format!("{instance}.jsonl"));
+        let (mut l, _) = Ledger::open(&path, None).unwrap();
+        for (kind, body) in records {
+            l.append(*kind, body.clone()).unwrap();
+        }
+        l.close().unwrap();
+        InstanceLedger::read(&path).unwrap()
+    }
+
+    fn body(path: &str, sha: &str) -> serde_json::Value {
+        json!({ "camera": "lobby", "path": path, "sha256": sha })
+    }
+
+    #[test]
+    fn one_processed_per_content_across_the_cluster() {
+        let dir = tempfile::tempdir().unwrap();
+        let (p, sha) = ("/w/a.mp4", "aa".repeat(32));
+        let a = ledger(dir.path(), "a", &[("input", body(p, &sha)), ("interrupted", body(p, &sha))]);
+        let b = ledger(dir.path(), "b", &[("input", body(p, &sha)), ("processed", body(p, &sha))]);
+        let s = cross_check(&[a, b], &Scope::default()).unwrap();
+        assert_eq!((s.contents, s.processed, s.interrupted), (1, 1, 1));
+        // Processed by both: the cross-check names both records.
+        let dir = tempfile::tempdir().unwrap();
+        let a = ledger(dir.path(), "a", &[("input", body(p, &sha)), ("processed", body(p, &sha))]);
+        let b = ledger(dir.path(), "b", &[("input", body(p, &sha)), ("processed", body(p, &sha))]);
+        let e = cross_check(&[a, b], &Scope::default()).unwrap_err().to_string();
+        assert!(e.contains("processed 2 times") && e.contains("a record") && e.contains("b record"), "{e}");
+    }
+
+    #[test]
+    fn an_attempt_that_never_ended_and_a_duplicate_of_nothing_fail() {
+        let dir = tempfile::tempdir().unwrap();
+        let (p, sha) = ("/w/a.mp4", "bb".repeat(32));
+        let a = ledger(dir.path(), "a", &[("input", body(p, &sha))]);
+        let e = cross_check(&[a], &Scope::default()).unwrap_err().to_string();
+        assert!(e.contains("never finished"), "{e}");
+        let dir = tempfile::tempdir().unwrap();
+        let mut dup = body("/w/b.mp4", &sha);
+        dup["same_as"] = json!(p);
+        let a = ledger(dir.path(), "a", &[("duplicate", dup)]);
+        let e = cross_check(&[a], &Scope::default()).unwrap_err().to_string();
+        assert!(e.contains("a duplicate of /w/a.mp4"), "{e}");
+    }
+
+    #[test]
+    fn a_witnessed_checkpoint_must_be_the_ledgers_record() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = ledger(dir.path(), "a", &[("reload", json!({ "cameras": [] }))]);
+        let (seq, line) = a
+            .lines
+            .iter()
+            .enumerate()
+            .find(|(_, l)| l.contains("\"kind\":\"checkpoint\""))
+            .map(|(i, l)| (i as u64, l.clone()))
+            .unwrap();
+        let good = [Witnessed { instance: "a".into(), seq, line: line.clone() }];
+        let s = cross_check(std::slice::from_ref(&a), &Scope { witnessed: Some(&good), ..Scope::default() }).unwrap();
+        assert_eq!(s.witnessed, 1);
+        let other = [Witnessed { instance: "a".into(), seq: 1, line: line.clone() }];
+        let e = cross_check(std::slice::from_ref(&a), &Scope { witnessed: Some(&other), ..Scope::default() })
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not the checkpoint the stream witnessed"), "{e}");
+        let gone = [Witnessed { instance: "a".into(), seq: 10_000, line }];
+        let e = cross_check(&[a], &Scope { witnessed: Some(&gone), ..Scope::default() }).unwrap_err().to_string();
+        assert!(e.contains("no longer has"), "{e}");
+    }
+}

@@ -326,3 +326,43 @@ impl Drop for Cluster {
         let _ = self.rt.block_on(async move { tokio::time::timeout(Duration::from_secs(2), client.flush()).await });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use std::path::Path;
+
+    fn parse(cluster: &str) -> crate::error::Result<Config> {
+        Config::parse(&format!("[daemon]\noutput_dir = \"/tmp/o\"\n[cluster]\n{cluster}"), Path::new("c.toml"))
+    }
+
+    #[test]
+    fn cluster_settings_are_checked_and_credentials_never_shown() {
+        let e = parse("nats = \"http://u:secret@h:4222\"\nledger_dir = \"/l\"").unwrap_err().to_string();
+        assert!(e.contains("cluster.nats") && !e.contains("secret"), "{e}");
+        let e = parse("nats = \"nats://h:4222\"").unwrap_err().to_string();
+        assert!(e.contains("cluster.ledger_dir"), "{e}");
+        let e = parse("nats = \"nats://h:4222\"\nledger_dir = \"/l\"\ninstance = \"a b\"").unwrap_err().to_string();
+        assert!(e.contains("cluster.instance") && e.contains("a b"), "{e}");
+        let e = parse("nats = \"nats://h:4222\"\nledger_dir = \"/l\"\nack_wait_seconds = 0").unwrap_err().to_string();
+        assert!(e.contains("cluster.ack_wait_seconds"), "{e}");
+        let cfg =
+            parse("nats = [\"nats://u:secret@h1:4222\", \"nats://h2:4222\"]\nledger_dir = \"/l\"\ninstance = \"n7\"")
+                .unwrap();
+        let s = Settings::new(cfg.cluster.as_ref().unwrap(), None).unwrap();
+        assert_eq!(s.ledger_path(), Path::new("/l/n7.jsonl"));
+        assert_eq!(s.shown_urls(), "nats://***@h1:4222,nats://h2:4222");
+        assert_eq!((s.name.as_str(), s.max_deliver), ("flat360", 3));
+        // Without [cluster] nothing changes.
+        let plain = Config::parse("[daemon]\noutput_dir = \"/tmp/o\"\n", Path::new("c.toml")).unwrap();
+        assert!(plain.cluster.is_none());
+    }
+
+    #[test]
+    fn ledger_times_read_as_unix_milliseconds() {
+        assert_eq!(parse_time_ms("1970-01-01T00:00:00.000Z"), Some(0));
+        assert_eq!(parse_time_ms("2026-12-16T14:11:22.135Z"), Some(1_797_430_282_135));
+        assert_eq!(parse_time_ms("2026-12-16T14:11:22Z"), None);
+    }
+}

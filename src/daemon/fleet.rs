@@ -89,8 +89,80 @@ pub(super) fn start_camera(shared: &Arc<Shared>, cfg: &Config, spec: &CameraSpec
     Some(Running { fingerprint: fingerprint(spec), cam, thread })
 }
 
-/// A stream camera's reconnect loop on the real clock and the real pipeline.
+/// A stream camera's loop: on its own, or in a cluster while this instance holds its lease.
 pub(super) fn run_stream(shared: &Shared, cam: &CameraRun, daemon: &crate::config::DaemonSpec) {
+    match &shared.cluster {
+        None => run_stream_owned(shared, cam, daemon),
+        Some(cl) => run_leased(shared, cam, daemon, cl),
+    }
+}
+
+/// In a cluster: waits for the camera's lease, runs the stream while renewing it, and gives
+/// the camera up when the lease is lost. An instance that takes a camera over from another
+/// (whose lease expired: it died) records the gap. When NATS is unreachable the owner keeps
+/// the stream running (its renewals fail quietly until the server is back).
+fn run_leased(shared: &Shared, cam: &CameraRun, daemon: &crate::config::DaemonSpec, cl: &crate::cluster::Cluster) {
+    let every = cl.settings.lease / 3;
+    let shown = stream_url(&cam.spec).map(|(_, s)| s).unwrap_or_default();
+    let mut seen_elsewhere = false;
+    while !cam.stop.is_stopped() {
+        let lease = match cl.acquire_lease(&cam.name) {
+            Ok(Some(l)) => l,
+            other => {
+                seen_elsewhere |= matches!(other, Ok(None));
+                if clock::Clock::sleep(&clock::RealClock, every, &cam.stop) {
+                    return;
+                }
+                continue;
+            }
+        };
+        if seen_elsewhere {
+            let _ = shared.ledger.append(
+                "gap",
+                serde_json::json!({ "camera": cam.name, "url": shown, "session": 0, "frames": 0, "dropped": 0,
+                    "reason": "taken over: the instance that owned the camera stopped renewing its lease",
+                    "retry_in_s": 0.0 }),
+            );
+        }
+        tracing::info!(camera = %cam.name, "this instance owns the stream camera");
+        let run =
+            CameraRun { name: cam.name.clone(), spec: cam.spec.clone(), stop: Stop::new(), stats: cam.stats.clone() };
+        let done = Stop::new();
+        let (tx, rx) = crossbeam_channel::bounded::<()>(1);
+        cam.stop.wake_on_stop(tx.clone());
+        done.wake_on_stop(tx);
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                let mut lease = lease;
+                loop {
+                    let _ = rx.recv_timeout(every);
+                    if cam.stop.is_stopped() || done.is_stopped() {
+                        if cam.stop.is_stopped() {
+                            cl.release_lease(&cam.name, lease);
+                        }
+                        run.stop.stop();
+                        return;
+                    }
+                    match cl.renew_lease(&cam.name, lease) {
+                        Ok(Some(l)) => lease = l,
+                        Ok(None) => {
+                            tracing::warn!(camera = %cam.name, "lease lost to another instance; giving the camera up");
+                            run.stop.stop();
+                            return;
+                        }
+                        Err(e) => tracing::debug!(camera = %cam.name, error = %e, "lease not renewed (NATS unreachable); streaming on"),
+                    }
+                }
+            });
+            run_stream_owned(shared, &run, daemon);
+            done.stop();
+        });
+        seen_elsewhere = true;
+    }
+}
+
+/// A stream camera's reconnect loop on the real clock and the real pipeline.
+fn run_stream_owned(shared: &Shared, cam: &CameraRun, daemon: &crate::config::DaemonSpec) {
     let Some((url, shown)) = stream_url(&cam.spec) else { return };
     let opener = stream::PipelineOpener {
         shared,
