@@ -976,23 +976,17 @@ struct PacketInfo {
     key: bool,
 }
 
-/// Positions a decoder on exactly frame `index` (presentation order) or the frame whose
-/// presentation interval contains `seconds` after the first frame, seeking to the preceding
-/// keyframe and decoding forward; falls back to decoding from the start when the container's
-/// timestamps cannot be trusted. The frame is the one a full decode from the start gives.
-pub fn frame_at(src: &str, target: FrameTarget) -> Result<VideoFrame> {
-    frame_at_with(src, &OpenOptions::default(), target)
+/// What a demux-only pass over a recording's video stream says: every packet's pts and key
+/// flag in file order, the distinct pts in presentation order, and whether every packet had
+/// one of its own (else frames are numbered by decoding order).
+struct Scan {
+    packets: Vec<PacketInfo>,
+    sorted: Vec<i64>,
+    timed: bool,
 }
 
-/// [`frame_at`] of the file `path` (any name, text or not).
-pub fn frame_of_file(path: &Path, target: FrameTarget) -> Result<VideoFrame> {
-    let opts = OpenOptions { file: Some(path.to_path_buf()), ..OpenOptions::default() };
-    frame_at_with(&path.to_string_lossy(), &opts, target)
-}
-
-fn frame_at_with(src: &str, opts: &OpenOptions, target: FrameTarget) -> Result<VideoFrame> {
-    // A demux-only scan gives every frame's presentation timestamp.
-    let mut dec = Decoder::open(src, opts)?;
+/// Reads every packet of `dec`'s stream to the end without decoding.
+fn scan(dec: &mut Decoder) -> Scan {
     let mut packets = Vec::new();
     let mut untimed = false;
     loop {
@@ -1010,6 +1004,27 @@ fn frame_at_with(src: &str, opts: &OpenOptions, target: FrameTarget) -> Result<V
     sorted.sort_unstable();
     sorted.dedup();
     let timed = !untimed && sorted.len() == packets.len() && !sorted.is_empty();
+    Scan { packets, sorted, timed }
+}
+
+/// Positions a decoder on exactly frame `index` (presentation order) or the frame whose
+/// presentation interval contains `seconds` after the first frame, seeking to the preceding
+/// keyframe and decoding forward; falls back to decoding from the start when the container's
+/// timestamps cannot be trusted. The frame is the one a full decode from the start gives.
+pub fn frame_at(src: &str, target: FrameTarget) -> Result<VideoFrame> {
+    frame_at_with(src, &OpenOptions::default(), target)
+}
+
+/// [`frame_at`] of the file `path` (any name, text or not).
+pub fn frame_of_file(path: &Path, target: FrameTarget) -> Result<VideoFrame> {
+    let opts = OpenOptions { file: Some(path.to_path_buf()), ..OpenOptions::default() };
+    frame_at_with(&path.to_string_lossy(), &opts, target)
+}
+
+fn frame_at_with(src: &str, opts: &OpenOptions, target: FrameTarget) -> Result<VideoFrame> {
+    // A demux-only scan gives every frame's presentation timestamp.
+    let mut dec = Decoder::open(src, opts)?;
+    let Scan { packets, sorted, timed } = scan(&mut dec);
     let tb = dec.time_base;
     let timeline = Timeline::new(if timed { &sorted } else { &[] }, tb, dec.frame_rate, dec.declared_frames);
     let wanted_index = timeline.index_of(target, src)?;
@@ -1392,23 +1407,7 @@ impl Recording {
         let opts = OpenOptions { file: Some(path.to_path_buf()), ..OpenOptions::default() };
         let mut dec = Decoder::open(&src, &opts)?;
         let start_time = dec.ictx.metadata().get("creation_time").map(str::to_string);
-        let mut packets = Vec::new();
-        let mut untimed = false;
-        loop {
-            let mut p = ff::Packet::empty();
-            match p.read(&mut dec.ictx) {
-                Ok(()) if p.stream() == dec.stream => match p.pts() {
-                    Some(pts) => packets.push(PacketInfo { pts, key: p.is_key() }),
-                    None => untimed = true,
-                },
-                Ok(()) => {}
-                Err(_) => break,
-            }
-        }
-        let mut sorted: Vec<i64> = packets.iter().map(|p| p.pts).collect();
-        sorted.sort_unstable();
-        sorted.dedup();
-        let timed = !untimed && sorted.len() == packets.len() && !sorted.is_empty();
+        let Scan { packets, mut sorted, timed } = scan(&mut dec);
         if !timed {
             sorted.clear();
         }
