@@ -57,18 +57,8 @@ impl Cluster {
                 .map_or(0, |d| d.as_nanos()),
             found_by: self.settings.instance.clone(),
         };
-        let mut headers = async_nats::HeaderMap::new();
-        headers.insert("Nats-Msg-Id", job.identity().as_str());
         let payload = bytes::Bytes::from(serde_json::to_vec(&job).unwrap_or_default());
-        let (js, subject) = (self.js.clone(), self.settings.job_subject(camera));
-        self.call("publish a job", async move {
-            js.publish_with_headers(subject, headers, payload)
-                .await
-                .map_err(|e| e.to_string())?
-                .await
-                .map_err(|e| e.to_string())
-        })?;
-        Ok(())
+        self.publish_once("publish a job", self.settings.job_subject(camera), &job.identity(), payload)
     }
 
     fn consumer(&self, h: &Handles, camera: &str) -> Result<consumer::PullConsumer> {

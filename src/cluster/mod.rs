@@ -245,6 +245,22 @@ impl Cluster {
         }
     }
 
+    /// Publishes `payload` on `subject` with `Nats-Msg-Id: msg_id` (the server drops a second
+    /// message with the same id) and waits for the stream's acknowledgement.
+    fn publish_once(&self, what: &str, subject: String, msg_id: &str, payload: bytes::Bytes) -> Result<()> {
+        let mut headers = async_nats::HeaderMap::new();
+        headers.insert("Nats-Msg-Id", msg_id);
+        let js = self.js.clone();
+        self.call(what, async move {
+            js.publish_with_headers(subject, headers, payload)
+                .await
+                .map_err(|e| e.to_string())?
+                .await
+                .map_err(|e| e.to_string())
+        })?;
+        Ok(())
+    }
+
     /// The streams and buckets, made on first use (idempotent on the server: every instance
     /// asks for the same).
     fn handles(&self) -> Result<std::sync::Arc<Handles>> {

@@ -93,18 +93,9 @@ impl Cluster {
     /// Publishes one checkpoint line of this instance's ledger.
     pub fn witness(&self, seq: u64, line: &str) -> Result<()> {
         self.handles()?;
-        let mut headers = async_nats::HeaderMap::new();
-        headers.insert("Nats-Msg-Id", format!("{}:{seq}", self.settings.instance).as_str());
-        let (js, subject) = (self.js.clone(), self.settings.checkpoint_subject(&self.settings.instance));
-        let payload = bytes::Bytes::from(line.to_string());
-        self.call("witness a checkpoint", async move {
-            js.publish_with_headers(subject, headers, payload)
-                .await
-                .map_err(|e| e.to_string())?
-                .await
-                .map_err(|e| e.to_string())
-        })?;
-        Ok(())
+        let id = format!("{}:{seq}", self.settings.instance);
+        let subject = self.settings.checkpoint_subject(&self.settings.instance);
+        self.publish_once("witness a checkpoint", subject, &id, bytes::Bytes::from(line.to_string()))
     }
 
     /// The record number of this instance's last witnessed checkpoint.
