@@ -1,7 +1,7 @@
 //! A camera: a projection, an image size and an orientation in the world (SPEC §2). Inputs and
 //! output views are both cameras, which is what makes a flattened view a valid input again.
 
-use super::projection::ProjHit;
+use super::projection::{Prepared, ProjHit};
 use super::{Mat3, Projection, Vec3};
 
 /// Orientation `R = Ry(yaw) · Rx(pitch) · Rz(roll)` (radians), turning camera-frame directions
@@ -65,7 +65,13 @@ impl Camera {
 
     /// World unit direction seen at continuous pixel (u, v), if any.
     pub fn direction(&self, u: f64, v: f64) -> Option<Vec3> {
-        let c = self.projection.unproject(u, v, self.width as f64, self.height as f64)?;
+        self.direction_prepared(&self.projection.prepare(), u, v)
+    }
+
+    /// [`Camera::direction`] with the projection's constants computed once
+    /// ([`super::Projection::prepare`]): the same numbers, for many pixels of one image.
+    pub fn direction_prepared(&self, p: &Prepared, u: f64, v: f64) -> Option<Vec3> {
+        let c = self.projection.unproject_prepared(p, u, v, self.width as f64, self.height as f64)?;
         let d = self.rotation.apply(c);
         d.is_finite().then_some(d)
     }

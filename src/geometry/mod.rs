@@ -14,7 +14,7 @@ mod projection;
 
 pub use camera::{Camera, Hit, Orientation};
 pub use lens::{FisheyeLens, LensModel};
-pub use projection::{DualLens, Projection};
+pub use projection::{DualLens, Prepared, Projection};
 
 /// The `f64` math used by the geometry, routed through `libm` for cross-machine determinism.
 pub(crate) mod math {

@@ -78,6 +78,13 @@ fn wrap_u(u: f64, w: f64) -> f64 {
     }
 }
 
+/// Per-image constants of [`Projection::unproject`] ([`Projection::prepare`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Prepared {
+    tan_half_hfov: f64,
+    tan_elevation: f64,
+}
+
 impl Projection {
     /// True when the image wraps around horizontally (a full 360° panorama or cylinder).
     pub fn wraps_horizontally(&self) -> bool {
@@ -89,6 +96,27 @@ impl Projection {
 
     /// Camera-frame unit direction seen at continuous pixel (u, v) of a w×h image.
     pub fn unproject(&self, u: f64, v: f64, w: f64, h: f64) -> Option<Vec3> {
+        self.unproject_prepared(&self.prepare(), u, v, w, h)
+    }
+
+    /// The constants [`Projection::unproject`] needs for every pixel of an image, computed once
+    /// (a table build asks for hundreds of thousands of pixels of one view).
+    pub fn prepare(&self) -> Prepared {
+        match *self {
+            Projection::Flat { hfov } => Prepared { tan_half_hfov: math::tan(hfov / 2.0), tan_elevation: 0.0 },
+            Projection::Cylindrical { elevation, .. } => {
+                Prepared { tan_half_hfov: 0.0, tan_elevation: math::tan(elevation) }
+            }
+            Projection::CylinderFlat { hfov, elevation } => {
+                Prepared { tan_half_hfov: math::tan(hfov / 2.0), tan_elevation: math::tan(elevation) }
+            }
+            _ => Prepared { tan_half_hfov: 0.0, tan_elevation: 0.0 },
+        }
+    }
+
+    /// [`Projection::unproject`] with the constants of [`Projection::prepare`]: the same
+    /// numbers, bit for bit.
+    pub fn unproject_prepared(&self, p: &Prepared, u: f64, v: f64, w: f64, h: f64) -> Option<Vec3> {
         match *self {
             Projection::Equirect { hfov, vfov } => {
                 let a = hfov * (u / w - 0.5);
@@ -112,20 +140,20 @@ impl Projection {
                 }
                 best.map(|(_, d)| d)
             }
-            Projection::Flat { hfov } => {
-                let f = (w / 2.0) / math::tan(hfov / 2.0);
+            Projection::Flat { .. } => {
+                let f = (w / 2.0) / p.tan_half_hfov;
                 Some(Vec3::new((u - w / 2.0) / f, (h / 2.0 - v) / f, 1.0).normalized())
             }
-            Projection::Cylindrical { hfov, elevation } => {
+            Projection::Cylindrical { hfov, .. } => {
                 let s = w / hfov;
                 let a = (u - w / 2.0) / s;
-                let e = math::atan((h / 2.0 - v) / s + math::tan(elevation));
+                let e = math::atan((h / 2.0 - v) / s + p.tan_elevation);
                 Some(Vec3::from_angles(a, e))
             }
-            Projection::CylinderFlat { hfov, elevation } => {
-                let f = (w / 2.0) / math::tan(hfov / 2.0);
+            Projection::CylinderFlat { .. } => {
+                let f = (w / 2.0) / p.tan_half_hfov;
                 let a = math::atan((u - w / 2.0) / f);
-                let e = math::atan((h / 2.0 - v) / f + math::tan(elevation));
+                let e = math::atan((h / 2.0 - v) / f + p.tan_elevation);
                 Some(Vec3::from_angles(a, e))
             }
         }

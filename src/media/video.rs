@@ -236,6 +236,9 @@ pub struct Decoder {
     skipper: Option<Skipper>,
     /// Keyframe flags of the packets sent, by pts, until their frames come out.
     keys: BTreeMap<i64, bool>,
+    /// H.264 pictures that are no reference and show before this pts are not decoded
+    /// ([`Recording::decode_run`]: a seek needs the reference pictures before its frame only).
+    unreferenced_before: Option<i64>,
 }
 
 /// Packets read ahead of those sent to the decoder before a packet's place in presentation
@@ -416,6 +419,7 @@ impl Decoder {
             selection: None,
             skipper: None,
             keys: BTreeMap::new(),
+            unreferenced_before: None,
         })
     }
 
@@ -833,6 +837,11 @@ impl Decoder {
                 Ok(()) => {
                     if packet.stream() != self.stream {
                         continue;
+                    }
+                    if let (Some(before), Some(p)) = (self.unreferenced_before, packet.pts()) {
+                        if p < before && h264_disposable(packet.data().unwrap_or(&[])) {
+                            continue;
+                        }
                     }
                     if let Some(p) = packet.pts() {
                         self.keys.insert(p, packet.is_key());
@@ -1465,9 +1474,11 @@ impl Recording {
 
     /// Decodes frames `index ..= index + ahead` (fewer at the end), starting from the
     /// keyframe before `index`; `each` gets every frame decoded on the way, from that
-    /// keyframe on, so a caller may keep the run. Frames carry their index in presentation
-    /// order.
-    pub fn decode_run(&self, index: u64, ahead: u64, each: &mut dyn FnMut(VideoFrame)) -> Result<()> {
+    /// keyframe on, so a caller may keep the run — except H.264 pictures that are no
+    /// reference and come before `index - behind`, which are not decoded at all (a seek
+    /// decodes about half the pictures of a GOP with B-frames). Frames carry their index in
+    /// presentation order.
+    pub fn decode_run(&self, index: u64, behind: u64, ahead: u64, each: &mut dyn FnMut(VideoFrame)) -> Result<()> {
         let src = self.path.to_string_lossy().into_owned();
         let opts = OpenOptions { file: Some(self.path.clone()), ..OpenOptions::default() };
         let last = index.saturating_add(ahead);
@@ -1479,6 +1490,12 @@ impl Recording {
                 if d.ictx.seek(ts, ..ts.saturating_add(1)).is_ok() {
                     d.decoder.flush();
                     d.first_pts = Some(first);
+                    // Nothing refers to a picture that is no reference: those shown before
+                    // the first frame given out need not be decoded (the others decode to
+                    // the same pixels).
+                    if d.decoder.id() == ff::codec::Id::H264 {
+                        d.unreferenced_before = self.pts_of(index.saturating_sub(behind));
+                    }
                     while let Some(mut f) = d.next_frame()? {
                         let Some(k) = f.pts.and_then(|p| self.pts.binary_search(&p).ok()) else { continue };
                         f.index = k as u64;

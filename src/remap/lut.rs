@@ -23,7 +23,7 @@ use super::entry::{BlendEntry, Entry, Kind};
 use super::kernel::Interp;
 use super::packed::{Packed, Packing};
 use crate::error::{Error, Result};
-use crate::geometry::{Camera, Hit};
+use crate::geometry::{Camera, Hit, Prepared};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
@@ -424,27 +424,39 @@ impl Lut {
         }
         let wrap = input.wraps_horizontally();
         let levels_allowed = if antialias == Antialias::Auto { max_level(sw, sh) } else { 0 };
-        let ctx = BuildContext { input, view, interp, wrap, levels_allowed };
+        let ctx = BuildContext { input, view, interp, wrap, levels_allowed, prepared: view.projection.prepare() };
 
         // 1. For each grid spacing in turn: the exact samples at the nodes and which cells are
         //    smooth; stop at the first spacing where few cells fail for curvature, keep the
-        //    spacing that gives the smallest table.
-        let mut best: Option<Plan> = None;
+        //    spacing that gives the smallest table. A finer spacing whose table could not be
+        //    smaller even with every cell smooth is not planned (the same table, and planning
+        //    it would cost more exact samples than the whole view has pixels).
+        //    Each plan samples its nodes and probes once and reuses what the coarser plans
+        //    sampled (a coarser grid's probes are a finer grid's nodes); the explicit cells
+        //    reuse them all. Reused samples are the same numbers, so the table is too.
+        let mut plans: Vec<Plan> = Vec::new();
+        let mut best = None;
         for &grid in &GRIDS {
-            let plan = ctx.plan(grid);
+            if best.is_some_and(|b: usize| Plan::least_bytes(w, h, grid) >= plans[b].bytes()) {
+                tracing::debug!(grid, "remap table grid not planned: it cannot give a smaller table");
+                break;
+            }
+            let plan = ctx.plan(grid, &plans);
             let curved = plan.cells.iter().filter(|c| matches!(c, Smoothness::Curved)).count();
             let done = (curved as f64) < CURVED_ENOUGH * plan.cells.len() as f64;
             tracing::debug!(grid, cells = plan.cells.len(), curved, bytes = plan.bytes(), "remap table grid");
-            if best.as_ref().is_none_or(|b| plan.bytes() < b.bytes()) {
-                best = Some(plan);
+            if best.is_none_or(|b| plan.bytes() < plans[b].bytes()) {
+                best = Some(plans.len());
             }
+            plans.push(plan);
             if done {
                 break;
             }
         }
-        let Some(plan) = best else {
+        let Some(best) = best else {
             return Err(Error::Internal("remap table: no grid spacing".into()));
         };
+        let plan = &plans[best];
         let nodes: Vec<[i32; 2]> = plan
             .nodes
             .iter()
@@ -456,7 +468,7 @@ impl Lut {
         let ncx = plan.gx.cells();
         let bands: Vec<CellRow> = (0..plan.gy.cells())
             .into_par_iter()
-            .map(|g| ctx.cell_row(&plan.gx, plan.gy.spans[g], &plan.cells[g * ncx..(g + 1) * ncx]))
+            .map(|g| ctx.cell_row(&plans, &plan.gx, plan.gy.spans[g], &plan.cells[g * ncx..(g + 1) * ncx]))
             .collect();
         let mut grid = Grid {
             width: view.width,
@@ -468,9 +480,10 @@ impl Lut {
             cells: Vec::with_capacity(plan.cells.len()),
             explicit: Vec::new(),
             grid: plan.grid,
-            gx: plan.gx,
-            gy: plan.gy,
+            gx: plan.gx.clone(),
+            gy: plan.gy.clone(),
         };
+        drop(plans);
         let mut levels = 0;
         let mut blends = Vec::new();
         for row in bands {
@@ -863,10 +876,68 @@ struct Plan {
     gx: Axis,
     gy: Axis,
     nodes: Vec<Vec<Samples>>,
+    /// The probes: the middle of each cell's top side, by node row then cell column
+    /// (`None` where the side's two nodes are not both single samples, so no cell needs it)…
+    across: Vec<Vec<Option<Samples>>>,
+    /// …the middle of each cell's left side, by cell row then node column…
+    down: Vec<Vec<Option<Samples>>>,
+    /// …and each cell's centre, by cell row then cell column.
+    centres: Vec<Vec<Option<Samples>>>,
     cells: Vec<Smoothness>,
 }
 
+/// Where a pixel coordinate sits on one axis of a plan.
+enum AxisAt {
+    Node(usize),
+    Middle(usize),
+}
+
+impl Axis {
+    /// The middle of cell `c` (the probes' coordinate).
+    fn middle(&self, c: usize) -> usize {
+        (self.nodes[c] + self.nodes[c + 1]) / 2
+    }
+
+    /// Whether `p` is a node or the middle of a cell of this axis.
+    fn at(&self, p: usize) -> Option<AxisAt> {
+        if !self.interpolates() {
+            return (self.nodes[0] == p).then_some(AxisAt::Node(0));
+        }
+        let c = self.cell_of(p);
+        if self.nodes[c] == p {
+            Some(AxisAt::Node(c))
+        } else if self.nodes[c + 1] == p {
+            Some(AxisAt::Node(c + 1))
+        } else if self.middle(c) == p {
+            Some(AxisAt::Middle(c))
+        } else {
+            None
+        }
+    }
+}
+
+/// The exact samples of pixel (`x`, `y`) if one of `plans` has them.
+fn sampled(plans: &[Plan], x: usize, y: usize) -> Option<Samples> {
+    plans.iter().rev().find_map(|p| p.sampled(x, y))
+}
+
 impl Plan {
+    /// The exact samples of pixel (`x`, `y`) if this plan took them (a node or a probe).
+    fn sampled(&self, x: usize, y: usize) -> Option<Samples> {
+        match (self.gx.at(x)?, self.gy.at(y)?) {
+            (AxisAt::Node(c), AxisAt::Node(g)) => Some(self.nodes[g][c]),
+            (AxisAt::Middle(c), AxisAt::Node(g)) => *self.across.get(g)?.get(c)?,
+            (AxisAt::Node(c), AxisAt::Middle(g)) => *self.down.get(g)?.get(c)?,
+            (AxisAt::Middle(c), AxisAt::Middle(g)) => *self.centres.get(g)?.get(c)?,
+        }
+    }
+
+    /// The smallest table a grid of spacing `grid` can give a `w`×`h` view: every cell smooth.
+    fn least_bytes(w: usize, h: usize, grid: usize) -> usize {
+        let (gx, gy) = (Axis::new(w, grid), Axis::new(h, grid));
+        gx.nodes.len() * gy.nodes.len() * 8 + gx.cells() * gy.cells() * 4
+    }
+
     /// The table size this grid gives, bytes (without blends, the same for every grid).
     fn bytes(&self) -> usize {
         let nx = self.gx.cells();
@@ -904,31 +975,67 @@ struct BuildContext<'a> {
     interp: Interp,
     wrap: bool,
     levels_allowed: u8,
+    /// The view projection's per-image constants.
+    prepared: Prepared,
 }
 
 impl BuildContext<'_> {
     /// The exact source samples of output pixel (i, j).
     fn exact(&self, i: usize, j: usize) -> Samples {
-        match self.view.direction(i as f64 + 0.5, j as f64 + 0.5) {
+        match self.view.direction_prepared(&self.prepared, i as f64 + 0.5, j as f64 + 0.5) {
             Some(d) => Samples::of(self.input.locate(d)),
             None => Samples::of(Hit::Miss),
         }
     }
 
     /// The grid of spacing `grid`: its nodes' exact samples and what each cell can be.
-    fn plan(&self, grid: usize) -> Plan {
+    fn plan(&self, grid: usize, earlier: &[Plan]) -> Plan {
         let (gx, gy) = (Axis::new(self.view.width as usize, grid), Axis::new(self.view.height as usize, grid));
+        let sample = |x: usize, y: usize| sampled(earlier, x, y).unwrap_or_else(|| self.exact(x, y));
         let nodes: Vec<Vec<Samples>> =
-            gy.nodes.par_iter().map(|&y| gx.nodes.iter().map(|&x| self.exact(x, y)).collect()).collect();
-        let cells: Vec<Smoothness> = (0..gy.cells())
+            gy.nodes.par_iter().map(|&y| gx.nodes.iter().map(|&x| sample(x, y)).collect()).collect();
+        let (mut across, mut down, mut centres) = (Vec::new(), Vec::new(), Vec::new());
+        if gx.interpolates() && gy.interpolates() {
+            // A probe only where a cell could still be smooth: its nodes are single samples.
+            let one = |g: usize, c: usize| nodes[g][c].n == 1;
+            across = (0..gy.nodes.len())
+                .into_par_iter()
+                .map(|g| {
+                    (0..gx.cells())
+                        .map(|c| (one(g, c) && one(g, c + 1)).then(|| sample(gx.middle(c), gy.nodes[g])))
+                        .collect()
+                })
+                .collect();
+            down = (0..gy.cells())
+                .into_par_iter()
+                .map(|g| {
+                    (0..gx.nodes.len())
+                        .map(|c| (one(g, c) && one(g + 1, c)).then(|| sample(gx.nodes[c], gy.middle(g))))
+                        .collect()
+                })
+                .collect();
+            centres = (0..gy.cells())
+                .into_par_iter()
+                .map(|g| {
+                    (0..gx.cells())
+                        .map(|c| {
+                            let corners = one(g, c) && one(g, c + 1) && one(g + 1, c) && one(g + 1, c + 1);
+                            corners.then(|| sample(gx.middle(c), gy.middle(g)))
+                        })
+                        .collect()
+                })
+                .collect();
+        }
+        let mut plan = Plan { grid, gx, gy, nodes, across, down, centres, cells: Vec::new() };
+        plan.cells = (0..plan.gy.cells())
             .into_par_iter()
-            .flat_map_iter(|g| (0..gx.cells()).map(|c| self.smoothness(&gx, &gy, &nodes, c, g)).collect::<Vec<_>>())
+            .flat_map_iter(|g| (0..plan.gx.cells()).map(|c| self.smoothness(&plan, c, g)).collect::<Vec<_>>())
             .collect();
-        Plan { grid, gx, gy, nodes, cells }
+        plan
     }
 
     /// Builds the entries of the explicit cells of one cell row spanning rows `ya..yb`.
-    fn cell_row(&self, gx: &Axis, (ya, yb): (usize, usize), plan: &[Smoothness]) -> CellRow {
+    fn cell_row(&self, plans: &[Plan], gx: &Axis, (ya, yb): (usize, usize), plan: &[Smoothness]) -> CellRow {
         let mut out = CellRow { cells: Vec::with_capacity(gx.cells()), blends: Vec::new(), top_level: 0 };
         // Explicit cells next to each other share the exact samples of this cell row (and
         // one row above and below for the antialiasing footprint), computed on demand.
@@ -940,7 +1047,7 @@ impl BuildContext<'_> {
                 continue;
             }
             let win = window.get_or_insert_with(|| self.window((ya, yb)));
-            let (entries, blends, top) = self.explicit_cell(win, gx.spans[c], (ya, yb));
+            let (entries, blends, top) = self.explicit_cell(plans, win, gx.spans[c], (ya, yb));
             out.top_level = out.top_level.max(top);
             out.blends.extend(blends);
             out.cells.push(Cell::Explicit(entries));
@@ -951,7 +1058,8 @@ impl BuildContext<'_> {
     /// Whether cell (`c`, `g`) may be interpolated from its corners: all four are single
     /// samples, they ask for the same pyramid level, and the interpolated positions at the
     /// cell's centre and the middles of its sides are within [`GRID_TOLERANCE`] of the exact ones.
-    fn smoothness(&self, gx: &Axis, gy: &Axis, nodes: &[Vec<Samples>], c: usize, g: usize) -> Smoothness {
+    fn smoothness(&self, plan: &Plan, c: usize, g: usize) -> Smoothness {
+        let (gx, gy, nodes) = (&plan.gx, &plan.gy, &plan.nodes);
         if !gx.interpolates() || !gy.interpolates() {
             return Smoothness::Irregular;
         }
@@ -1002,8 +1110,17 @@ impl BuildContext<'_> {
         let tol = GRID_TOLERANCE * (1u32 << POS_BITS) as f64;
         let (ic, jc) = ((xa + xb) / 2, (ya + yb) / 2);
         let mut ok = true;
-        for (i, j) in [(ic, jc), (ic, ya), (ic, yb), (xa, jc), (xb, jc)] {
-            let probe = self.exact(i, j);
+        let probes = [
+            (ic, jc, plan.centres[g][c]),
+            (ic, ya, plan.across[g][c]),
+            (ic, yb, plan.across[g + 1][c]),
+            (xa, jc, plan.down[g][c]),
+            (xb, jc, plan.down[g][c + 1]),
+        ];
+        for (i, j, probe) in probes {
+            let Some(probe) = probe else {
+                return Smoothness::Irregular;
+            };
             if probe.n != 1 {
                 return Smoothness::Irregular;
             }
@@ -1039,6 +1156,7 @@ impl BuildContext<'_> {
     /// Entries and blends of the pixels of one cell, and the highest level used.
     fn explicit_cell(
         &self,
+        plans: &[Plan],
         win: &mut Window,
         (xa, xb): (usize, usize),
         (ya, yb): (usize, usize),
@@ -1052,7 +1170,7 @@ impl BuildContext<'_> {
             let row = win.rows[r].get_or_insert_with(|| vec![None; w]);
             for (i, slot) in row.iter_mut().enumerate().take(c1).skip(c0) {
                 if slot.is_none() {
-                    *slot = Some(self.exact(i, j));
+                    *slot = Some(sampled(plans, i, j).unwrap_or_else(|| self.exact(i, j)));
                 }
             }
         }

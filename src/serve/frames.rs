@@ -1,7 +1,9 @@
 //! Decoded frames around the playhead. A frame that is not in memory is decoded from the
 //! keyframe before it; every frame of that run from a few before the asked one to
 //! [`AHEAD`] after it is kept, so stepping ±1 frame, playing forward and looking around in
-//! one frame decode nothing again. The cache holds at most [`BUDGET`] bytes of pixels and
+//! one frame decode nothing again. The asked frame is handed over as soon as it is decoded;
+//! the frames after it follow into the cache in the background, and H.264 pictures that
+//! are no reference and come before the kept ones are not decoded at all. The cache holds at most [`BUDGET`] bytes of pixels and
 //! forgets the least recently used frames first. Decoding runs one at a time (two cores).
 
 use crate::error::Result;
@@ -56,8 +58,8 @@ impl Lru {
 /// The cache of decoded frames.
 #[derive(Default)]
 pub(super) struct Frames {
-    lru: Mutex<Lru>,
-    decoding: Mutex<()>,
+    lru: Arc<Mutex<Lru>>,
+    decoding: Arc<Mutex<()>>,
 }
 
 /// A frame and whether it came from memory.
@@ -68,47 +70,59 @@ pub(super) struct Got {
     pub(super) cached: bool,
 }
 
-impl Frames {
-    fn cached(&self, key: &Key) -> Option<Arc<VideoFrame>> {
-        let mut l = self.lru.lock().ok()?;
-        let f = l.frames.get(key).cloned()?;
-        l.touch(key);
-        Some(f)
-    }
+fn cached(lru: &Mutex<Lru>, key: &Key) -> Option<Arc<VideoFrame>> {
+    let mut l = lru.lock().ok()?;
+    let f = l.frames.get(key).cloned()?;
+    l.touch(key);
+    Some(f)
+}
 
-    /// Frame `index` of recording `id` (scanned as `rec`).
-    pub(super) fn get(&self, id: &str, rec: &Recording, index: u64) -> Result<Got> {
+impl Frames {
+    /// Frame `index` of recording `id` (scanned as `rec`). A frame not in memory is decoded
+    /// on a thread of its own that hands it over as soon as it is out and goes on decoding
+    /// the [`AHEAD`] frames after it into the cache, so the first view of a seek does not
+    /// wait for them.
+    pub(super) fn get(&self, id: &str, rec: &Arc<Recording>, index: u64) -> Result<Got> {
         let key = (id.to_string(), index);
-        if let Some(frame) = self.cached(&key) {
+        if let Some(frame) = cached(&self.lru, &key) {
             return Ok(Got { frame, cached: true });
         }
-        let _one = self.decoding.lock().map_err(|_| crate::Error::Internal("frame cache poisoned".into()))?;
-        if let Some(frame) = self.cached(&key) {
-            return Ok(Got { frame, cached: true });
-        }
-        let mut wanted = None;
-        let mut kept = Vec::new();
-        rec.decode_run(index, AHEAD, &mut |f| {
-            if f.index + BEHIND >= index {
-                let f = Arc::new(f);
-                if f.index == index {
-                    wanted = Some(f.clone());
+        let (lru, decoding, rec) = (self.lru.clone(), self.decoding.clone(), rec.clone());
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Result<Got>>(1);
+        let run = move || {
+            let Ok(_one) = decoding.lock() else {
+                let _ = tx.send(Err(crate::Error::Internal("frame cache poisoned".into())));
+                return;
+            };
+            if let Some(frame) = cached(&lru, &key) {
+                let _ = tx.send(Ok(Got { frame, cached: true }));
+                return;
+            }
+            let mut tx = Some(tx);
+            let done = rec.decode_run(index, BEHIND, AHEAD, &mut |f| {
+                if f.index + BEHIND < index {
+                    return;
                 }
-                kept.push(f);
+                let f = Arc::new(f);
+                if let Ok(mut l) = lru.lock() {
+                    l.insert((key.0.clone(), f.index), f.clone());
+                }
+                if f.index == index {
+                    if let Some(tx) = tx.take() {
+                        let _ = tx.send(Ok(Got { frame: f, cached: false }));
+                    }
+                }
+            });
+            if let Some(tx) = tx.take() {
+                let _ = tx.send(done.and_then(|()| {
+                    Err(crate::Error::param("at", format!("frame:{index}"), "past the end of the recording"))
+                }));
             }
-        })?;
-        if let Ok(mut l) = self.lru.lock() {
-            for f in kept {
-                l.insert((id.to_string(), f.index), f);
-            }
-            if let Some(w) = &wanted {
-                l.touch(&key);
-                let _ = w;
-            }
-        }
-        match wanted {
-            Some(frame) => Ok(Got { frame, cached: false }),
-            None => Err(crate::Error::param("at", format!("frame:{index}"), "past the end of the recording")),
-        }
+        };
+        std::thread::Builder::new()
+            .name("flat360-decode".into())
+            .spawn(run)
+            .map_err(|e| crate::Error::Internal(format!("cannot start a decoding thread: {e}")))?;
+        rx.recv().map_err(|_| crate::Error::Internal("the decoding thread ended without a frame".into()))?
     }
 }
