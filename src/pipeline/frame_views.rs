@@ -4,7 +4,7 @@
 //! pipeline's image writers), `extract`, `verify --reproduce` and `serve` all come here, so
 //! a frame and a view give one picture whoever asked for it.
 
-use super::video::{background_yuv, render_yuv, yuv_luts, YuvLuts};
+use super::video::{background_yuv, preview_luts, render_yuv, yuv_luts, YuvLuts};
 use crate::config::ViewPlan;
 use crate::error::{Error, Result};
 use crate::geometry::Camera;
@@ -28,6 +28,21 @@ pub fn flatten_video_frame(
 ) -> Result<Vec<FlatView>> {
     use rayon::prelude::*;
     let luts = plans.par_iter().map(|p| yuv_luts(cache, input, p)).collect::<Result<Vec<_>>>()?;
+    flatten_with(luts, plans, frame)
+}
+
+/// A preview of one view of `frame` while the view moves (`flat360 serve`): the same
+/// rendering as [`flatten_video_frame`] from preview tables (`Lut::build_preview`, sample
+/// positions within a quarter source pixel). Never exported: what is kept comes from
+/// [`flatten_video_frame`].
+pub fn preview_video_frame(input: &Camera, plan: &ViewPlan, frame: &VideoFrame) -> Result<Plane> {
+    let luts = preview_luts(input, plan)?;
+    let mut views = flatten_with(vec![luts], std::slice::from_ref(plan), frame)?;
+    views.pop().map(|v| v.rgb).ok_or_else(|| Error::Internal("a view was not rendered".into()))
+}
+
+fn flatten_with(luts: Vec<YuvLuts>, plans: &[ViewPlan], frame: &VideoFrame) -> Result<Vec<FlatView>> {
+    use rayon::prelude::*;
     let views: Vec<(&YuvLuts, [u8; 3])> =
         luts.iter().zip(plans).map(|(l, p)| (l, background_yuv(p.background, frame.full_range))).collect();
     let planes = render_yuv(frame, &views)?;

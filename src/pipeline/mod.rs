@@ -8,7 +8,7 @@ pub mod reproduce;
 pub mod stop;
 pub mod video;
 
-pub use frame_views::{flatten_video_frame, FlatView};
+pub use frame_views::{flatten_video_frame, preview_video_frame, FlatView};
 pub use stop::Stop;
 
 use crate::config::ViewPlan;

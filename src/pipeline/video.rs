@@ -36,8 +36,7 @@ fn chroma_camera(camera: &Camera) -> Camera {
     camera.scaled(0.5, camera.width.div_ceil(2), camera.height.div_ceil(2))
 }
 
-/// Fetches (or builds) both tables of a view for frames of `input`.
-pub fn yuv_luts(cache: &LutCache, input: &Camera, plan: &ViewPlan) -> Result<YuvLuts> {
+fn even_size(plan: &ViewPlan) -> Result<()> {
     if !plan.camera.width.is_multiple_of(2) || !plan.camera.height.is_multiple_of(2) {
         return Err(Error::param(
             format!("view '{}': size", plan.name),
@@ -45,11 +44,27 @@ pub fn yuv_luts(cache: &LutCache, input: &Camera, plan: &ViewPlan) -> Result<Yuv
             "video views need an even width and height (4:2:0 chroma)",
         ));
     }
+    Ok(())
+}
+
+/// Fetches (or builds) both tables of a view for frames of `input`.
+pub fn yuv_luts(cache: &LutCache, input: &Camera, plan: &ViewPlan) -> Result<YuvLuts> {
+    even_size(plan)?;
     let (luma, chroma) = rayon::join(
         || cache.get(input, &plan.camera, plan.interp, plan.antialias),
         || cache.get(&chroma_camera(input), &chroma_camera(&plan.camera), plan.interp, plan.antialias),
     );
     Ok(YuvLuts { luma: luma?.0, chroma: chroma?.0 })
+}
+
+/// Both tables of a preview of a view ([`Lut::build_preview`]): built every time, never cached.
+pub fn preview_luts(input: &Camera, plan: &ViewPlan) -> Result<YuvLuts> {
+    even_size(plan)?;
+    let (luma, chroma) = rayon::join(
+        || Lut::build_preview(input, &plan.camera, plan.interp, plan.antialias),
+        || Lut::build_preview(&chroma_camera(input), &chroma_camera(&plan.camera), plan.interp, plan.antialias),
+    );
+    Ok(YuvLuts { luma: Arc::new(luma?), chroma: Arc::new(chroma?) })
 }
 
 /// Renders views of one frame, sharing each plane's pyramid between them.

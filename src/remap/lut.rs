@@ -83,6 +83,11 @@ const CURVED_ENOUGH: f64 = 0.05;
 /// the centre). Checked for every cell at build time.
 pub const GRID_TOLERANCE: f64 = 1.0 / 128.0;
 
+/// The error a cell of a *preview* table may show ([`Lut::build_preview`]), source pixels:
+/// invisible in a half-size picture looked at while it moves, and it lets almost every cell of
+/// the coarsest grid be smooth.
+pub const PREVIEW_TOLERANCE: f64 = 0.25;
+
 /// Fixed-point unit of grid positions: 1/65536 source pixel.
 const POS_BITS: u32 = 16;
 
@@ -409,6 +414,26 @@ impl Lut {
     /// [`Lut::build`] using instructions up to `cpu` (lowered to what this CPU has,
     /// [`CpuLevel::clamped`]); the table is the same at every level.
     pub fn build_at(input: &Camera, view: &Camera, interp: Interp, antialias: Antialias, cpu: CpuLevel) -> Result<Lut> {
+        Self::build_within(input, view, interp, antialias, cpu, GRID_TOLERANCE, &GRIDS)
+    }
+
+    /// A table for a preview while a view moves (`flat360 serve`): the coarsest grid only,
+    /// its cells smooth within [`PREVIEW_TOLERANCE`] instead of [`GRID_TOLERANCE`], so a
+    /// few thousand exact samples make it. Never cached, exported or hashed: what is kept is
+    /// always rendered with [`Lut::build`]'s table.
+    pub fn build_preview(input: &Camera, view: &Camera, interp: Interp, antialias: Antialias) -> Result<Lut> {
+        Self::build_within(input, view, interp, antialias, CpuLevel::detect(), PREVIEW_TOLERANCE, &GRIDS[..1])
+    }
+
+    fn build_within(
+        input: &Camera,
+        view: &Camera,
+        interp: Interp,
+        antialias: Antialias,
+        cpu: CpuLevel,
+        tolerance: f64,
+        grids: &[usize],
+    ) -> Result<Lut> {
         let cpu = cpu.clamped();
         let (sw, sh) = (input.width, input.height);
         if sw == 0 || sh == 0 || sw > MAX_SOURCE_SIDE || sh > MAX_SOURCE_SIDE {
@@ -424,7 +449,8 @@ impl Lut {
         }
         let wrap = input.wraps_horizontally();
         let levels_allowed = if antialias == Antialias::Auto { max_level(sw, sh) } else { 0 };
-        let ctx = BuildContext { input, view, interp, wrap, levels_allowed, prepared: view.projection.prepare() };
+        let ctx =
+            BuildContext { input, view, interp, wrap, levels_allowed, prepared: view.projection.prepare(), tolerance };
 
         // 1. For each grid spacing in turn: the exact samples at the nodes and which cells are
         //    smooth; stop at the first spacing where few cells fail for curvature, keep the
@@ -436,7 +462,7 @@ impl Lut {
         //    reuse them all. Reused samples are the same numbers, so the table is too.
         let mut plans: Vec<Plan> = Vec::new();
         let mut best = None;
-        for &grid in &GRIDS {
+        for &grid in grids {
             if best.is_some_and(|b: usize| Plan::least_bytes(w, h, grid) >= plans[b].bytes()) {
                 tracing::debug!(grid, "remap table grid not planned: it cannot give a smaller table");
                 break;
@@ -977,6 +1003,8 @@ struct BuildContext<'a> {
     levels_allowed: u8,
     /// The view projection's per-image constants.
     prepared: Prepared,
+    /// The error a smooth cell may show, source pixels ([`GRID_TOLERANCE`]).
+    tolerance: f64,
 }
 
 impl BuildContext<'_> {
@@ -1107,7 +1135,7 @@ impl BuildContext<'_> {
         if steep(a, b, n) || steep(cc, d, n) || steep(a, cc, hgt) || steep(b, d, hgt) {
             return Smoothness::Irregular;
         }
-        let tol = GRID_TOLERANCE * (1u32 << POS_BITS) as f64;
+        let tol = self.tolerance * (1u32 << POS_BITS) as f64;
         let (ic, jc) = ((xa + xb) / 2, (ya + yb) / 2);
         let mut ok = true;
         let probes = [
@@ -1299,6 +1327,30 @@ fn level_for(scale: f64, allowed: u8) -> u8 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::{Orientation, Projection};
+    use crate::remap::PHASES;
+
+    #[test]
+    fn a_preview_table_is_within_its_tolerance() {
+        use std::f64::consts::PI;
+        let input = Camera::new(Projection::Equirect { hfov: 2.0 * PI, vfov: PI }, Orientation::LEVEL, 3840, 1920);
+        let aim = Orientation { yaw: 0.6, pitch: 25f64.to_radians(), roll: 0.0 };
+        let view = Camera::new(Projection::Flat { hfov: 110f64.to_radians() }, aim, 640, 360);
+        let exact = Lut::build(&input, &view, Interp::Bilinear, Antialias::Off).unwrap();
+        let preview = Lut::build_preview(&input, &view, Interp::Bilinear, Antialias::Off).unwrap();
+        let pos = |e: Entry| (e.x as f64 + e.fx as f64 / PHASES as f64, e.y as f64 + e.fy as f64 / PHASES as f64);
+        let mut worst: f64 = 0.0;
+        for i in 0..(640 * 360) {
+            let (a, b) = (exact.entry(i), preview.entry(i));
+            assert_eq!(a.kind, b.kind, "pixel {i}");
+            let ((ax, ay), (bx, by)) = (pos(a), pos(b));
+            let dx = (ax - bx) - 3840.0 * ((ax - bx) / 3840.0).round();
+            worst = worst.max(dx.abs()).max((ay - by).abs());
+        }
+        // Two phase steps of rounding on top of the tolerance.
+        assert!(worst <= PREVIEW_TOLERANCE + 2.0 / PHASES as f64, "worst {worst} px");
+        assert!(worst > 0.0, "the preview is the exact table: nothing was saved");
+    }
 
     #[test]
     fn levels_follow_the_scale() {

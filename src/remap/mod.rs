@@ -31,6 +31,6 @@ pub use cache::{CacheCounts, LutCache, LutKey, Origin};
 pub use cpu::CpuLevel;
 pub use entry::{BlendEntry, Entry, Kind};
 pub use kernel::{Interp, WeightTable, PHASES, PHASE_BITS, WEIGHT_BITS, WEIGHT_ONE};
-pub use lut::{Antialias, Lut, FORMAT_VERSION, GRIDS, GRID_TOLERANCE, MAX_LEVELS, MAX_SOURCE_SIDE};
+pub use lut::{Antialias, Lut, FORMAT_VERSION, GRIDS, GRID_TOLERANCE, MAX_LEVELS, MAX_SOURCE_SIDE, PREVIEW_TOLERANCE};
 pub use plane::{Plane, Samples, SharedSamples};
 pub use sampler::{remap, remap_at, remap_planes, remap_planes_at, remap_together, remap_together_at, Pyramid};

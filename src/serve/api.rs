@@ -11,7 +11,7 @@ use crate::geometry::{deg, Camera, Hit};
 use crate::measure::{self, Click, Reference, Request as MeasureRequest};
 use crate::media::still;
 use crate::media::video::{FrameTarget, Recording, VideoFrame};
-use crate::pipeline::flatten_video_frame;
+use crate::pipeline::{flatten_video_frame, preview_video_frame};
 use crate::remap::{Interp, LutCache, Plane};
 use ed25519_dalek::SigningKey;
 use serde_json::{json, Value};
@@ -282,7 +282,7 @@ fn plan_of(spec: &ViewSpec, camera: &Camera) -> std::result::Result<ViewPlan, Ap
 }
 
 /// Renders one view of a located frame as every route does; `preview` makes it half size,
-/// bilinear and without antialiasing (for dragging).
+/// bilinear, without antialiasing and from a preview table (for dragging; never exported).
 pub(super) fn render(
     state: &State,
     l: &Located,
@@ -301,6 +301,7 @@ pub(super) fn render(
         // the preview saves.
         s.antialias = Some(crate::remap::Antialias::Off);
         plan = plan_of(&s, &camera)?;
+        return Ok((preview_video_frame(&camera, &plan, &l.frame)?, plan));
     }
     let cache = state.luts();
     let mut views = flatten_video_frame(&cache, &camera, std::slice::from_ref(&plan), &l.frame)?;
