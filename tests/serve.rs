@@ -278,6 +278,19 @@ fn every_endpoint_answers_and_pictures_are_extracts_bytes() {
     let (st, e) = s.post("/api/bookmarks", &json!({ "name": "x", "camera": "room", "recording": id, "frame": "soon" }));
     assert_eq!(st, 400);
     assert!(e["error"].as_str().unwrap().contains("frame"));
+    // … and deleted by number and name: a wrong name (the list changed) deletes nothing.
+    let (st, _) = s.post("/api/bookmarks", &json!({ "name": "second", "camera": "room", "recording": id, "frame": 2 }));
+    assert_eq!(st, 200);
+    let (st, e) = s.post("/api/bookmarks", &json!({ "delete": 0, "name": "second" }));
+    assert_eq!(st, 409, "{e}");
+    assert_eq!(s.json("/api/bookmarks").as_array().unwrap().len(), 2);
+    let (st, e) = s.post("/api/bookmarks", &json!({ "delete": 7, "name": "second" }));
+    assert_eq!(st, 404, "{e}");
+    let (st, left) = s.post("/api/bookmarks", &json!({ "delete": 0, "name": "suspect at door" }));
+    assert_eq!(st, 200, "{left}");
+    assert_eq!(left.as_array().unwrap().len(), 1);
+    let kept: Value = serde_json::from_slice(&std::fs::read(case.join("bookmarks.json")).unwrap()).unwrap();
+    assert_eq!(kept[0]["name"], "second");
 }
 
 /// The pixel of scene landmark `name` in the 1024×512 equirect frame.

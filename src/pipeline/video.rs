@@ -71,9 +71,15 @@ pub fn preview_luts(input: &Camera, plan: &ViewPlan) -> Result<YuvLuts> {
 pub fn render_yuv(frame: &VideoFrame, views: &[(&YuvLuts, [u8; 3])]) -> Result<Vec<[Plane; 3]>> {
     let luma_levels = views.iter().map(|(l, _)| l.luma.levels).max().unwrap_or(0);
     let chroma_levels = views.iter().map(|(l, _)| l.chroma.levels).max().unwrap_or(0);
-    let py = Pyramid::new(&frame.planes[0], luma_levels);
-    let pu = Pyramid::new(&frame.planes[1], chroma_levels);
-    let pv = Pyramid::new(&frame.planes[2], chroma_levels);
+    let (py, (pu, pv)) = rayon::join(
+        || Pyramid::new(&frame.planes[0], luma_levels),
+        || {
+            rayon::join(
+                || Pyramid::new(&frame.planes[1], chroma_levels),
+                || Pyramid::new(&frame.planes[2], chroma_levels),
+            )
+        },
+    );
     // Views of one size and kernel render row by row together (their tables often share
     // window data, see `remap_together`); all planes of all views are one parallel job, so a
     // worker that finishes its rows goes on to others instead of waiting.

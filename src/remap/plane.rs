@@ -209,16 +209,28 @@ impl Plane {
         let (w, h, c) = (self.width as usize / 2, self.height as usize / 2, self.channels as usize);
         let stride = self.stride();
         let mut data = vec![0u8; w * h * c];
-        for (y, row) in data.chunks_exact_mut(w * c).enumerate() {
-            let r0 = &self.data[2 * y * stride..(2 * y + 1) * stride];
-            let r1 = &self.data[(2 * y + 1) * stride..(2 * y + 2) * stride];
-            for x in 0..w {
-                for k in 0..c {
-                    let i = 2 * x * c + k;
-                    let s = r0[i] as u32 + r0[i + c] as u32 + r1[i] as u32 + r1[i + c] as u32;
-                    row[x * c + k] = ((s + 2) >> 2) as u8;
+        if w * c > 0 {
+            // Rows in parallel (a 4K frame's level is a few milliseconds of one core); one
+            // channel, the usual case of video planes, in a loop the compiler vectorises.
+            use rayon::prelude::*;
+            data.par_chunks_exact_mut(w * c).enumerate().for_each(|(y, row)| {
+                let r0 = &self.data[2 * y * stride..(2 * y + 1) * stride];
+                let r1 = &self.data[(2 * y + 1) * stride..(2 * y + 2) * stride];
+                if c == 1 {
+                    for (x, out) in row.iter_mut().enumerate() {
+                        let s = r0[2 * x] as u32 + r0[2 * x + 1] as u32 + r1[2 * x] as u32 + r1[2 * x + 1] as u32;
+                        *out = ((s + 2) >> 2) as u8;
+                    }
+                    return;
                 }
-            }
+                for x in 0..w {
+                    for k in 0..c {
+                        let i = 2 * x * c + k;
+                        let s = r0[i] as u32 + r0[i + c] as u32 + r1[i] as u32 + r1[i + c] as u32;
+                        row[x * c + k] = ((s + 2) >> 2) as u8;
+                    }
+                }
+            });
         }
         Plane { width: w as u32, height: h as u32, channels: self.channels, data: data.into() }
     }

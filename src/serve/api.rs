@@ -11,6 +11,7 @@ use crate::geometry::{deg, Camera, Hit};
 use crate::measure::{self, Click, Reference, Request as MeasureRequest};
 use crate::media::still;
 use crate::media::video::{FrameTarget, Recording, VideoFrame};
+use crate::pipeline::video::yuv_luts;
 use crate::pipeline::{flatten_video_frame, preview_video_frame};
 use crate::remap::{Interp, LutCache, Plane};
 use ed25519_dalek::SigningKey;
@@ -406,7 +407,17 @@ pub(super) fn view(state: &State, q: &Query) -> Answer {
         Some("preview") => true,
         Some(o) => return Err(ApiError::bad("quality", format!("\"{o}\""), "expected full or preview")),
     };
-    let l = state.located(q)?;
+    // A seek decodes for a while: the view's tables (which depend on the frame's size only,
+    // declared by the recording) are built meanwhile into the cache `render` takes them from.
+    let l = std::thread::scope(|s| {
+        if !preview {
+            if let Ok(plan) = camera_of_recording(state, q).and_then(|c| Ok((plan_of(&spec, &c)?, c))) {
+                let cache = state.luts();
+                s.spawn(move || drop(yuv_luts(&cache, &plan.1, &plan.0)));
+            }
+        }
+        state.located(q)
+    })?;
     let (rgb, _) = render(state, &l, &spec, preview)?;
     let headers = frame_headers(&l);
     match preview {

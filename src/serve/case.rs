@@ -41,6 +41,7 @@ pub(super) fn read_bookmarks(case: &Path) -> Result<Value> {
 pub(super) fn bookmarks(case: &Path, body: Option<&Value>) -> Answer {
     match body {
         None => Ok(Reply::Json(read_bookmarks(case)?)),
+        Some(b) if b.get("delete").is_some() => Ok(Reply::Json(delete_bookmark(case, b)?)),
         Some(b) => Ok(Reply::Json(add_bookmark(case, b)?)),
     }
 }
@@ -75,6 +76,32 @@ pub(super) fn add_bookmark(case: &Path, b: &Value) -> std::result::Result<Value,
         list.as_array_mut().ok_or_else(|| ApiError { status: 500, message: "bookmarks.json is not a list".into() })?;
     arr.push(mark);
     std::fs::create_dir_all(case).map_err(|e| Error::io(case, e))?;
+    let bytes = serde_json::to_vec_pretty(&list).unwrap_or_default();
+    still::write_atomic(&bookmarks_path(case), &bytes)?;
+    Ok(list)
+}
+
+/// Deletes bookmark number `delete` (`{"delete": N, "name": "…"}`: the name must be the
+/// bookmark's, so a list changed meanwhile does not lose another one) and answers the list.
+pub(super) fn delete_bookmark(case: &Path, b: &Value) -> std::result::Result<Value, ApiError> {
+    let at = b.get("delete").cloned().unwrap_or(Value::Null);
+    let k = at.as_u64().ok_or_else(|| ApiError::bad("delete", &at, "a bookmark's number in the list"))? as usize;
+    let name = b.get("name").and_then(Value::as_str).unwrap_or_default();
+    let mut list = read_bookmarks(case)?;
+    let arr =
+        list.as_array_mut().ok_or_else(|| ApiError { status: 500, message: "bookmarks.json is not a list".into() })?;
+    match arr.get(k) {
+        Some(m) if m.get("name").and_then(Value::as_str) == Some(name) => {
+            arr.remove(k);
+        }
+        Some(_) => {
+            return Err(ApiError {
+                status: 409,
+                message: format!("bookmark {k} is not named {name:?} (the list changed): reload the list"),
+            })
+        }
+        None => return Err(ApiError::not_found(format!("bookmark {k}"))),
+    }
     let bytes = serde_json::to_vec_pretty(&list).unwrap_or_default();
     still::write_atomic(&bookmarks_path(case), &bytes)?;
     Ok(list)

@@ -145,6 +145,20 @@ function equirectDir([u, v], W, H) {
   const sigma = parseFloat(await page.$eval("#measure-result", (e) => e.dataset.sigma));
   check(Math.abs(height - poleCm) < poleCm * 0.01, "the pole measures " + height.toFixed(2) + " ± " + sigma.toFixed(2) + " cm (known: " + poleCm + ")");
   check(sigma > 0, "with an uncertainty");
+
+  // 6b. Level the camera with a vertical: two points along the pole (off the handles).
+  const along = (t) => at([foot[0] + (top[0] - foot[0]) * t, foot[1] + (top[1] - foot[1]) * t]);
+  await page.click("#vertical-add");
+  const [ax, ay] = along(0.25), [bx, by] = along(0.75);
+  await page.mouse.click(ax, ay);
+  await page.mouse.click(bx, by);
+  await page.waitForFunction(() => {
+    const m = window.flat360.lastMeasure;
+    return m && m.verticals && m.verticals.length === 1;
+  }, null, { timeout: 30000 });
+  check(/1 vertical/.test(await page.textContent("#verticals")), "the page says one vertical levels the camera");
+  const levelled = parseFloat(await page.$eval("#measure-result", (e) => e.dataset.height));
+  check(Math.abs(levelled - poleCm) < poleCm * 0.02, "levelled by the vertical, the pole measures " + levelled.toFixed(2) + " cm");
   await shot("measured");
 
   // 7. Export; the page shows what was written and the verification.
@@ -155,6 +169,15 @@ function equirectDir([u, v], W, H) {
   check(exported.includes("frame_000011_original.png") && exported.includes("measurement"), "the page lists what was written");
   check(exported.includes("verification: passed"), "and that the case ledger verified: " + exported.split("\n").pop());
   await shot("exported");
+
+  // 7b. A bookmark: saved, listed, deleted.
+  await page.fill("#bookmark-name", "pole");
+  await page.click("#bookmark-add");
+  await page.waitForFunction(() => document.querySelectorAll("#bookmarks li").length === 1, null, { timeout: 30000 });
+  check((await page.textContent("#bookmarks")).includes("pole — frame 11"), "the bookmark is listed");
+  await page.click("#bookmarks li .bookmark-delete");
+  await page.waitForFunction(() => document.querySelectorAll("#bookmarks li").length === 0, null, { timeout: 30000 });
+  check(true, "and deleted");
 
   // 8. Several views at once.
   await page.click("#quad");

@@ -11,7 +11,7 @@ const st = {
   frame: 0, frames: 0, rate: 10, playing: false, skipped: 0,
   views: [], active: 0, nextView: 1,
   mode: "look",
-  clicks: { on: null, points: [] }, // on: "source" | view index
+  clicks: { on: null, points: [], verticals: [], pending: null }, // on: "source" | view index
   lastMeasure: null,
 };
 window.flat360 = st; // read by the browser test
@@ -298,14 +298,27 @@ $("source-box").addEventListener("pointerdown", async (ev) => {
 // ---- measuring ----
 const ORDER = () => ($("reference").value === "object" ? ["feet", "head", "reference base", "reference top"] : ["feet", "head"]);
 function clearClicks() {
-  st.clicks = { on: null, points: [] };
+  st.clicks = { on: null, points: [], verticals: [], pending: null };
   st.lastMeasure = null;
   $("measure-result").textContent = "";
   drawClicks();
 }
 function addClick(on, p) {
-  if (st.clicks.on !== null && st.clicks.on !== on) st.clicks = { on: null, points: [] };
+  if (!st.clicks.verticals) Object.assign(st.clicks, { verticals: [], pending: null });
+  if (st.clicks.on !== null && st.clicks.on !== on) st.clicks = { on: null, points: [], verticals: [], pending: null };
   st.clicks.on = on;
+  // A vertical being added takes the next two clicks: its bottom, then its top.
+  if (st.clicks.pending) {
+    st.clicks.pending.push(p);
+    if (st.clicks.pending.length === 2) {
+      const [a, b] = st.clicks.pending;
+      st.clicks.verticals.push([a[0], a[1], b[0], b[1]]);
+      st.clicks.pending = null;
+    }
+    drawClicks();
+    measureNow();
+    return;
+  }
   if (st.clicks.points.length >= ORDER().length) st.clicks.points = [];
   st.clicks.points.push(p);
   drawClicks();
@@ -320,7 +333,12 @@ function drawClicks() {
   document.querySelectorAll(".click-mark").forEach((e) => e.remove());
   const names = ORDER();
   const n = st.clicks.points.length;
-  $("next-click").textContent = st.mode === "measure" ? (n < names.length ? "next click: " + names[n] : "drag a point to refine") : "";
+  const pending = st.clicks.pending;
+  $("next-click").textContent = st.mode !== "measure" ? "" :
+    pending ? "next click: " + (pending.length ? "top" : "bottom") + " of the vertical" :
+    (n < names.length ? "next click: " + names[n] : "drag a point to refine");
+  const vs = st.clicks.verticals || [];
+  $("verticals").textContent = vs.length ? vs.length + (vs.length === 1 ? " vertical" : " verticals") + " levelling the camera" : "";
   if (st.clicks.on === null) return;
   const o = overlayOf(st.clicks.on);
   if (!o) return;
@@ -331,6 +349,13 @@ function drawClicks() {
   const r = W / 160;
   if (pts.length >= 2) line(o.svg, pts[0], pts[1], "#cc6666");
   if (pts.length >= 4) line(o.svg, pts[2], pts[3], "#8abeb7");
+  for (const q of vs) line(o.svg, [q[0], q[1]], [q[2], q[3]], "#f0c674");
+  for (const q of pending || []) {
+    const c = document.createElementNS(SVGNS, "circle");
+    c.setAttribute("cx", q[0]); c.setAttribute("cy", q[1]); c.setAttribute("r", r / 2);
+    c.setAttribute("fill", "#f0c674"); c.setAttribute("class", "click-mark");
+    o.svg.appendChild(c);
+  }
   pts.forEach((p, k) => {
     const c = document.createElementNS(SVGNS, "circle");
     c.setAttribute("cx", p[0]); c.setAttribute("cy", p[1]); c.setAttribute("r", r);
@@ -368,6 +393,7 @@ function measureBody() {
   if ($("reference").value === "object") Object.assign(body, { reference_base: pts[2], reference_top: pts[3], reference_height: h });
   else body.camera_height = h;
   if (st.clicks.on !== "source") body.view = viewJson(st.views[st.clicks.on]);
+  if ((st.clicks.verticals || []).length) body.verticals = st.clicks.verticals.map((q) => q.slice());
   return body;
 }
 async function measureNow() {
@@ -392,6 +418,7 @@ async function loadBookmarks() {
   try { list = await api("/api/bookmarks"); } catch (e) { status(e.message, true); }
   const ul = $("bookmarks");
   ul.innerHTML = "";
+  list.forEach((b, i) => { b.index = i; });
   for (const b of list) {
     if (st.camera && b.camera !== st.camera.name) continue;
     const li = document.createElement("li");
@@ -403,6 +430,17 @@ async function loadBookmarks() {
       await seek(b.frame);
     };
     li.appendChild(a);
+    const del = document.createElement("button");
+    del.textContent = "×";
+    del.title = "delete this bookmark";
+    del.className = "bookmark-delete";
+    del.onclick = async () => {
+      try {
+        await api("/api/bookmarks", null, { delete: b.index, name: b.name });
+        loadBookmarks();
+      } catch (e) { status(e.message, true); }
+    };
+    li.appendChild(del);
     ul.appendChild(li);
   }
 }
@@ -464,6 +502,11 @@ $("add-view").onclick = () => { const v = st.views[st.active] || {}; addView({ a
 $("quad").onclick = quad;
 $("config-views").onclick = configViews;
 $("measure-clear").onclick = clearClicks;
+$("vertical-add").onclick = () => {
+  if (!st.clicks.verticals) Object.assign(st.clicks, { verticals: [], pending: null });
+  st.clicks.pending = [];
+  drawClicks();
+};
 $("reference").onchange = clearClicks;
 document.querySelectorAll('input[name="mode"]').forEach((r) => r.addEventListener("change", () => { st.mode = r.value; drawClicks(); }));
 
