@@ -550,3 +550,47 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
     }
     out
 }
+
+/// A dual fisheye's footprint is drawn in each lens that sees the view: both at the seam, one
+/// in front of a lens.
+#[test]
+fn a_dual_fisheye_footprint_is_drawn_in_each_lens_that_sees_the_view() {
+    let f = fixture();
+    let config = f.dir.path().join("dual.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[daemon]\nledger = \"{0}/d/ledger.jsonl\"\noutput_dir = \"{0}/d/out\"\n\n[[camera]]\nname = \"theta\"\n\
+             source = {{ watch = \"{1}\", pattern = \"clip.mp4\" }}\nprojection = \"dual-fisheye\"\n",
+            f.dir.path().display(),
+            f.watch.display()
+        ),
+    )
+    .unwrap();
+    let s = Server::start(&config, &f.dir.path().join("case"), None);
+    let list = s.json("/api/recordings?camera=theta");
+    let id = list[0]["id"].as_str().unwrap().to_string();
+    let halves = |az: f64, hfov: f64| {
+        let fp = s.json(&format!(
+            "/api/footprint?camera=theta&recording={id}&azimuth={az}&elevation=0&hfov={hfov}&size=640x360"
+        ));
+        let w = fp["width"].as_f64().unwrap();
+        let (mut left, mut right) = (0, 0);
+        for line in fp["lines"].as_array().unwrap() {
+            for p in line.as_array().unwrap() {
+                if p[0].as_f64().unwrap() < w / 2.0 {
+                    left += 1
+                } else {
+                    right += 1
+                }
+            }
+        }
+        (left, right)
+    };
+    // The border has 97 points; a narrow view on the seam lies in both lenses' overlap (each
+    // lens sees 95° from its axis), so each lens shows all of it.
+    let (l, r) = halves(90.0, 6.0);
+    assert!(l >= 90 && r >= 90, "on the seam the whole outline is in both lenses: {l} points left, {r} right");
+    let (l, r) = halves(0.0, 60.0);
+    assert!(l >= 90 && r == 0, "in front of the first lens, in that lens only: {l} left, {r} right");
+}

@@ -7,7 +7,7 @@ use super::frames::Frames;
 use super::library::{Library, Listed};
 use crate::config::{CameraSpec, OutputFormat, ViewPlan, ViewSpec};
 use crate::error::Error;
-use crate::geometry::{deg, Camera, Hit};
+use crate::geometry::{deg, Camera, Hit, Projection};
 use crate::measure::{self, Click, Reference, Request as MeasureRequest};
 use crate::media::still;
 use crate::media::video::{FrameTarget, Recording, VideoFrame};
@@ -455,23 +455,38 @@ pub(super) fn footprint(state: &State, q: &Query) -> Answer {
     for k in 0..=n {
         border.push((0.0, h - h * k as f64 / n as f64));
     }
-    let mut lines: Vec<Vec<[f64; 2]>> = vec![Vec::new()];
-    let mut last: Option<[f64; 2]> = None;
-    for (u, v) in border {
-        let hit = plan.camera.direction(u, v).map(|d| camera.locate(d));
-        let p = match hit {
-            Some(Hit::One(a, b)) => Some([a, b]),
-            Some(Hit::Blend { first, .. }) => Some([first.0, first.1]),
-            _ => None,
-        };
-        // A jump across an equirect seam also breaks the line.
-        let jump = matches!((last, p), (Some(a), Some(b)) if (a[0] - b[0]).abs() > camera.width as f64 / 2.0);
-        match p {
-            Some(p) if !jump => lines.last_mut().map(|l| l.push(p)).unwrap_or(()),
-            Some(p) => lines.push(vec![p]),
-            None => lines.push(Vec::new()),
+    // A dual fisheye's border is drawn in each lens that sees it (both, in the overlap).
+    let seen_by: Vec<Camera> = match camera.projection {
+        Projection::DualFisheye(lenses) => lenses
+            .iter()
+            .map(|l| Camera {
+                projection: Projection::Fisheye(l.lens),
+                rotation: camera.rotation.mul(&l.rotation),
+                ..camera
+            })
+            .collect(),
+        _ => vec![camera],
+    };
+    let mut lines: Vec<Vec<[f64; 2]>> = Vec::new();
+    for lens in &seen_by {
+        lines.push(Vec::new());
+        let mut last: Option<[f64; 2]> = None;
+        for &(u, v) in &border {
+            let hit = plan.camera.direction(u, v).map(|d| lens.locate(d));
+            let p = match hit {
+                Some(Hit::One(a, b)) => Some([a, b]),
+                Some(Hit::Blend { first, .. }) => Some([first.0, first.1]),
+                _ => None,
+            };
+            // A jump across an equirect seam also breaks the line.
+            let jump = matches!((last, p), (Some(a), Some(b)) if (a[0] - b[0]).abs() > camera.width as f64 / 2.0);
+            match p {
+                Some(p) if !jump => lines.last_mut().map(|l| l.push(p)).unwrap_or(()),
+                Some(p) => lines.push(vec![p]),
+                None => lines.push(Vec::new()),
+            }
+            last = p;
         }
-        last = p;
     }
     lines.retain(|l| l.len() > 1);
     let centre = plan.camera.direction(w / 2.0, h / 2.0).map(|d| camera.locate(d)).and_then(|h| match h {
