@@ -6,7 +6,7 @@ CARGO ?= cargo
 BIN := target/release/flat360
 DEMO := demo-out
 
-.PHONY: all deps build demo test lint fmt clean bench bench-serve bench-report install soak fuzz
+.PHONY: all deps build demo test lint fmt clean bench bench-serve bench-report bench-cluster install soak fuzz
 
 all: build
 
@@ -39,6 +39,11 @@ bench: build
 # Only the examiner's workstation part of the benchmark (flat360 serve over HTTP).
 bench-serve: build
 	@bash bench/serve.sh
+
+# Cluster throughput: an archive backlog by one instance on one core vs two on a core each,
+# through a real nats-server (target: two ≥ 1.8× as fast).
+bench-cluster: build
+	@bash bench/cluster.sh
 
 # The report of a daemon's day: 100,000 outputs to PDF and HTML, timed (OUTPUTS=N for another size).
 bench-report: deps

@@ -126,3 +126,6 @@ bash bench/decode.sh
 
 # The examiner's workstation over HTTP (bench/serve.sh).
 bash bench/serve.sh
+
+# Two cluster instances on a core each against one (bench/cluster.sh).
+bash bench/cluster.sh

@@ -84,19 +84,54 @@ fn variant(src: &Path, out: &Path, tag: usize) {
 }
 
 fn config(root: &Path, instance: &str, port: u16, watch: &Path, ack_wait: f64) -> PathBuf {
+    config_with(root, instance, port, watch, ack_wait, ["", "", ""])
+}
+
+/// `config` with more lines in `[daemon]`, in `[cluster]`, and more cameras after the watched
+/// one.
+fn config_with(root: &Path, instance: &str, port: u16, watch: &Path, ack_wait: f64, more: [&str; 3]) -> PathBuf {
+    let [daemon_more, cluster_more, cameras_more] = more;
     let cfg = root.join(format!("{instance}.toml"));
     let text = format!(
-        "[daemon]\noutput_dir = \"{r}/out\"\ncache_dir = \"{r}/cache\"\nsettle_seconds = 0.5\npoll_seconds = 0.2\ncheckpoint_every = 25\n\
+        "[daemon]\noutput_dir = \"{r}/out\"\ncache_dir = \"{r}/cache\"\nsettle_seconds = 0.5\npoll_seconds = 0.2\ncheckpoint_every = 25\n{daemon_more}\
          [cluster]\nnats = \"nats://127.0.0.1:{port}\"\nname = \"test\"\ninstance = \"{instance}\"\nledger_dir = \"{r}/ledger\"\n\
-         ack_wait_seconds = {ack_wait}\nmax_deliver = 3\n\
+         ack_wait_seconds = {ack_wait}\nmax_deliver = 3\n{cluster_more}\
          [[camera]]\nname = \"lobby\"\nsource = {{ watch = \"{w}\", pattern = \"*.mp4\" }}\n\
          [[camera.view]]\nname = \"front\"\nsize = [160, 90]\nevery = 10\n\
-         [[camera.view]]\nname = \"ring\"\ntype = \"cylindrical\"\nsize = [320, 100]\noutput = \"mkv\"\n",
+         [[camera.view]]\nname = \"ring\"\ntype = \"cylindrical\"\nsize = [320, 100]\noutput = \"mkv\"\n{cameras_more}",
         r = root.display(),
         w = watch.display()
     );
     std::fs::write(&cfg, text).unwrap();
     cfg
+}
+
+/// A free loopback port.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// `[daemon]` lines for a metrics endpoint on `port`.
+fn metrics_at(port: u16) -> String {
+    format!("metrics = \"127.0.0.1:{port}\"\n")
+}
+
+/// A scrape of the metrics endpoint on `port`.
+fn scrape(port: u16) -> String {
+    use std::io::Read;
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).expect("the metrics endpoint");
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    s.write_all(b"GET /metrics HTTP/1.0\r\n\r\n").unwrap();
+    let mut out = String::new();
+    let _ = s.read_to_string(&mut out);
+    out
+}
+
+/// The value of the cluster metric `name` (`flat360_cluster_NAME{instance=…}`) in a scrape.
+fn metric(scraped: &str, name: &str) -> u64 {
+    let prefix = format!("flat360_cluster_{name}{{instance=");
+    let line = scraped.lines().find(|l| l.starts_with(&prefix)).unwrap_or_else(|| panic!("no {name} in {scraped}"));
+    line.rsplit(' ').next().unwrap().parse().unwrap()
 }
 
 fn start(cfg: &Path, log: &Path) -> Child {
@@ -176,7 +211,12 @@ fn three_instances_flatten_each_recording_once() {
     }
     let slow = src.join("slow.mp4");
     variant(&bases[0], &slow, 99);
-    let cfgs: Vec<PathBuf> = ["n1", "n2", "n3"].iter().map(|i| config(r, i, nats.port, &watch, 3.0)).collect();
+    let ports: Vec<u16> = (0..3).map(|_| free_port()).collect();
+    let cfgs: Vec<PathBuf> = ["n1", "n2", "n3"]
+        .iter()
+        .zip(&ports)
+        .map(|(i, p)| config_with(r, i, nats.port, &watch, 3.0, [&metrics_at(*p), "", ""]))
+        .collect();
     let mut daemons: Vec<Child> =
         cfgs.iter().enumerate().map(|(i, c)| start(c, &r.join(format!("n{}.log", i + 1)))).collect();
 
@@ -207,6 +247,13 @@ fn three_instances_flatten_each_recording_once() {
     wait_for("30 recordings accounted for", Duration::from_secs(150), || settled() >= 30);
     // Anything still in flight would show here as a 31st record.
     std::thread::sleep(Duration::from_secs(2));
+    // Each instance's metrics say what it did; summed they are the cluster's work.
+    let scrapes: Vec<String> = ports.iter().map(|p| scrape(*p)).collect();
+    let sum = |name: &str| scrapes.iter().map(|s| metric(s, name)).sum::<u64>();
+    assert_eq!((sum("jobs_finished_total"), sum("duplicates_total"), sum("jobs_failed_total")), (25, 4, 1));
+    assert!(sum("jobs_taken_total") >= 30, "{scrapes:?}");
+    assert_eq!(sum("nats_connected"), 3, "{scrapes:?}");
+    assert_eq!((sum("leases_owned"), sum("witness_pending")), (0, 0), "{scrapes:?}");
     for d in &mut daemons {
         term(d);
     }
@@ -266,7 +313,8 @@ fn kill_nine_in_the_middle_another_instance_finishes() {
     let nats = Nats::start(&r.join("nats"));
     let long = clip(&src, "long.mp4", 900, "135");
     let cfg_a = config(r, "a", nats.port, &watch, 2.0);
-    let cfg_b = config(r, "b", nats.port, &watch, 2.0);
+    let b_metrics = free_port();
+    let cfg_b = config_with(r, "b", nats.port, &watch, 2.0, [&metrics_at(b_metrics), "", ""]);
     let mut a = start(&cfg_a, &r.join("a.log"));
     std::fs::copy(&long, watch.join("long.mp4")).unwrap();
     // `a` takes the file and writes some of its outputs; then it is killed.
@@ -286,6 +334,11 @@ fn kill_nine_in_the_middle_another_instance_finishes() {
     assert_eq!(processed.len(), 1);
     assert_eq!(processed[0].0, "b");
     assert_eq!(processed[0].1["frames"], 900);
+    // b took the file as a redelivered job and took its claim over.
+    let m = scrape(b_metrics);
+    assert!(metric(&m, "jobs_redelivered_total") >= 1, "{m}");
+    assert_eq!(metric(&m, "takeovers_total"), 1, "{m}");
+    assert_eq!(metric(&m, "jobs_finished_total"), 1, "{m}");
     // The killed instance comes back: it records that its attempt did not finish, and does
     // not take the file up again.
     let mut a = start(&cfg_a, &r.join("a2.log"));
@@ -317,6 +370,25 @@ fn kill_nine_in_the_middle_another_instance_finishes() {
 /// GStreamer's RTSP server on loopback (scripts/rtsp_server.py), killed when dropped.
 struct Rtsp(Child);
 
+impl Rtsp {
+    /// Serves `clip` at `rtsp://127.0.0.1:PORT/clip` on a free port.
+    fn serve(clip: &Path) -> (Rtsp, u16) {
+        use std::io::BufRead;
+        let port = free_port();
+        let mut child = Command::new("/usr/bin/python3")
+            .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/rtsp_server.py"))
+            .args([clip.to_str().unwrap(), &port.to_string()])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("python3 with GStreamer's RTSP server (scripts/install-deps.sh)");
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
+        assert_eq!(line.trim(), "ready");
+        (Rtsp(child), port)
+    }
+}
+
 impl Drop for Rtsp {
     fn drop(&mut self) {
         let _ = self.0.kill();
@@ -326,7 +398,6 @@ impl Drop for Rtsp {
 
 #[test]
 fn a_stream_camera_moves_when_its_owner_is_killed() {
-    use std::io::BufRead;
     let root = tempdir();
     let r = root.path();
     let (src, ledger_dir) = (r.join("src"), r.join("ledger"));
@@ -335,18 +406,7 @@ fn a_stream_camera_moves_when_its_owner_is_killed() {
     }
     let nats = Nats::start(&r.join("nats"));
     let clip = clip(&src, "live.mp4", 300, "140");
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let mut child = Command::new("/usr/bin/python3")
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/rtsp_server.py"))
-        .args([clip.to_str().unwrap(), &port.to_string()])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("python3 with GStreamer's RTSP server (scripts/install-deps.sh)");
-    let mut line = String::new();
-    std::io::BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-    assert_eq!(line.trim(), "ready");
-    let _rtsp = Rtsp(child);
+    let (_rtsp, port) = Rtsp::serve(&clip);
     let cfg = |instance: &str| {
         let p = r.join(format!("{instance}.toml"));
         std::fs::write(
@@ -383,4 +443,105 @@ fn a_stream_camera_moves_when_its_owner_is_killed() {
     let gaps = records(&ledger_dir, "gap");
     assert!(gaps.iter().any(|(i, g)| i == "b" && g["reason"].as_str().unwrap().contains("taken over")), "{gaps:?}");
     term(&mut b);
+}
+
+#[test]
+fn nats_server_restart_during_work_loses_nothing() {
+    let root = tempdir();
+    let r = root.path();
+    let (watch, src, ledger_dir, store) = (r.join("incoming"), r.join("src"), r.join("ledger"), r.join("nats"));
+    for d in [&watch, &src, &store] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    let nats = Nats::start(&store);
+    let port = nats.port;
+    // A live camera whose stream outlasts the test (80 s), and a backlog of 12 recordings.
+    let live = clip(&src, "live.mp4", 2400, "140");
+    let (_rtsp, rtsp_port) = Rtsp::serve(&live);
+    let bases = [clip(&src, "a.mp4", 240, "150"), clip(&src, "b.mp4", 240, "130")];
+    let recs: Vec<PathBuf> = (0..16)
+        .map(|k| {
+            let p = src.join(format!("rec{k:02}.mp4"));
+            variant(&bases[k % 2], &p, k);
+            p
+        })
+        .collect();
+    let door = format!(
+        "[[camera]]\nname = \"door\"\nsource = {{ url = \"rtsp://127.0.0.1:{rtsp_port}/clip\", timeout_seconds = 5 }}\n\
+         [[camera.view]]\nname = \"live\"\nsize = [160, 90]\nevery = 15\n"
+    );
+    let ports = [free_port(), free_port()];
+    let cfgs: Vec<PathBuf> = ["a", "b"]
+        .iter()
+        .zip(ports)
+        .map(|(i, p)| config_with(r, i, port, &watch, 3.0, [&metrics_at(p), "lease_seconds = 3\n", &door]))
+        .collect();
+    let scrape_of = |who: &str| scrape(ports[usize::from(who == "b")]);
+    let mut daemons: Vec<Child> =
+        cfgs.iter().zip(["a", "b"]).map(|(c, i)| start(c, &r.join(format!("{i}.log")))).collect();
+    for p in &recs[..12] {
+        std::fs::copy(p, watch.join(p.file_name().unwrap())).unwrap();
+    }
+    let live_outputs =
+        |who: &str| records(&ledger_dir, "output").iter().filter(|(i, o)| i == who && o["view"] == "live").count();
+    let owner = || records(&ledger_dir, "connect").first().map(|(i, _)| i.clone());
+    wait_for("the live camera owned and two recordings processed", Duration::from_secs(60), || {
+        owner().is_some_and(|o| live_outputs(&o) > 0) && records(&ledger_dir, "processed").len() >= 2
+    });
+    let owner = owner().unwrap();
+    let before = records(&ledger_dir, "processed").len();
+    assert!(before < 12, "the server must die in the middle of the backlog ({before} of 12 already done)");
+
+    // The server dies (kill -9) in the middle of the backlog.
+    drop(nats);
+    let down = Instant::now();
+    let streamed_at_kill = live_outputs(&owner);
+    // New recordings dropped while it is down: they wait.
+    for p in &recs[12..] {
+        std::fs::copy(p, watch.join(p.file_name().unwrap())).unwrap();
+    }
+    std::thread::sleep(Duration::from_secs(3));
+    for who in ["a", "b"] {
+        assert_eq!(metric(&scrape_of(who), "nats_connected"), 0, "{who} knows NATS is down");
+    }
+    std::thread::sleep(Duration::from_secs(3));
+    let streamed_while_down = live_outputs(&owner) - streamed_at_kill;
+    assert!(streamed_while_down >= 4, "the owned live stream kept running without NATS: {streamed_while_down} stills");
+    let nats = Nats::on(&store, port);
+    let back = Instant::now();
+    eprintln!("nats-server was down {:.1} s", back.duration_since(down).as_secs_f64());
+
+    wait_for("16 recordings processed after the restart", Duration::from_secs(90), || {
+        records(&ledger_dir, "processed").len() >= 16
+    });
+    eprintln!("after the restart: all 16 recordings processed in {:.1} s", back.elapsed().as_secs_f64());
+    // Anything processed twice would show here as a 17th record.
+    std::thread::sleep(Duration::from_secs(4));
+    let streamed_after = live_outputs(&owner);
+    let other = if owner == "a" { "b" } else { "a" };
+    let (mo, mx) = (scrape_of(&owner), scrape_of(other));
+    assert_eq!((metric(&mo, "leases_owned"), metric(&mx, "leases_owned")), (1, 0), "{mo}{mx}");
+    for m in [&mo, &mx] {
+        assert_eq!((metric(m, "nats_connected"), metric(m, "witness_pending")), (1, 0), "{m}");
+    }
+    assert_eq!(metric(&mo, "jobs_finished_total") + metric(&mx, "jobs_finished_total"), 16, "{mo}{mx}");
+    for d in &mut daemons {
+        term(d);
+    }
+    let processed = records(&ledger_dir, "processed");
+    let mut paths: Vec<&str> = processed.iter().map(|(_, b)| b["path"].as_str().unwrap()).collect();
+    paths.sort();
+    paths.dedup();
+    assert_eq!((processed.len(), paths.len()), (16, 16), "each recording processed exactly once: {processed:?}");
+    assert!(records(&ledger_dir, "failed").is_empty(), "{:?}", records(&ledger_dir, "failed"));
+    // The stream camera stayed with its owner through the outage and the restart: one session.
+    let connects = records(&ledger_dir, "connect");
+    assert!(connects.iter().all(|(i, _)| *i == owner), "the camera stayed with {owner}: {connects:?}");
+    assert_eq!(connects.len(), 1, "one session, never cut: {connects:?}");
+    assert!(records(&ledger_dir, "gap").is_empty(), "{:?}", records(&ledger_dir, "gap"));
+    assert!(streamed_after > streamed_at_kill + streamed_while_down, "it streamed on after the restart");
+    let text = verify_cluster(&ledger_dir, &cfgs[0]);
+    assert!(text.contains("16 processed exactly once"), "{text}");
+    assert!(text.contains("16 watched files accounted for"), "{text}");
+    drop(nats);
 }

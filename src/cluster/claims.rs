@@ -72,8 +72,9 @@ fn encode(v: &ClaimValue) -> bytes::Bytes {
 }
 
 impl Held {
-    /// Renews the claim (compare-and-set on the revision it holds): false when it was lost.
-    pub(super) async fn renew(&self, kv: &kv::Store, instance: &str, _max: u32) -> bool {
+    /// Renews the claim (compare-and-set on the revision it holds): false when it was lost,
+    /// an error when the server did not answer.
+    pub(super) async fn renew(&self, kv: &kv::Store, instance: &str) -> std::result::Result<bool, String> {
         let v = ClaimValue {
             path: self.path.clone(),
             instance: instance.to_string(),
@@ -84,9 +85,10 @@ impl Held {
         match kv.update(&self.sha, encode(&v), self.revision.load(Ordering::SeqCst)).await {
             Ok(rev) => {
                 self.revision.store(rev, Ordering::SeqCst);
-                true
+                Ok(true)
             }
-            Err(_) => false,
+            Err(e) if e.kind() == kv::UpdateErrorKind::WrongLastRevision => Ok(false),
+            Err(e) => Err(e.to_string()),
         }
     }
 }
@@ -194,11 +196,14 @@ impl Cluster {
         })
     }
 
-    /// Whether this instance still holds the claim (nobody took it over).
-    pub fn still_held(&self, held: &Held) -> Result<bool> {
+    /// Whether this instance still holds the claim (nobody took it over), renewing it when it
+    /// does (compare-and-set): from then on another instance that reads it finds it busy, and
+    /// one that read it stale just before fails its own compare-and-set. An error when the
+    /// server does not answer.
+    pub fn renew_claim(&self, held: &Held) -> Result<bool> {
         let h = self.handles()?;
-        let (kv, key, rev) = (h.claims.clone(), held.sha.clone(), held.revision.load(Ordering::SeqCst));
-        self.call("read a claim", async move { kv.entry(&key).await.map(|e| e.is_some_and(|e| e.revision == rev)) })
+        let (kv, held, me) = (h.claims.clone(), held.clone(), self.settings.instance.clone());
+        self.call("renew a claim", async move { held.renew(&kv, &me).await })
     }
 
     /// Every claim, by content.

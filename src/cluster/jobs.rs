@@ -8,6 +8,7 @@ use crate::error::{Error, Result};
 use async_nats::jetstream::{self, consumer, AckKind};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, SystemTime};
 
@@ -109,6 +110,10 @@ impl Cluster {
                 return Err(Error::decode(PathBuf::from(msg.subject.as_str()), format!("a job that is not JSON: {e}")));
             }
         };
+        self.counters.jobs_taken.fetch_add(1, Ordering::Relaxed);
+        if delivered > 1 {
+            self.counters.jobs_redelivered.fetch_add(1, Ordering::Relaxed);
+        }
         Ok(Some(Delivery { job, delivered, msg: Arc::new(msg) }))
     }
 
@@ -127,6 +132,7 @@ impl Cluster {
 
     /// The job goes back to the queue, delivered again after `delay`.
     pub fn put_back(&self, d: &Delivery, delay: Duration) -> Result<()> {
+        self.counters.put_back.fetch_add(1, Ordering::Relaxed);
         let m = d.msg.clone();
         self.call("put a job back", async move { m.ack_with(AckKind::Nak(Some(delay))).await })
     }
@@ -138,13 +144,13 @@ impl Cluster {
         let m = d.msg.clone();
         let claims = self.handles().ok().map(|h| h.claims.clone());
         let held = held.clone();
-        let (instance, max) = (self.settings.instance.clone(), self.settings.max_deliver);
+        let instance = self.settings.instance.clone();
         let beat = self.rt.spawn(async move {
             loop {
                 tokio::time::sleep(every).await;
                 let _ = tokio::time::timeout(super::DEADLINE, m.ack_with(AckKind::Progress)).await;
                 if let Some(kv) = &claims {
-                    let _ = tokio::time::timeout(super::DEADLINE, held.renew(kv, &instance, max)).await;
+                    let _ = tokio::time::timeout(super::DEADLINE, held.renew(kv, &instance)).await;
                 }
             }
         });

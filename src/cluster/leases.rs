@@ -45,15 +45,33 @@ impl Cluster {
     }
 
     /// Renews a lease: `None` when it was lost (expired and taken by another instance).
+    ///
+    /// A lease that expired while this owner could not reach the server (an outage, a server
+    /// restart longer than the lease) and that nobody else took meanwhile is made again: the
+    /// owner kept streaming all along, so the camera stays where it is.
     pub fn renew_lease(&self, camera: &str, lease: Lease) -> Result<Option<Lease>> {
         let h = self.handles()?;
         let (kv, key, me) = (h.leases.clone(), token(camera), self.settings.instance.clone());
         self.call("renew a lease", async move {
             match kv.update(&key, value(&me), lease.revision).await {
-                Ok(revision) => Ok(Some(Lease { revision })),
-                Err(e) if e.kind() == kv::UpdateErrorKind::WrongLastRevision => Ok(None),
-                Err(e) => Err(e.to_string()),
+                Ok(revision) => return Ok(Some(Lease { revision })),
+                Err(e) if e.kind() == kv::UpdateErrorKind::WrongLastRevision => {}
+                Err(e) => return Err(e.to_string()),
             }
+            match kv.create(&key, value(&me)).await {
+                Ok(revision) => return Ok(Some(Lease { revision })),
+                Err(e) if e.kind() == kv::CreateErrorKind::AlreadyExists => {}
+                Err(e) => return Err(e.to_string()),
+            }
+            // Still ours under another revision (a renewal whose answer was lost)?
+            let Some(entry) = kv.entry(&key).await.map_err(|e| e.to_string())? else { return Ok(None) };
+            let owner = serde_json::from_slice::<serde_json::Value>(&entry.value)
+                .ok()
+                .and_then(|v| v["instance"].as_str().map(str::to_string));
+            if entry.operation != kv::Operation::Put || owner.as_deref() != Some(me.as_str()) {
+                return Ok(None);
+            }
+            Ok(kv.update(&key, value(&me), entry.revision).await.ok().map(|revision| Lease { revision }))
         })
     }
 

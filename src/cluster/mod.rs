@@ -25,11 +25,15 @@ use crate::error::{Error, Result};
 use async_nats::jetstream::{self, kv, stream};
 use std::collections::HashMap;
 use std::path::PathBuf;
+use std::sync::atomic::AtomicU64;
 use std::sync::Mutex;
 use std::time::Duration;
 
 /// How long one call to NATS may take before it counts as unreachable.
 const DEADLINE: Duration = Duration::from_secs(5);
+
+/// The longest wait between two attempts to reconnect to NATS.
+const RECONNECT_MAX: Duration = Duration::from_secs(5);
 
 /// How long publications of the same job identity are collapsed into one.
 const DEDUP_WINDOW: Duration = Duration::from_secs(120);
@@ -86,6 +90,14 @@ impl Settings {
     /// This instance's ledger: `ledger_dir/<instance>.jsonl`.
     pub fn ledger_path(&self) -> PathBuf {
         self.ledger_dir.join(format!("{}.jsonl", self.instance))
+    }
+
+    /// How long an instance back from an outage of NATS waits before it takes a stream
+    /// camera whose lease is gone: the owner, which streamed on, may reconnect up to
+    /// `RECONNECT_MAX` later than this instance and its renewal may take one call's deadline;
+    /// then it makes its lease again within one renewal period (a lease time).
+    pub fn outage_grace(&self) -> Duration {
+        self.lease + RECONNECT_MAX + DEADLINE
     }
 
     /// The server URLs as logs and the ledger may show them.
@@ -152,6 +164,32 @@ fn unix_ms() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0)
 }
 
+/// What this instance did in the cluster since it started, for its metrics endpoint. The
+/// folder loops, the stream loops and the witness publisher count here; the cluster module
+/// counts the jobs it hands out.
+#[derive(Debug, Default)]
+pub struct Counters {
+    /// Jobs taken from the queue.
+    pub jobs_taken: AtomicU64,
+    /// Of those, jobs that had been delivered before (to an instance that died, was cut off,
+    /// or put them back).
+    pub jobs_redelivered: AtomicU64,
+    /// Recordings this instance flattened and recorded `processed`.
+    pub jobs_finished: AtomicU64,
+    /// Recordings this instance recorded `failed`.
+    pub jobs_failed: AtomicU64,
+    /// Recordings this instance recorded as a `duplicate` by content.
+    pub duplicates: AtomicU64,
+    /// Claims taken over from an instance that stopped renewing them.
+    pub takeovers: AtomicU64,
+    /// Jobs put back (their content busy elsewhere, a stop, an error).
+    pub put_back: AtomicU64,
+    /// Stream cameras this instance owns now.
+    pub leases_owned: AtomicU64,
+    /// Checkpoints of this instance's ledger not yet published to the witness stream.
+    pub witness_pending: AtomicU64,
+}
+
 /// What is set up on the server once it is reachable.
 struct Handles {
     jobs: stream::Stream,
@@ -170,6 +208,8 @@ pub struct Cluster {
     js: jetstream::Context,
     handles: Mutex<Option<std::sync::Arc<Handles>>>,
     consumers: Mutex<HashMap<String, jetstream::consumer::PullConsumer>>,
+    /// What this instance did (its metrics).
+    pub counters: Counters,
 }
 
 /// A NATS failure as this crate's error (the server and its URL named, no credential).
@@ -202,7 +242,7 @@ impl Cluster {
             .reconnect_delay_callback(|attempts| {
                 // 100 ms doubling to 5 s, with jitter: instances that lost the server together
                 // do not come back in step.
-                let base = 100u64.saturating_mul(1 << attempts.min(6) as u64).min(5_000);
+                let base = 100u64.saturating_mul(1 << attempts.min(6) as u64).min(RECONNECT_MAX.as_millis() as u64);
                 Duration::from_millis(base / 2 + (unix_ms() % (base / 2 + 1)))
             })
             .max_reconnects(None);
@@ -224,7 +264,15 @@ impl Cluster {
             let _inside = rt.enter();
             jetstream::new(client.clone())
         };
-        Ok(Cluster { settings, rt, client, js, handles: Mutex::new(None), consumers: Mutex::new(HashMap::new()) })
+        Ok(Cluster {
+            settings,
+            rt,
+            client,
+            js,
+            handles: Mutex::new(None),
+            consumers: Mutex::new(HashMap::new()),
+            counters: Counters::default(),
+        })
     }
 
     /// Whether the connection to the server is up now.

@@ -11,6 +11,7 @@ use crate::pipeline::Stop;
 use serde::{Deserialize, Serialize};
 use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 /// A checkpoint as the stream witnessed it.
@@ -55,12 +56,21 @@ impl Publisher {
         let Some(end) = text.iter().rposition(|b| *b == b'\n') else { return Ok(0) };
         let mut published = 0;
         let mut consumed = 0usize;
-        for raw in text[..=end].split_inclusive(|b| *b == b'\n') {
+        let lines: Vec<&[u8]> = text[..=end].split_inclusive(|b| *b == b'\n').collect();
+        for (k, raw) in lines.iter().enumerate() {
             let line = String::from_utf8_lossy(raw).trim_end_matches('\n').to_string();
             if line.contains("\"kind\":\"checkpoint\"") {
                 if let Some(seq) = seq_of(&line) {
                     if self.last.is_none_or(|l| seq > l) {
-                        cluster.witness(seq, &line)?;
+                        if let Err(e) = cluster.witness(seq, &line) {
+                            // This one and the checkpoints after it wait for the next call.
+                            let waiting = lines[k..]
+                                .iter()
+                                .filter(|l| String::from_utf8_lossy(l).contains("\"kind\":\"checkpoint\""))
+                                .count();
+                            cluster.counters.witness_pending.store(waiting as u64, Ordering::Relaxed);
+                            return Err(e);
+                        }
                         self.last = Some(seq);
                         published += 1;
                     }
@@ -70,6 +80,7 @@ impl Publisher {
             self.offset += raw.len() as u64;
         }
         debug_assert!(consumed <= end + 1);
+        cluster.counters.witness_pending.store(0, Ordering::Relaxed);
         Ok(published)
     }
 

@@ -17,8 +17,14 @@ pub struct RunArgs {
     pub once: bool,
 }
 
-/// Runs the daemon.
+/// Runs the daemon. `daemon.threads` bounds its threads as `--threads` does, unless
+/// `--threads` was given.
 pub fn run(a: RunArgs) -> Result<()> {
+    if crate::media::video::decoder_threads() == 0 {
+        if let Some(n) = Config::load(&a.config).ok().and_then(|c| c.daemon.threads).filter(|n| *n > 0) {
+            super::bound_threads(n);
+        }
+    }
     daemon::run(RunOptions { config: a.config, once: a.once })
 }
 

@@ -105,17 +105,31 @@ fn run_leased(shared: &Shared, cam: &CameraRun, daemon: &crate::config::DaemonSp
     let every = cl.settings.lease / 3;
     let shown = stream_url(&cam.spec).map(|(_, s)| s).unwrap_or_default();
     let mut seen_elsewhere = false;
+    // When this instance last found NATS unreachable, once it had been reachable.
+    let (mut was_up, mut unreachable_at) = (false, None::<std::time::Instant>);
     while !cam.stop.is_stopped() {
-        let lease = match cl.acquire_lease(&cam.name) {
+        let up = cl.connected();
+        if !up && was_up {
+            unreachable_at = Some(std::time::Instant::now());
+        }
+        was_up |= up;
+        // Back from an outage (a server restart, a partition): the owner streamed on and makes
+        // its lease again once it has reconnected; it is given that time before others try.
+        let waiting = !up || unreachable_at.is_some_and(|t| t.elapsed() < cl.settings.outage_grace());
+        let lease = match if waiting { Ok(None) } else { cl.acquire_lease(&cam.name) } {
             Ok(Some(l)) => l,
             other => {
-                seen_elsewhere |= matches!(other, Ok(None));
+                seen_elsewhere |= matches!(other, Ok(None)) && !waiting;
+                if other.is_err() {
+                    unreachable_at = Some(std::time::Instant::now());
+                }
                 if clock::Clock::sleep(&clock::RealClock, every, &cam.stop) {
                     return;
                 }
                 continue;
             }
         };
+        cl.counters.leases_owned.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         if seen_elsewhere {
             let _ = shared.ledger.append(
                 "gap",
@@ -157,6 +171,7 @@ fn run_leased(shared: &Shared, cam: &CameraRun, daemon: &crate::config::DaemonSp
             run_stream_owned(shared, &run, daemon);
             done.stop();
         });
+        cl.counters.leases_owned.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
         seen_elsewhere = true;
     }
 }

@@ -10,6 +10,7 @@ use crate::pipeline::video::run;
 use serde_json::json;
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant, SystemTime};
 
 /// A watch folder's file-name pattern (`*`, `?`, `[abc]`, `{mp4,mkv}` as in `globset`),
@@ -333,13 +334,52 @@ fn take_job(shared: &Shared, cam: &CameraRun, cl: &Cluster, wait: Duration) -> b
     }
 }
 
-/// Whether `instance`'s ledger (in the shared ledger folder) records content `sha` as
-/// processed: a holder that died after recording it and before saying so to NATS.
-fn finished_by(cl: &Cluster, instance: &str, sha: &str) -> bool {
+/// What `instance`'s ledger (in the shared ledger folder; this instance's own memory of it
+/// when it is this one) records content `sha` as: `processed` or `failed` when the holder
+/// recorded the outcome and then could not say so to NATS (it died, or the server was down
+/// and the job came back after a restart).
+fn finished_by(shared: &Shared, cl: &Cluster, instance: &str, sha: &str) -> Option<&'static str> {
+    let outcome = |kind: &str| match kind {
+        "processed" => Some("processed"),
+        "failed" => Some("failed"),
+        _ => None,
+    };
+    if instance == cl.settings.instance {
+        return shared.done.lock().ok().and_then(|d| d.get(sha).and_then(|(_, k)| outcome(k)));
+    }
     let path = cl.settings.ledger_dir.join(format!("{instance}.jsonl"));
-    crate::provenance::read_records(&path)
-        .map(|rs| rs.iter().any(|r| r.kind == "processed" && r.body["sha256"].as_str() == Some(sha)))
-        .unwrap_or(false)
+    let records = crate::provenance::read_records(&path).ok()?;
+    records.iter().rev().filter(|r| r.body["sha256"].as_str() == Some(sha)).find_map(|r| outcome(&r.kind))
+}
+
+/// Tells NATS what the ledger already says (a claim settled, a job acknowledged), again every
+/// second while the server does not answer (an outage, a restart), until it does or the
+/// daemon stops. An error the server gives while reachable is returned after three tries. A
+/// job left unacknowledged comes back later and its claim or the ledger says it was done.
+fn until_answered<T>(cl: &Cluster, cam: &CameraRun, what: &str, mut op: impl FnMut() -> Result<T>) -> Result<T> {
+    let (mut warned, mut refused) = (false, 0);
+    loop {
+        let e = match op() {
+            Ok(v) => {
+                if warned {
+                    tracing::info!(camera = %cam.name, "NATS answers again: {what}");
+                }
+                return Ok(v);
+            }
+            Err(e) => e,
+        };
+        refused += u32::from(cl.connected());
+        if refused >= 3 {
+            return Err(e);
+        }
+        if !warned {
+            tracing::warn!(camera = %cam.name, error = %e, "cannot {what} (NATS unreachable); trying again every second");
+            warned = true;
+        }
+        if Clock::sleep(&super::clock::RealClock, Duration::from_secs(1), &cam.stop) {
+            return Err(e);
+        }
+    }
 }
 
 /// One delivered job: claims its content across the cluster and flattens it, records it as
@@ -369,7 +409,9 @@ fn work_on(shared: &Shared, cam: &CameraRun, cl: &Cluster, d: &Delivery) -> Resu
             if first != key && !recorded(&format!("{key}\0{sha}")) {
                 if state == "processed" {
                     record_duplicate(shared, cam, &abs, &sha, &first)?;
+                    cl.counters.duplicates.fetch_add(1, Ordering::Relaxed);
                 } else {
+                    cl.counters.jobs_failed.fetch_add(1, Ordering::Relaxed);
                     let reason = format!("the same content as {first}, which failed");
                     shared.ledger.append("failed", about(cam, &abs, json!({ "sha256": sha, "reason": reason })))?;
                     shared.remember(&key, &sha, "duplicate");
@@ -385,8 +427,10 @@ fn work_on(shared: &Shared, cam: &CameraRun, cl: &Cluster, d: &Delivery) -> Resu
             let Some(held) = cl.take_over(&sha, &key, &left, revision)? else {
                 return cl.put_back(d, Duration::from_secs(1));
             };
-            if left.instance != cl.settings.instance && finished_by(cl, &left.instance, &sha) {
-                cl.settle_claim(&held, "processed")?;
+            cl.counters.takeovers.fetch_add(1, Ordering::Relaxed);
+            if let Some(state) = finished_by(shared, cl, &left.instance, &sha) {
+                tracing::info!(camera = %cam.name, file = %key, from = %left.instance, state, "already recorded; the claim is settled");
+                cl.settle_claim(&held, state)?;
                 return cl.finished(d);
             }
             if left.attempts >= cl.settings.max_deliver {
@@ -395,6 +439,7 @@ fn work_on(shared: &Shared, cam: &CameraRun, cl: &Cluster, d: &Delivery) -> Resu
                     left.attempts
                 );
                 fail(shared, cam, &abs, &sha, &reason)?;
+                cl.counters.jobs_failed.fetch_add(1, Ordering::Relaxed);
                 cl.settle_claim(&held, "failed")?;
                 return cl.finished(d);
             }
@@ -402,23 +447,21 @@ fn work_on(shared: &Shared, cam: &CameraRun, cl: &Cluster, d: &Delivery) -> Resu
             held
         }
     };
-    let confirm = || {
-        (0..5).any(|k| {
-            if k > 0 {
-                std::thread::sleep(Duration::from_millis(500 << k));
-            }
-            cl.still_held(&held).unwrap_or(false)
-        })
-    };
+    // Just before `processed` is recorded: the claim is still this instance's (renewed, so
+    // nobody takes it over while the outcome is recorded). While NATS does not answer, asked
+    // again until it does: the outputs are there, only the claim's answer is missing.
+    let confirm = || until_answered(cl, cam, "confirm the claim", || cl.renew_claim(&held)).unwrap_or(false);
     let outcome = cl.while_working(d, &held, || flatten(shared, cam, &path, &sha, size, &confirm));
     match outcome {
         Ok(Outcome::Processed) => {
-            cl.settle_claim(&held, "processed")?;
-            cl.finished(d)
+            cl.counters.jobs_finished.fetch_add(1, Ordering::Relaxed);
+            until_answered(cl, cam, "settle the claim", || cl.settle_claim(&held, "processed"))?;
+            until_answered(cl, cam, "acknowledge the job", || cl.finished(d))
         }
         Ok(Outcome::Failed) => {
-            cl.settle_claim(&held, "failed")?;
-            cl.finished(d)
+            cl.counters.jobs_failed.fetch_add(1, Ordering::Relaxed);
+            until_answered(cl, cam, "settle the claim", || cl.settle_claim(&held, "failed"))?;
+            until_answered(cl, cam, "acknowledge the job", || cl.finished(d))
         }
         // Its delivery is the other instance's now: neither acknowledged nor put back here.
         Ok(Outcome::Lost) => Ok(()),
@@ -558,6 +601,13 @@ pub(super) fn flatten(
     }
     match result {
         Ok(s) if s.damage.is_empty() && !stopped && !confirm() => {
+            if cam.stop.is_stopped() {
+                // Stopped while NATS did not answer: not known to be another's; the job comes back.
+                let reason = "stopped before the cluster could confirm the claim";
+                let body = about(cam, &abs, json!({ "sha256": sha, "frames": s.frames, "reason": reason }));
+                shared.ledger.append("interrupted", body)?;
+                return Ok(Outcome::Interrupted);
+            }
             shared.ledger.append(
                 "interrupted",
                 about(

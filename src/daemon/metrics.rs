@@ -7,6 +7,7 @@
 //! Metrics are rendered from the live counters at each request; nothing here blocks a
 //! runtime thread on the disk (the status file is written on a blocking thread).
 
+use crate::cluster::Cluster;
 use crate::config::Config;
 use crate::pipeline::video::Stats;
 use crate::remap::CacheCounts;
@@ -15,7 +16,7 @@ use http_body_util::Full;
 use hyper::{Method, Request, Response, StatusCode};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -79,6 +80,48 @@ pub fn render(cameras: &BTreeMap<String, Arc<Stats>>, cache: CacheCounts) -> Str
             out.push_str(&format!("{metric}{{camera=\"{name}\"}} {}\n", pick(stats)));
         }
     }
+    out
+}
+
+/// The Prometheus text of this instance's part in a cluster (`[cluster]`), labelled with its
+/// name: the jobs it took and how they ended, whether it reaches NATS now, the stream cameras
+/// it owns and its checkpoints still waiting to be witnessed.
+pub fn render_cluster(cl: &Cluster) -> String {
+    let c = &cl.counters;
+    let metrics: [(&str, &str, &AtomicU64); 9] = [
+        ("flat360_cluster_jobs_taken_total", "jobs taken from the queue", &c.jobs_taken),
+        (
+            "flat360_cluster_jobs_redelivered_total",
+            "jobs taken that had been delivered before (an instance died, was cut off or put them back)",
+            &c.jobs_redelivered,
+        ),
+        ("flat360_cluster_jobs_finished_total", "recordings flattened and recorded processed here", &c.jobs_finished),
+        ("flat360_cluster_jobs_failed_total", "recordings recorded failed here", &c.jobs_failed),
+        ("flat360_cluster_duplicates_total", "recordings recorded here as duplicates by content", &c.duplicates),
+        (
+            "flat360_cluster_takeovers_total",
+            "claims taken over from an instance that stopped renewing them",
+            &c.takeovers,
+        ),
+        (
+            "flat360_cluster_jobs_put_back_total",
+            "jobs put back (content busy elsewhere, a stop, an error)",
+            &c.put_back,
+        ),
+        ("flat360_cluster_leases_owned", "stream cameras this instance owns now", &c.leases_owned),
+        ("flat360_cluster_witness_pending", "checkpoints not yet published to the witness stream", &c.witness_pending),
+    ];
+    let instance = &cl.settings.instance;
+    let mut out = String::new();
+    for (metric, help, v) in metrics {
+        let kind = if metric.ends_with("_total") { "counter" } else { "gauge" };
+        out.push_str(&format!("# HELP {metric} {help}\n# TYPE {metric} {kind}\n"));
+        out.push_str(&format!("{metric}{{instance=\"{instance}\"}} {}\n", v.load(Ordering::Relaxed)));
+    }
+    let up = u8::from(cl.connected());
+    out.push_str("# HELP flat360_cluster_nats_connected 1 when this instance's connection to NATS is up\n");
+    out.push_str("# TYPE flat360_cluster_nats_connected gauge\n");
+    out.push_str(&format!("flat360_cluster_nats_connected{{instance=\"{instance}\"}} {up}\n"));
     out
 }
 

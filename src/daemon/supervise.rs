@@ -130,7 +130,11 @@ async fn start_metrics(addr: &str, cameras: Cameras, shared: Arc<Shared>) -> Res
         tokio::net::TcpListener::bind(addr).await.map_err(|e| Error::param("daemon.metrics", addr, e.to_string()))?;
     let body = Arc::new(move || {
         let cams = cameras.lock().map(|c| c.clone()).unwrap_or_default();
-        metrics::render(&cams, shared.cache.counts())
+        let mut text = metrics::render(&cams, shared.cache.counts());
+        if let Some(cl) = &shared.cluster {
+            text.push_str(&metrics::render_cluster(cl));
+        }
+        text
     });
     tokio::spawn(metrics::serve(listener, body, metrics::Limits::default()));
     Ok(())

@@ -16,11 +16,26 @@ use ffmpeg_next as ff;
 use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Once};
 use std::time::{Duration, Instant};
 
 static INIT: Once = Once::new();
+
+/// Decoding threads per opened video; 0 = as many as the machine has cores.
+static DECODER_THREADS: AtomicUsize = AtomicUsize::new(0);
+
+/// Bounds the decoding threads of every video opened from now on (`--threads`,
+/// `daemon.threads`); 0 = as many as the machine has cores. The decoded frames are the same
+/// whatever the count.
+pub fn set_decoder_threads(n: usize) {
+    DECODER_THREADS.store(n, Ordering::Relaxed);
+}
+
+/// The decoding threads set by [`set_decoder_threads`] (0 = every core).
+pub fn decoder_threads() -> usize {
+    DECODER_THREADS.load(Ordering::Relaxed)
+}
 
 /// Initialises FFmpeg once per process.
 pub fn init() {
@@ -387,10 +402,11 @@ impl Decoder {
             (rate.numerator() > 0 && rate.denominator() > 0).then(|| (rate.numerator(), rate.denominator()));
         let mut ctx = ff::codec::context::Context::from_parameters(st.parameters())
             .map_err(|e| ff_err(src, "codec parameters", e))?;
-        // FFmpeg's decoders are bit-exact whatever the thread count, so decode on every core.
+        // FFmpeg's decoders are bit-exact whatever the thread count, so decode on every core
+        // unless bounded (`--threads`).
         ctx.set_threading(ff::codec::threading::Config {
             kind: ff::codec::threading::Type::Frame,
-            count: 0,
+            count: decoder_threads(),
             safe: false,
         });
         errors.tag_codec(&mut ctx);
