@@ -89,7 +89,11 @@ instances() {
   for core in "$@"; do
     k=$((k + 1))
     cfg=$(config "$name" "i$k" "$BACKLOG")
-    taskset -c "$core" "$BIN" --threads 1 run --once --config "$cfg" >"$RUN/$name-i$k.log" 2>&1 &
+    # `times` in the subshell: the CPU time its instance used (user, system).
+    (
+      taskset -c "$core" "$BIN" --threads 1 run --once --config "$cfg" >"$RUN/$name-i$k.log" 2>&1
+      times >"$RUN/$name-i$k.cpu"
+    ) &
     pids+=($!)
   done
   for p in "${pids[@]}"; do wait "$p"; done
@@ -104,6 +108,19 @@ instances() {
   echo "$t0 $t1" | awk '{printf "%.2f", $2 - $1}'
 }
 
+# share NAME: how many recordings each instance of run NAME processed, and the CPU seconds
+# it used.
+share() {
+  local f i n cpu out=""
+  for f in "$RUN/$1"/ledger/*.jsonl; do
+    i=$(basename "$f" .jsonl)
+    n=$(grep -c '"kind":"processed"' "$f" || true)
+    cpu=$(tail -1 "$RUN/$1-$i.cpu" | awk '{ for (k = 1; k <= 2; k++) { split($k, p, "m"); sub("s", "", p[2]); t += p[1] * 60 + p[2] } } END { printf "%.1f", t }')
+    out="$out $i: $n recordings, $cpu s CPU;"
+  done
+  echo "${out% ;}" | sed 's/;$//'
+}
+
 # Warm-up: the remap tables built into the shared cache, on one file.
 mkdir -p "$RUN/warm-src" && cp "$BACKLOG/rec$(seq -w 1 "$FILES" | head -1).mp4" "$RUN/warm-src/"
 cfg=$(config warm i1 "$RUN/warm-src")
@@ -113,7 +130,7 @@ one=$(instances one 0)
 two=$(instances two 0 1)
 echo
 echo "cluster throughput: $FILES recordings of ${FRAMES} frames 1920x960 H.264, 2 views each (load average: $(cut -d' ' -f1-3 /proc/loadavg))"
-printf '%-46s %10s\n' "1 instance on 1 core (s)" "$one"
-printf '%-46s %10s\n' "2 instances on 1 core each (s)" "$two"
+printf '%-46s %10s   %s\n' "1 instance on 1 core (s)" "$one" "$(share one)"
+printf '%-46s %10s   %s\n' "2 instances on 1 core each (s)" "$two" "$(share two)"
 printf '%-46s %10s %8s\n' "speed-up (target >= 1.8)" "$(echo "$one $two" | awk '{printf "%.2f", $1 / $2}')" \
   "$(echo "$one $two" | awk '{ print ($1 / $2 >= 1.8) ? "met" : "not met" }')"
