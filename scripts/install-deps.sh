@@ -33,6 +33,9 @@ PACKAGES=(
   # the real-browser test of `flat360 serve` (driven by playwright-core from tests/browser/)
   chromium
   nodejs
+  # `ip netns` (instances as separate hosts in tests/cluster.rs), `taskset` (bench/cluster.sh)
+  iproute2
+  util-linux
 )
 
 missing=()

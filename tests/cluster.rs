@@ -26,14 +26,18 @@ impl Nats {
     }
 
     fn on(store: &Path, port: u16) -> Nats {
+        Nats::at(store, "127.0.0.1", port)
+    }
+
+    fn at(store: &Path, addr: &str, port: u16) -> Nats {
         let child = Command::new("nats-server")
-            .args(["-js", "-a", "127.0.0.1", "-p", &port.to_string(), "-sd", store.to_str().unwrap()])
+            .args(["-js", "-a", addr, "-p", &port.to_string(), "-sd", store.to_str().unwrap()])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
             .expect("nats-server (scripts/install-deps.sh installs it)");
         let t = Instant::now();
-        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        while std::net::TcpStream::connect((addr, port)).is_err() {
             assert!(t.elapsed() < Duration::from_secs(10), "nats-server did not start");
             std::thread::sleep(Duration::from_millis(50));
         }
@@ -543,5 +547,161 @@ fn nats_server_restart_during_work_loses_nothing() {
     let text = verify_cluster(&ledger_dir, &cfgs[0]);
     assert!(text.contains("16 processed exactly once"), "{text}");
     assert!(text.contains("16 watched files accounted for"), "{text}");
+    drop(nats);
+}
+
+/// Hosts on one machine: network namespaces, each with a veth pair whose other end is on a
+/// bridge in this namespace, where nats-server listens on the bridge's address. Removed when
+/// dropped.
+struct Hosts {
+    bridge: String,
+    subnet: String,
+    hosts: Vec<(String, String)>,
+}
+
+impl Hosts {
+    /// `n` namespaces, or why not (not root: `ip netns` needs it).
+    fn new(n: usize) -> Result<Hosts, String> {
+        let uid = std::fs::read_to_string("/proc/self/status").ok().and_then(|s| {
+            s.lines().find(|l| l.starts_with("Uid:")).map(|l| l.split_whitespace().nth(1).unwrap_or("").to_string())
+        });
+        if uid.as_deref() != Some("0") {
+            return Err("not root: separate network namespaces need it".into());
+        }
+        let tag = std::process::id() % 100_000;
+        let subnet = format!("10.213.{}", 20 + tag % 200);
+        let mut hosts = Hosts { bridge: format!("f3b{tag}"), subnet: subnet.clone(), hosts: Vec::new() };
+        let ip = |args: &[&str]| {
+            let st = Command::new("ip").args(args).status().expect("ip (iproute2: scripts/install-deps.sh)");
+            assert!(st.success(), "ip {args:?} failed");
+        };
+        let br = hosts.bridge.clone();
+        ip(&["link", "add", &br, "type", "bridge"]);
+        ip(&["addr", "add", &format!("{subnet}.1/24"), "dev", &br]);
+        ip(&["link", "set", &br, "up"]);
+        for k in 0..n {
+            let (ns, host_end, peer) = (format!("f3n{tag}_{k}"), format!("f3v{tag}_{k}"), format!("f3p{tag}_{k}"));
+            ip(&["netns", "add", &ns]);
+            hosts.hosts.push((ns.clone(), host_end.clone()));
+            ip(&["link", "add", &host_end, "type", "veth", "peer", "name", &peer]);
+            ip(&["link", "set", &peer, "netns", &ns]);
+            ip(&["link", "set", &host_end, "master", &br, "up"]);
+            ip(&["-n", &ns, "addr", "add", &format!("{subnet}.{}/24", k + 2), "dev", &peer]);
+            ip(&["-n", &ns, "link", "set", &peer, "up"]);
+            ip(&["-n", &ns, "link", "set", "lo", "up"]);
+        }
+        Ok(hosts)
+    }
+
+    /// The address nats-server listens on (the bridge's).
+    fn server(&self) -> String {
+        format!("{}.1", self.subnet)
+    }
+
+    /// Host `k`'s link to the others up or down (a partition).
+    fn link(&self, k: usize, up: bool) {
+        let st = Command::new("ip")
+            .args(["link", "set", &self.hosts[k].1, if up { "up" } else { "down" }])
+            .status()
+            .unwrap();
+        assert!(st.success());
+    }
+
+    /// `flat360 run` on host `k`.
+    fn start(&self, k: usize, cfg: &Path, log: &Path) -> Child {
+        Command::new("ip")
+            .args(["netns", "exec", &self.hosts[k].0, env!("CARGO_BIN_EXE_flat360"), "run", "--config"])
+            .arg(cfg)
+            .env("FLAT360_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(log).unwrap())
+            .spawn()
+            .unwrap()
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for (ns, host_end) in &self.hosts {
+            let _ = Command::new("ip").args(["link", "del", host_end]).status();
+            let _ = Command::new("ip").args(["netns", "del", ns]).status();
+        }
+        let _ = Command::new("ip").args(["link", "del", &self.bridge]).status();
+    }
+}
+
+#[test]
+fn instances_on_separate_hosts_and_one_cut_off_mid_file() {
+    let hosts = match Hosts::new(2) {
+        Ok(h) => h,
+        Err(why) => {
+            eprintln!("skipped: {why}");
+            return;
+        }
+    };
+    let root = tempdir();
+    let r = root.path();
+    let (watch, src, ledger_dir) = (r.join("incoming"), r.join("src"), r.join("ledger"));
+    for d in [&watch, &src, &r.join("nats")] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    let port = free_port();
+    let nats = Nats::at(&r.join("nats"), &hosts.server(), port);
+    let server = hosts.server();
+    let cfg = |instance: &str| {
+        let c = config(r, instance, port, &watch, 2.0);
+        let text = std::fs::read_to_string(&c).unwrap().replace("nats://127.0.0.1:", &format!("nats://{server}:"));
+        std::fs::write(&c, text).unwrap();
+        c
+    };
+    let (cfg_a, cfg_b) = (cfg("a"), cfg("b"));
+    let base = clip(&src, "base.mp4", 120, "150");
+    let long = clip(&src, "long.mp4", 900, "135");
+    let mut a = hosts.start(0, &cfg_a, &r.join("a.log"));
+    let mut b = hosts.start(1, &cfg_b, &r.join("b.log"));
+    // Ten recordings shared by the two hosts over the bridge.
+    for k in 0..10 {
+        variant(&base, &watch.join(format!("rec{k:02}.mp4")), k);
+    }
+    wait_for("10 recordings processed", Duration::from_secs(90), || records(&ledger_dir, "processed").len() >= 10);
+    let processed = records(&ledger_dir, "processed");
+    let workers: std::collections::BTreeSet<&str> = processed.iter().map(|(i, _)| i.as_str()).collect();
+    assert_eq!(workers.len(), 2, "both hosts worked: {processed:?}");
+
+    // Host a is cut off in the middle of a long file, longer than ack_wait: b takes it over.
+    // When a's link comes back, a finds its claim taken and records its attempt interrupted.
+    let outputs_of_a =
+        || records(&ledger_dir, "output").iter().filter(|(i, o)| i == "a" && o["view"] == "front").count();
+    let before = outputs_of_a();
+    term(&mut b);
+    std::fs::copy(&long, watch.join("long.mp4")).unwrap();
+    wait_for("a started the long file", Duration::from_secs(60), || outputs_of_a() > before);
+    let mut b = hosts.start(1, &cfg_b, &r.join("b2.log"));
+    hosts.link(0, false);
+    let cut = Instant::now();
+    let long_done =
+        || records(&ledger_dir, "processed").iter().any(|(_, p)| p["path"].as_str().unwrap().ends_with("long.mp4"));
+    wait_for("b finished the long file", Duration::from_secs(60), long_done);
+    eprintln!("partition: b finished the long file {:.1} s after a was cut off", cut.elapsed().as_secs_f64());
+    hosts.link(0, true);
+    wait_for("a recorded that it lost the file", Duration::from_secs(60), || {
+        records(&ledger_dir, "interrupted").iter().any(|(i, _)| i == "a")
+    });
+    std::thread::sleep(Duration::from_secs(2));
+    term(&mut a);
+    term(&mut b);
+    let long: Vec<_> = records(&ledger_dir, "processed")
+        .into_iter()
+        .filter(|(_, p)| p["path"].as_str().unwrap().ends_with("long.mp4"))
+        .collect();
+    assert_eq!(long.len(), 1, "the long file processed once: {long:?}");
+    assert_eq!(long[0].0, "b");
+    let lost = records(&ledger_dir, "interrupted");
+    assert!(
+        lost.iter().any(|(i, x)| i == "a" && x["reason"].as_str().unwrap().contains("took the recording over")),
+        "{lost:?}"
+    );
+    let text = verify_cluster(&ledger_dir, &cfg_a);
+    assert!(text.contains("11 processed exactly once"), "{text}");
     drop(nats);
 }

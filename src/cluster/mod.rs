@@ -212,6 +212,12 @@ pub struct Cluster {
     pub counters: Counters,
 }
 
+/// Whether `e` is a call to NATS that got no answer in time (the server unreachable, or a
+/// link cut that the connection has not noticed yet), rather than an answer refusing it.
+pub fn unanswered(e: &Error) -> bool {
+    matches!(e, Error::System { source, .. } if source.kind() == std::io::ErrorKind::TimedOut)
+}
+
 /// A NATS failure as this crate's error (the server and its URL named, no credential).
 fn nats_err(settings: &Settings, what: &str, e: impl std::fmt::Display) -> Error {
     Error::system(format!("NATS {} ({what})", settings.shown_urls()), std::io::Error::other(e.to_string()))
@@ -289,7 +295,10 @@ impl Cluster {
         match self.rt.block_on(async move { tokio::time::timeout(DEADLINE, fut).await }) {
             Ok(Ok(v)) => Ok(v),
             Ok(Err(e)) => Err(nats_err(&self.settings, what, e)),
-            Err(_) => Err(nats_err(&self.settings, what, "no answer in time")),
+            Err(_) => Err(Error::system(
+                format!("NATS {} ({what})", self.settings.shown_urls()),
+                std::io::Error::new(std::io::ErrorKind::TimedOut, "no answer in time"),
+            )),
         }
     }
 

@@ -354,8 +354,8 @@ fn finished_by(shared: &Shared, cl: &Cluster, instance: &str, sha: &str) -> Opti
 
 /// Tells NATS what the ledger already says (a claim settled, a job acknowledged), again every
 /// second while the server does not answer (an outage, a restart), until it does or the
-/// daemon stops. An error the server gives while reachable is returned after three tries. A
-/// job left unacknowledged comes back later and its claim or the ledger says it was done.
+/// daemon stops. An answer refusing it, given ten times while connected, is returned. A job
+/// left unacknowledged comes back later and its claim or the ledger says it was done.
 fn until_answered<T>(cl: &Cluster, cam: &CameraRun, what: &str, mut op: impl FnMut() -> Result<T>) -> Result<T> {
     let (mut warned, mut refused) = (false, 0);
     loop {
@@ -368,8 +368,8 @@ fn until_answered<T>(cl: &Cluster, cam: &CameraRun, what: &str, mut op: impl FnM
             }
             Err(e) => e,
         };
-        refused += u32::from(cl.connected());
-        if refused >= 3 {
+        refused += u32::from(cl.connected() && !crate::cluster::unanswered(&e));
+        if refused >= 10 {
             return Err(e);
         }
         if !warned {
