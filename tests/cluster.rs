@@ -3,7 +3,11 @@
 //! the cluster, duplicates by content and a junk file recorded, every ledger verifying and the
 //! cluster cross-check passing; `kill -9` in the middle of a long file: another instance
 //! finishes it, the killed one records its interruption when it starts again; a live stream
-//! camera whose owner is killed moves to another instance within the lease, the gap recorded.
+//! camera whose owner is killed moves to another instance within the lease, the gap recorded;
+//! nats-server killed and restarted on its store in the middle of a backlog: every recording
+//! processed once, the owned stream running on through it, new recordings waiting for it; as
+//! root, instances in separate network namespaces (hosts) over veth, one cut off mid-file.
+//! The instances' metrics endpoints are scraped for their cluster counters.
 
 mod common;
 
