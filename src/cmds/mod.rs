@@ -62,14 +62,6 @@ pub enum Command {
     Synth(synth::SynthArgs),
 }
 
-/// Bounds the work of this process to `n` threads: the remapping and rendering pool and the
-/// video decoders (`--threads`, or `daemon.threads` for `run`).
-pub fn bound_threads(n: usize) {
-    // Only the first call can set the global pool; later ones (tests) keep it.
-    let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
-    crate::media::video::set_decoder_threads(n);
-}
-
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
     if cli.threads > crate::config::MAX_THREADS {
@@ -80,7 +72,7 @@ pub fn run(cli: Cli) -> Result<()> {
         ));
     }
     if cli.threads > 0 {
-        bound_threads(cli.threads);
+        crate::pipeline::bound_threads(cli.threads);
     }
     match cli.command {
         Command::Flatten(a) => flatten::run(a),

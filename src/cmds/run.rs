@@ -22,7 +22,7 @@ pub struct RunArgs {
 pub fn run(a: RunArgs) -> Result<()> {
     if crate::media::video::decoder_threads() == 0 {
         if let Some(n) = Config::load(&a.config).ok().and_then(|c| c.daemon.threads).filter(|n| *n > 0) {
-            super::bound_threads(n);
+            crate::pipeline::bound_threads(n);
         }
     }
     daemon::run(RunOptions { config: a.config, once: a.once })

@@ -11,6 +11,14 @@ pub mod video;
 pub use frame_views::{flatten_video_frame, FlatView};
 pub use stop::Stop;
 
+/// Bounds the work of this process to `n` threads: the remapping and rendering pool and the
+/// video decoders (`--threads`, or `daemon.threads` for `run`).
+pub fn bound_threads(n: usize) {
+    // Only the first call can set the global pool; later ones (tests) keep it.
+    let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+    crate::media::video::set_decoder_threads(n);
+}
+
 use crate::config::ViewPlan;
 use crate::error::Result;
 use crate::geometry::Camera;
