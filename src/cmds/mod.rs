@@ -72,8 +72,7 @@ pub fn run(cli: Cli) -> Result<()> {
         ));
     }
     if cli.threads > 0 {
-        // Only the first call can set the global pool; later ones (tests) keep it.
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(cli.threads).build_global();
+        crate::pipeline::bound_threads(cli.threads);
     }
     match cli.command {
         Command::Flatten(a) => flatten::run(a),
