@@ -6,7 +6,7 @@ CARGO ?= cargo
 BIN := target/release/flat360
 DEMO := demo-out
 
-.PHONY: all deps build demo test lint fmt clean bench bench-serve bench-report install soak fuzz
+.PHONY: all deps build demo test lint fmt clean bench bench-serve bench-report capacity install soak fuzz
 
 all: build
 
@@ -39,6 +39,11 @@ bench: build
 # Only the examiner's workstation part of the benchmark (flat360 serve over HTTP).
 bench-serve: build
 	@bash bench/serve.sh
+
+# Live capacity: simulated RTSP cameras held by one daemon against one ffmpeg v360 per camera
+# (~15 min; HOLD_SECONDS=10 MAX_N=2 for a short check). Not part of `make test`.
+capacity: build
+	@bash bench/capacity.sh
 
 # The report of a daemon's day: 100,000 outputs to PDF and HTML, timed (OUTPUTS=N for another size).
 bench-report: deps

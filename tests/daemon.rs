@@ -286,3 +286,116 @@ fn outputs_past_retention_are_deleted_and_recorded() {
     // The deletions are recorded, so the ledger still verifies.
     run_ok(&["verify", ledger.to_str().unwrap()]);
 }
+
+/// The metrics endpoint's text, by (metric, camera, le).
+fn scrape(port: u16) -> std::collections::HashMap<(String, String, String), f64> {
+    let mut sock = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+    sock.write_all(b"GET /metrics HTTP/1.0\r\n\r\n").unwrap();
+    let mut body = String::new();
+    std::io::Read::read_to_string(&mut sock, &mut body).unwrap();
+    let mut out = std::collections::HashMap::new();
+    for line in body.lines().filter(|l| l.starts_with("flat360_") && l.contains("camera=")) {
+        let Some((name, rest)) = line.split_once('{') else { continue };
+        let Some((labels, value)) = rest.rsplit_once("} ") else { continue };
+        let label = |k: &str| {
+            labels.split(',').find_map(|p| p.strip_prefix(&format!("{k}=\""))).map(|v| v.trim_end_matches('"'))
+        };
+        let key = (name.to_string(), label("camera").unwrap_or("").to_string(), label("le").unwrap_or("").to_string());
+        out.insert(key, value.parse().unwrap());
+    }
+    out
+}
+
+#[test]
+fn a_stream_remapped_slower_than_it_comes_drops_counted_frames_and_shows_its_lag() {
+    let root = tempdir();
+    let r = root.path();
+    let src = clip(r, "cam.mp4", 150, "150");
+    // GStreamer's RTSP server, each client a session from the clip's start (as `make capacity`).
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut server = Command::new("/usr/bin/python3")
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/rtsp_server.py"))
+        .args([src.to_str().unwrap(), &port.to_string(), "--sessions"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("the RTSP test server (make test installs GStreamer)");
+    let mut line = String::new();
+    std::io::BufRead::read_line(&mut std::io::BufReader::new(server.stdout.take().unwrap()), &mut line).unwrap();
+    assert_eq!(line.trim(), "ready");
+    // Two big lanczos3 views of a 30 fps stream: far more work per frame than 33 ms on any
+    // machine this runs on, so the decode thread must drop frames.
+    let mport = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut cams = format!(
+        "[[camera]]\nname = \"heavy\"\nsource = {{ url = \"rtsp://127.0.0.1:{port}/clip\", timeout_seconds = 5 }}\n"
+    );
+    for (name, az) in [("a", 0.0), ("b", 180.0)] {
+        cams += &format!(
+            "[[camera.view]]\nname = \"{name}\"\nazimuth = {az}\nsize = [3840, 1920]\ninterp = \"lanczos3\"\n"
+        );
+    }
+    let cfg = config(r, &cams);
+    let text = std::fs::read_to_string(&cfg).unwrap().replacen(
+        "[daemon]\n",
+        &format!("[daemon]\nmetrics = \"127.0.0.1:{mport}\"\n"),
+        1,
+    );
+    std::fs::write(&cfg, text).unwrap();
+    let mut daemon = common::bin()
+        .args(["run", "--config", cfg.to_str().unwrap(), "--discard"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let get = |m: &std::collections::HashMap<(String, String, String), f64>, k: &str, le: &str| {
+        m.get(&(k.to_string(), "heavy".to_string(), le.to_string())).copied()
+    };
+    let mut m = Default::default();
+    wait_for("frames measured and dropped", Duration::from_secs(60), || {
+        m = std::net::TcpStream::connect(("127.0.0.1", mport)).map(|_| scrape(mport)).unwrap_or_default();
+        get(&m, "flat360_dropped_total", "").unwrap_or(0.0) >= 5.0
+            && get(&m, "flat360_lag_seconds_count", "").unwrap_or(0.0) >= 5.0
+    });
+    let (frames_in, dropped) =
+        (get(&m, "flat360_frames_in_total", "").unwrap(), get(&m, "flat360_dropped_total", "").unwrap());
+    let count = get(&m, "flat360_lag_seconds_count", "").unwrap();
+    // Every decoded frame is either measured or dropped (a few are between the stages).
+    assert!((frames_in - count - dropped).abs() <= 8.0, "in {frames_in}, measured {count}, dropped {dropped}");
+    let mut buckets: Vec<(f64, f64)> = m
+        .iter()
+        .filter(|((k, c, _), _)| k == "flat360_lag_seconds_bucket" && c == "heavy")
+        .map(|((_, _, le), v)| (if le == "+Inf" { f64::INFINITY } else { le.parse().unwrap() }, *v))
+        .collect();
+    buckets.sort_by(|a, b| a.0.total_cmp(&b.0));
+    assert!(buckets.len() >= 10 && buckets.iter().any(|b| b.0 == 1.0), "{buckets:?}");
+    assert!(buckets.windows(2).all(|w| w[0].1 <= w[1].1), "cumulative: {buckets:?}");
+    assert_eq!(buckets.last().unwrap().1, count);
+    // The p99 over the last minute (all the frames so far) lies in the histogram's 99 % bucket.
+    let p99 = get(&m, "flat360_lag_p99_ms", "").unwrap() / 1000.0;
+    assert!(p99 > 0.0, "each frame takes time to render");
+    let cum = |bound: f64| buckets.iter().rev().find(|b| b.0 <= bound).map_or(0.0, |b| b.1);
+    let above = buckets.iter().find(|b| b.0 >= p99).unwrap();
+    assert!(above.1 >= 0.99 * count - 3.0, "p99 {p99} s: {buckets:?}");
+    assert!(cum(p99 - 1e-9) <= 0.99 * count + 3.0, "p99 {p99} s: {buckets:?}");
+    assert!(get(&m, "flat360_lag_ms", "").is_some());
+    let status = run_ok(&["status", "--config", cfg.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&status.stdout).contains("p99 ms"));
+    assert!(term(&mut daemon).success());
+    let _ = server.kill();
+    let _ = server.wait();
+    // --discard: no view was written, and yet every frame is committed (the frames' sidecar).
+    for v in ["a", "b"] {
+        let written = std::fs::read_dir(r.join("out/heavy").join(v)).map(|d| d.count()).unwrap_or(0);
+        assert_eq!(written, 0, "view {v}");
+    }
+    let ledger = r.join("ledger.jsonl");
+    assert!(kinds(&ledger, "output") >= 1);
+    assert!(std::fs::read_dir(r.join("out/heavy/frames")).unwrap().count() >= 1);
+    run_ok(&["verify", ledger.to_str().unwrap()]);
+    // A watched folder is never "processed" without its outputs.
+    let lobby = r.join("lobby");
+    std::fs::create_dir_all(&lobby).unwrap();
+    let cfg = config(r, &camera("lobby", &lobby));
+    let out = common::run(&["run", "--config", cfg.to_str().unwrap(), "--discard"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--discard"), "{}", String::from_utf8_lossy(&out.stderr));
+}

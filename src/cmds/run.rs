@@ -15,11 +15,15 @@ pub struct RunArgs {
     /// Process what the watched folders hold, then exit (streams are skipped).
     #[arg(long)]
     pub once: bool,
+    /// Stream cameras only: decode and flatten every frame but write no view (the ledger
+    /// still commits every frame) — a benchmark aid, the counterpart of ffmpeg's `-f null -`.
+    #[arg(long)]
+    pub discard: bool,
 }
 
 /// Runs the daemon.
 pub fn run(a: RunArgs) -> Result<()> {
-    daemon::run(RunOptions { config: a.config, once: a.once })
+    daemon::run(RunOptions { config: a.config, once: a.once, discard: a.discard })
 }
 
 /// Arguments of `check-config`.
@@ -91,20 +95,21 @@ pub fn status(a: StatusArgs) -> Result<()> {
         doc["time"].as_str().unwrap_or("?")
     );
     println!(
-        "{:<16} {:>10} {:>10} {:>8} {:>8} {:>7} {:>8}",
-        "camera", "frames in", "flattened", "outputs", "dropped", "errors", "lag ms"
+        "{:<16} {:>10} {:>10} {:>8} {:>8} {:>7} {:>8} {:>8}",
+        "camera", "frames in", "flattened", "outputs", "dropped", "errors", "lag ms", "p99 ms"
     );
     if let Some(cams) = doc["cameras"].as_object() {
         for (name, c) in cams {
             let g = |k: &str| c[k].as_u64().unwrap_or(0);
             println!(
-                "{name:<16} {:>10} {:>10} {:>8} {:>8} {:>7} {:>8}",
+                "{name:<16} {:>10} {:>10} {:>8} {:>8} {:>7} {:>8} {:>8}",
                 g("frames_in"),
                 g("frames_out"),
                 g("outputs"),
                 g("dropped"),
                 g("errors"),
-                g("lag_ms")
+                g("lag_ms"),
+                g("lag_p99_ms")
             );
         }
     }

@@ -26,6 +26,8 @@ pub(super) struct Shared {
     pub(super) versions: Mutex<HashMap<String, String>>,
     /// The cluster this instance shares its work with (`[cluster]`); none on its own.
     pub(super) cluster: Option<Arc<crate::cluster::Cluster>>,
+    /// Stream views are flattened and not written (`run --discard`).
+    pub(super) discard: bool,
 }
 
 /// What the ledger says the daemon did before (see [`Shared`]).

@@ -61,7 +61,8 @@ pub fn render(cameras: &BTreeMap<String, Arc<Stats>>, cache: CacheCounts) -> Str
         out.push_str(&format!("flat360_lut_cache_total{{origin=\"{origin}\"}} {v}\n"));
     }
     type Pick = fn(&Stats) -> u64;
-    let metrics: [(&str, &str, Pick); 7] = [
+    let now = std::time::Instant::now();
+    let metrics: [(&str, &str, Pick); 6] = [
         ("flat360_frames_in_total", "frames decoded", |s| s.frames_in.load(Ordering::Relaxed)),
         ("flat360_frames_out_total", "frames flattened into their views", |s| s.frames_out.load(Ordering::Relaxed)),
         ("flat360_dropped_total", "frames dropped behind a live source", |s| s.dropped.load(Ordering::Relaxed)),
@@ -70,14 +71,36 @@ pub fn render(cameras: &BTreeMap<String, Arc<Stats>>, cache: CacheCounts) -> Str
         ("flat360_out_of_space_total", "pauses because the disk was full (the work is tried again)", |s| {
             s.out_of_space.load(Ordering::Relaxed)
         }),
-        ("flat360_lag_ms", "time from decoding to remapping of the last frame", |s| s.lag_ms.load(Ordering::Relaxed)),
     ];
     for (metric, help, pick) in metrics {
-        let kind = if metric.ends_with("_ms") { "gauge" } else { "counter" };
-        out.push_str(&format!("# HELP {metric} {help}\n# TYPE {metric} {kind}\n"));
+        out.push_str(&format!("# HELP {metric} {help}\n# TYPE {metric} counter\n"));
         for (name, stats) in cameras {
             out.push_str(&format!("{metric}{{camera=\"{name}\"}} {}\n", pick(stats)));
         }
+    }
+    let lag = "from a frame's arrival (a live stream's clock) or decoding (a recording) until its views are on their way to the writers";
+    let gauges: [(&str, String); 2] = [
+        ("flat360_lag_ms", format!("lag of the last frame, ms: {lag}")),
+        ("flat360_lag_p99_ms", format!("99th percentile of the lag over the last minute's frames, ms: {lag}")),
+    ];
+    for (k, (metric, help)) in gauges.iter().enumerate() {
+        out.push_str(&format!("# HELP {metric} {help}\n# TYPE {metric} gauge\n"));
+        for (name, stats) in cameras {
+            let v = if k == 0 { stats.lag.last_ms() } else { stats.lag.p99_ms(now) };
+            out.push_str(&format!("{metric}{{camera=\"{name}\"}} {v}\n"));
+        }
+    }
+    out.push_str(&format!(
+        "# HELP flat360_lag_seconds lag of every frame, s: {lag}\n# TYPE flat360_lag_seconds histogram\n"
+    ));
+    for (name, stats) in cameras {
+        let h = stats.lag.histogram();
+        for (bound, n) in &h.cumulative {
+            let le = if *bound == u64::MAX { "+Inf".to_string() } else { format!("{}", *bound as f64 / 1000.0) };
+            out.push_str(&format!("flat360_lag_seconds_bucket{{camera=\"{name}\",le=\"{le}\"}} {n}\n"));
+        }
+        out.push_str(&format!("flat360_lag_seconds_sum{{camera=\"{name}\"}} {}\n", h.sum_ms as f64 / 1000.0));
+        out.push_str(&format!("flat360_lag_seconds_count{{camera=\"{name}\"}} {}\n", h.count));
     }
     out
 }
@@ -90,7 +113,8 @@ pub fn status(cameras: &BTreeMap<String, Arc<Stats>>, cache: CacheCounts) -> ser
             let v = serde_json::json!({
                 "frames_in": s.frames_in.load(Ordering::Relaxed), "frames_out": s.frames_out.load(Ordering::Relaxed),
                 "dropped": s.dropped.load(Ordering::Relaxed), "outputs": s.outputs.load(Ordering::Relaxed),
-                "errors": s.errors.load(Ordering::Relaxed), "lag_ms": s.lag_ms.load(Ordering::Relaxed),
+                "errors": s.errors.load(Ordering::Relaxed), "lag_ms": s.lag.last_ms(),
+                "lag_p99_ms": s.lag.p99_ms(std::time::Instant::now()),
                 "out_of_space": s.out_of_space.load(Ordering::Relaxed),
             });
             (n.clone(), v)

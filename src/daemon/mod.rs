@@ -37,6 +37,8 @@ pub struct RunOptions {
     pub config: PathBuf,
     /// Process what the watched folders hold, then exit.
     pub once: bool,
+    /// Stream views are flattened and not written (`run --discard`, a benchmark aid).
+    pub discard: bool,
 }
 
 /// The cluster settings of `[cluster]`, if any.
@@ -187,6 +189,18 @@ pub fn run(opts: RunOptions) -> Result<()> {
     if let Some(e) = preflight(&cfg).into_iter().next() {
         return Err(e);
     }
+    if opts.discard {
+        // A watched file would be recorded as processed with no outputs, and never done again.
+        let folder = cfg.camera.iter().find(|c| c.source.as_ref().is_some_and(|s| s.watch.is_some()));
+        if opts.once || folder.is_some() {
+            let name = folder.and_then(|c| c.name.clone()).unwrap_or_default();
+            return Err(Error::param(
+                "--discard",
+                if opts.once { "--once".to_string() } else { format!("camera '{name}' (source.watch)") },
+                "--discard is for stream cameras only: a watched file would be recorded as processed without its outputs",
+            ));
+        }
+    }
     let settings = cluster_settings(&cfg)?;
     let (Some(ledger_path), Some(output_dir)) = (ledger_path(&cfg)?, cfg.daemon.output_dir.clone()) else {
         return Err(Error::param("daemon.ledger", "missing", "the daemon needs a ledger and an output folder"));
@@ -230,6 +244,7 @@ pub fn run(opts: RunOptions) -> Result<()> {
         done: Mutex::new(memory.done),
         versions: Mutex::new(memory.versions),
         cluster: cluster.clone(),
+        discard: opts.discard,
     });
     let housekeeping_stop = crate::pipeline::Stop::new();
     let housekeeping = cluster.as_ref().and_then(|cl| {

@@ -8,7 +8,7 @@
 use super::camera::{camera_job, camera_views, CameraRun, Naming, Shared};
 use super::clock::Clock;
 use crate::media::video;
-use crate::pipeline::video::run as run_video;
+use crate::pipeline::video::{run as run_video, Sink, VideoView};
 use crate::pipeline::Stop;
 use crate::provenance::LedgerClient;
 use serde_json::json;
@@ -133,7 +133,13 @@ impl Opener for PipelineOpener<'_> {
         let out_root = self.shared.output_dir.join(&self.cam.name);
         // Live video is written in segments; stills get the session's time stamp.
         let naming = Naming::Live { stamp: &stamp, segment_frames: (self.segment_seconds * 30.0).max(1.0) as u64 };
-        let make_views = |camera: &crate::geometry::Camera| camera_views(self.cam, &out_root, camera, &naming);
+        let make_views = |camera: &crate::geometry::Camera| {
+            let views = camera_views(self.cam, &out_root, camera, &naming)?;
+            Ok(match self.shared.discard {
+                true => views.into_iter().map(|v| VideoView { sink: Sink::Discard, ..v }).collect(),
+                false => views,
+            })
+        };
         let spec = self.cam.spec.clone();
         let camera_fn = |w: u32, h: u32| spec.build(w, h);
         let open = video::OpenOptions { timeout_s: Some(self.timeout_s), file: None };

@@ -4,6 +4,7 @@
 
 pub mod frame_views;
 pub mod frames;
+pub mod lag;
 pub mod reproduce;
 pub mod stop;
 pub mod video;

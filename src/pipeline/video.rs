@@ -4,6 +4,7 @@
 //! resolution, each plane with its own table — straight from the decoder's planes.
 
 use super::frames::{FrameLog, Hashed};
+use super::lag::StreamClock;
 use crate::config::{OutputFormat, ViewPlan};
 use crate::error::{Error, Result};
 use crate::geometry::Camera;
@@ -255,8 +256,9 @@ pub struct Stats {
     pub errors: AtomicU64,
     /// Times work paused because the disk (or quota) was full; it is tried again later.
     pub out_of_space: AtomicU64,
-    /// Milliseconds between a frame's decoding and its remapping, last frame.
-    pub lag_ms: AtomicU64,
+    /// How far the views are behind the source (see [`super::lag`]): the last frame's lag,
+    /// a histogram and the p99 over the last minute.
+    pub lag: super::lag::Lag,
 }
 
 /// What a video job did.
@@ -704,11 +706,11 @@ fn remap_frames(
     let mut frames = job.frames.as_ref().map(|(prefix, n)| FrameLog::new(prefix.clone(), &job.source, *n));
     let mut pending: std::collections::VecDeque<Hashed> = std::collections::VecDeque::new();
     let mut own = selection_of(job, views);
+    let mut clock = StreamClock::new(Instant::now());
     for (f, wanted, decoded_at) in decoded {
         summary.frames += 1;
-        if let Some(s) = &job.stats {
-            s.lag_ms.store(decoded_at.elapsed().as_millis() as u64, Ordering::Relaxed);
-        }
+        // A live frame was available when the stream's clock says; a recording's when decoded.
+        let available = if job.live { clock.available(decoded_at, f.time) } else { decoded_at };
         if let Some(b) = bar {
             b.inc(1);
         }
@@ -723,7 +725,7 @@ fn remap_frames(
             }
         }
         let wanted = wanted.unwrap_or_else(|| own.choose(f.index, f.time, f.key));
-        process_frame(job, views, (luts, bgs), senders, (&f, &wanted), frames.as_mut(), summary)?;
+        process_frame(job, views, (luts, bgs), senders, (&f, &wanted, available), frames.as_mut(), summary)?;
     }
     match (&job.ledger, frames.as_mut()) {
         (Some(l), Some(log)) => {
@@ -742,7 +744,7 @@ fn process_frame(
     views: &[VideoView],
     (luts, bgs): (&[YuvLuts], &[[u8; 3]]),
     senders: &[Sender<Rendered>],
-    (f, wanted): (&VideoFrame, &[bool]),
+    (f, wanted, available): (&VideoFrame, &[bool], Instant),
     frames: Option<&mut FrameLog>,
     summary: &mut VideoSummary,
 ) -> Result<()> {
@@ -760,7 +762,15 @@ fn process_frame(
         (Some((l, log)), Some(h)) => log.push_hash(&h, l),
         _ => Ok(()),
     };
+    // The frame's lag ends when its views are on their way (or when it is known no view wants it).
+    let lagged = || {
+        if let Some(s) = &job.stats {
+            let now = Instant::now();
+            s.lag.record(now.saturating_duration_since(available), now);
+        }
+    };
     if wanted.is_empty() {
+        lagged();
         return commit(hashed);
     }
     let planes = planes?;
@@ -774,6 +784,7 @@ fn process_frame(
             .send(r)
             .map_err(|_| Error::Internal(format!("view '{}': its writer stopped", views[k].plan.name)))?;
     }
+    lagged();
     commit(hashed)
 }
 
