@@ -17,7 +17,8 @@ then holds for HOLD seconds, and passes when for every camera, over the hold:
 A trial is cut short as soon as it cannot pass any more. N is searched by doubling from 1 up to
 the first failure (or MAX_N), then by halving the interval between the last N held and the first
 that failed. CPU per camera-frame is the processes' user + system time (/proc/PID/stat) over
-the hold divided by the frames flattened in it.
+the hold divided by the frames decoded in it (flat360: flat360_frames_in_total, which counts a
+dropped frame too; ffmpeg: its frame count).
 
 Usage: capacity.py BIN CLIP WORKDIR   (environment: HOLD_SECONDS, WARMUP_SECONDS, MAX_N, ONLY)
 """
@@ -146,7 +147,8 @@ def flat360_trial(bin_, url, work, n, hold, warm):
                 count = d("flat360_lag_seconds_count")
                 over = count - d("flat360_lag_seconds_bucket", "1")
                 worst_over = max(worst_over, over)
-                frames += count
+                # Decoded frames (a dropped frame was decoded and hashed too: its CPU counts).
+                frames += d("flat360_frames_in_total")
                 dropped += d("flat360_dropped_total")
                 errors += d("flat360_errors_total")
             return worst_over, frames, dropped, errors

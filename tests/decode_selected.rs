@@ -20,14 +20,19 @@ fn ffmpeg(args: &[&str]) {
     assert!(st.success(), "ffmpeg {args:?}");
 }
 
-/// A 60-frame rotating panorama: H.264 with B-frames and a 10-frame GOP, and MJPEG.
+/// A 60-frame rotating panorama: H.264 and HEVC with B-frames and a 10-frame GOP, and MJPEG.
 fn clips(dir: &Path) -> Vec<PathBuf> {
     let eq = dir.join("eq.png");
     run_ok(&["synth", "-o", eq.to_str().unwrap(), "--size", "512x256", "--supersample", "1"]);
     let mut out = Vec::new();
-    for (file, codec) in
-        [("h264.mp4", &["-c:v", "libx264", "-g", "10", "-bf", "2"][..]), ("mjpeg.avi", &["-c:v", "mjpeg", "-q:v", "3"])]
-    {
+    for (file, codec) in [
+        ("h264.mp4", &["-c:v", "libx264", "-g", "10", "-bf", "2"][..]),
+        (
+            "hevc.mp4",
+            &["-c:v", "libx265", "-x265-params", "keyint=10:min-keyint=10:bframes=2:log-level=error", "-tag:v", "hvc1"],
+        ),
+        ("mjpeg.avi", &["-c:v", "mjpeg", "-q:v", "3"]),
+    ] {
         let p = dir.join(file);
         let mut a = vec![
             "-loop",
@@ -49,8 +54,12 @@ fn clips(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// Every frame of a selected decode: index → (decoded pixel hash, or None when skipped, time).
-fn selected(p: &Path, rule: Every) -> (BTreeMap<u64, (Option<String>, f64)>, bool) {
+/// Frames by index: (decoded pixel hash, or None when skipped, time).
+type Frames = BTreeMap<u64, (Option<String>, f64)>;
+
+/// Every frame of a selected decode: index → (decoded pixel hash, or None when skipped, time);
+/// whether frames were left undecoded and how many packets the decoder was given.
+fn selected(p: &Path, rule: Every) -> (Frames, bool, u64) {
     let mut d = Decoder::open(p.to_str().unwrap(), &OpenOptions::default()).unwrap();
     d.select(Selection::new(vec![rule], 1));
     let skips = d.skips();
@@ -66,7 +75,7 @@ fn selected(p: &Path, rule: Every) -> (BTreeMap<u64, (Option<String>, f64)>, boo
         assert!(out.insert(index, entry).is_none(), "frame {index} given twice");
     }
     assert!(d.damage.is_empty(), "{:?}", d.damage);
-    (out, skips)
+    (out, skips, d.packets_sent().unwrap_or(u64::MAX))
 }
 
 #[test]
@@ -81,7 +90,7 @@ fn decoding_only_what_is_wanted_keeps_numbering_times_and_pixels() {
         }
         assert_eq!(all.len(), 60);
         for rule in [Every::Keyframes, Every::Frames(7), Every::Seconds(0.5)] {
-            let (got, skips) = selected(&clip, rule);
+            let (got, skips, sent) = selected(&clip, rule);
             assert!(skips, "{}: {rule:?} leaves frames undecoded", clip.display());
             assert_eq!(got.keys().copied().collect::<Vec<_>>(), (0..60).collect::<Vec<_>>(), "every frame counted");
             let mut reference = Selection::new(vec![rule], 1);
@@ -98,6 +107,12 @@ fn decoding_only_what_is_wanted_keeps_numbering_times_and_pixels() {
             }
             let intra_keys = rule == Every::Keyframes && clip.extension().unwrap() == "avi";
             assert!(decoded > 0 && (decoded < 60 || intra_keys), "{rule:?}: {decoded} decoded");
+            // Between keyframes, the pictures nothing refers to (H.264 nal_ref_idc 0, HEVC
+            // sub-layer non-reference ones) are not even given to the decoder unless wanted.
+            assert!(sent >= decoded as u64, "{rule:?}: {sent} sent, {decoded} decoded");
+            if rule == Every::Frames(7) && clip.extension().unwrap() == "mp4" {
+                assert!(sent <= 54, "{}: {sent} of 60 packets sent for every 7th frame", clip.display());
+            }
             // extract's positions are those of the full decode.
             let some = *got.iter().rev().find(|(_, (h, _))| h.is_some()).unwrap().0;
             let f = frame_at(clip.to_str().unwrap(), FrameTarget::Index(some)).unwrap();

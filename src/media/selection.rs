@@ -87,7 +87,7 @@ pub fn intra_only(codec: ffmpeg_next::codec::Id) -> bool {
     )
 }
 
-/// The NAL units of an H.264 packet, in either framing: Annex B start codes (RTSP, MPEG-TS,
+/// The NAL units of an H.264 or HEVC packet, in either framing: Annex B start codes (RTSP, MPEG-TS,
 /// raw files) or 4-byte big-endian lengths (MP4, Matroska). None when it is neither.
 fn nal_units(data: &[u8]) -> Option<Vec<&[u8]>> {
     // Length-prefixed: the lengths must walk exactly to the end.
@@ -133,6 +133,87 @@ pub fn h264_disposable(data: &[u8]) -> bool {
     !slices.is_empty() && slices.iter().all(|h| h & 0x60 == 0)
 }
 
+/// What an HEVC packet says without decoding it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct HevcPacket {
+    /// `sps_max_sub_layers_minus1` of a sequence parameter set it carries (the stream's highest
+    /// temporal sub-layer).
+    pub top_sub_layer: Option<u8>,
+    /// The temporal sub-layer of its picture when every coded slice (VCL NAL types 0–31) is a
+    /// sub-layer non-reference one (even types up to 14: TRAIL_N, TSA_N, STSA_N, RADL_N,
+    /// RASL_N, RSV_VCL_N10/12/14) of that one sub-layer.
+    pub non_reference_at: Option<u8>,
+}
+
+/// Reads an HEVC packet's NAL unit headers (two bytes: type in bits 1–6 of the first,
+/// `nuh_temporal_id_plus1` in the low three of the second).
+pub fn hevc_packet(data: &[u8]) -> HevcPacket {
+    let Some(units) = nal_units(data) else { return HevcPacket::default() };
+    hevc_units(&units)
+}
+
+fn hevc_units(units: &[&[u8]]) -> HevcPacket {
+    let mut out = HevcPacket::default();
+    let mut slices = 0usize;
+    let mut non_ref: Option<Option<u8>> = None;
+    for u in units {
+        let [b0, b1, rest @ ..] = u else { continue };
+        let kind = (b0 >> 1) & 0x3f;
+        let tid = (b1 & 7).checked_sub(1);
+        match kind {
+            33 => {
+                if let Some(first) = rest.first() {
+                    out.top_sub_layer = Some((first >> 1) & 7);
+                }
+            }
+            0..=31 => {
+                slices += 1;
+                let this = (kind <= 14 && kind % 2 == 0).then_some(tid).flatten();
+                non_ref = Some(match non_ref {
+                    None => this,
+                    Some(prev) => prev.filter(|p| Some(*p) == this),
+                });
+            }
+            _ => {}
+        }
+    }
+    if slices > 0 {
+        out.non_reference_at = non_ref.flatten();
+    }
+    out
+}
+
+/// The stream's highest temporal sub-layer from an HEVC decoder configuration (`hvcC`, as MP4
+/// and Matroska carry it) or Annex B parameter sets (as some containers do); None when neither
+/// holds a sequence parameter set.
+pub fn hevc_top_sub_layer(extradata: &[u8]) -> Option<u8> {
+    if extradata.len() > 23 && extradata[0] == 1 {
+        // hvcC: a 23-byte header, then arrays of NAL units, each unit with a 2-byte length.
+        let mut at = 23usize;
+        for _ in 0..extradata[22] {
+            let count = u16::from_be_bytes([*extradata.get(at + 1)?, *extradata.get(at + 2)?]);
+            at += 3;
+            for _ in 0..count {
+                let n = u16::from_be_bytes([*extradata.get(at)?, *extradata.get(at + 1)?]) as usize;
+                let unit = extradata.get(at + 2..at + 2 + n)?;
+                if let Some(top) = hevc_units(&[unit]).top_sub_layer {
+                    return Some(top);
+                }
+                at += 2 + n;
+            }
+        }
+        return None;
+    }
+    hevc_packet(extradata).top_sub_layer
+}
+
+/// True when an HEVC picture is a reference for no other picture: a sub-layer non-reference
+/// picture ([`HevcPacket::non_reference_at`]) of the stream's highest sub-layer `top` (one of a
+/// lower sub-layer may still be referred to by pictures of higher ones). False when unsure.
+pub fn hevc_disposable(packet: &HevcPacket, top: Option<u8>) -> bool {
+    packet.non_reference_at.is_some() && packet.non_reference_at == top
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -172,5 +253,55 @@ mod tests {
         assert!(!h264_disposable(&avcc(&[&nonref])), "no slice: unsure");
         assert!(!h264_disposable(&[0x12, 0x34, 0x56]), "neither framing");
         assert!(!h264_disposable(&[]));
+    }
+
+    #[test]
+    fn hevc_non_reference_pictures_of_the_top_sub_layer_are_told() {
+        let nal = |kind: u8, tid: u8, body: &[u8]| -> Vec<u8> {
+            let mut u = vec![kind << 1, tid + 1];
+            u.extend_from_slice(body);
+            u
+        };
+        let annexb = |units: &[Vec<u8>]| -> Vec<u8> {
+            units.iter().flat_map(|u| [0u8, 0, 0, 1].into_iter().chain(u.iter().copied())).collect()
+        };
+        let avcc = |units: &[Vec<u8>]| -> Vec<u8> {
+            units.iter().flat_map(|u| (u.len() as u32).to_be_bytes().into_iter().chain(u.iter().copied())).collect()
+        };
+        let sei = nal(39, 0, &[0x05, 0x01]);
+        // An SPS with sps_max_sub_layers_minus1 = 2 (bits 1–3 of its first byte: 0b0000_0100).
+        let sps = nal(33, 0, &[0x04, 0x01]);
+        for kind in [0u8, 2, 4, 6, 8, 10, 12, 14] {
+            let p = hevc_packet(&avcc(&[sei.clone(), nal(kind, 2, &[0xaf])]));
+            assert_eq!(p.non_reference_at, Some(2), "type {kind}");
+            assert!(hevc_disposable(&p, Some(2)), "type {kind} on the top sub-layer");
+            assert!(!hevc_disposable(&p, Some(3)), "type {kind} below the top: higher ones may refer to it");
+            assert!(!hevc_disposable(&p, None), "type {kind}, the stream's sub-layers unknown");
+        }
+        for kind in [1u8, 3, 9, 16, 19, 21] {
+            let p = hevc_packet(&annexb(&[nal(kind, 0, &[0xaf])]));
+            assert_eq!(p.non_reference_at, None, "type {kind} is a reference (or an IRAP) picture");
+            assert!(!hevc_disposable(&p, Some(0)));
+        }
+        // Slices of one picture that disagree, or no slice at all: unsure.
+        assert_eq!(hevc_packet(&annexb(&[nal(0, 0, &[0xaf]), nal(1, 0, &[0xaf])])).non_reference_at, None);
+        assert_eq!(hevc_packet(&annexb(&[nal(0, 0, &[0xaf]), nal(0, 1, &[0xaf])])).non_reference_at, None);
+        assert_eq!(hevc_packet(&annexb(std::slice::from_ref(&sei))), HevcPacket::default());
+        assert_eq!(hevc_packet(&[0x12, 0x34]), HevcPacket::default());
+        // Parameter sets in band, in Annex B extradata and in an hvcC record.
+        assert_eq!(hevc_packet(&annexb(&[sps.clone(), nal(19, 0, &[0xaf])])).top_sub_layer, Some(2));
+        assert_eq!(hevc_top_sub_layer(&annexb(std::slice::from_ref(&sps))), Some(2));
+        let mut hvcc = vec![1u8];
+        hvcc.extend_from_slice(&[0; 21]);
+        hvcc.push(2); // two arrays: a VPS (type 32), then the SPS
+        let vps = nal(32, 0, &[0x0c, 0x01]);
+        for unit in [&vps, &sps] {
+            hvcc.extend_from_slice(&[unit[0] >> 1, 0, 1]);
+            hvcc.extend_from_slice(&(unit.len() as u16).to_be_bytes());
+            hvcc.extend_from_slice(unit);
+        }
+        assert_eq!(hevc_top_sub_layer(&hvcc), Some(2));
+        assert_eq!(hevc_top_sub_layer(&hvcc[..hvcc.len() - 2]), None, "a truncated record is none");
+        assert_eq!(hevc_top_sub_layer(&[]), None);
     }
 }

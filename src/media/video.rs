@@ -7,7 +7,7 @@
 //! debug output, so a damaged file gives flat360's one-line errors, not decoder chatter; the
 //! errors it would have printed are counted as damage instead ([`super::ffmpeg_log`]).
 
-use super::selection::{h264_disposable, intra_only, Selection};
+use super::selection::{h264_disposable, hevc_disposable, hevc_packet, hevc_top_sub_layer, intra_only, Selection};
 use crate::error::{Error, Result};
 use crate::remap::{Plane, Samples, SharedSamples};
 use ff::format::Pixel;
@@ -236,6 +236,9 @@ pub struct Decoder {
     skipper: Option<Skipper>,
     /// Keyframe flags of the packets sent, by pts, until their frames come out.
     keys: BTreeMap<i64, bool>,
+    /// An HEVC stream's highest temporal sub-layer, from the parameter sets of its codec
+    /// configuration (in-band ones update it as they come).
+    hevc_top: Option<u8>,
 }
 
 /// Packets read ahead of those sent to the decoder before a packet's place in presentation
@@ -279,9 +282,15 @@ struct Skipper {
     intra: bool,
     keyframes_only: bool,
     h264: bool,
+    /// HEVC: sub-layer non-reference pictures of the top sub-layer are told from their packets.
+    hevc: bool,
+    /// The stream's highest temporal sub-layer, when its parameter sets have said.
+    hevc_top: Option<u8>,
     depth: u64,
     /// Video packets read.
     read: u64,
+    /// Packets sent to the decoder.
+    sent: u64,
     /// Read, not yet sent or skipped, in decoding order: (order, packet).
     ahead: VecDeque<(i64, ff::Packet)>,
     /// Read, not yet numbered: order → (read position, keyframe, has a pts).
@@ -303,6 +312,23 @@ impl Skipper {
     fn slot(&mut self, index: u64) -> Option<&mut Slot> {
         let k = index.checked_sub(self.chosen_from)?;
         self.chosen.get_mut(k as usize)
+    }
+}
+
+/// A copy of the codec parameters' extradata (the parameter sets of H.264's avcC or HEVC's
+/// hvcC record, or Annex B ones); empty when there is none. ffmpeg-next has no safe accessor.
+#[allow(unsafe_code)]
+fn extradata(p: &ff::codec::Parameters) -> Vec<u8> {
+    // SAFETY: `p` holds a valid AVCodecParameters for the duration of the borrow, and FFmpeg
+    // keeps its `extradata` either null or pointing at `extradata_size` readable bytes; the
+    // bytes are copied before the borrow ends.
+    unsafe {
+        let raw = p.as_ptr();
+        let (data, size) = ((*raw).extradata, (*raw).extradata_size);
+        if data.is_null() || size <= 0 {
+            return Vec::new();
+        }
+        std::slice::from_raw_parts(data, size as usize).to_vec()
     }
 }
 
@@ -385,6 +411,9 @@ impl Decoder {
         let rate = st.avg_frame_rate();
         let frame_rate =
             (rate.numerator() > 0 && rate.denominator() > 0).then(|| (rate.numerator(), rate.denominator()));
+        let hevc_top = (st.parameters().id() == ff::codec::Id::HEVC)
+            .then(|| hevc_top_sub_layer(&extradata(&st.parameters())))
+            .flatten();
         let mut ctx = ff::codec::context::Context::from_parameters(st.parameters())
             .map_err(|e| ff_err(src, "codec parameters", e))?;
         // FFmpeg's decoders are bit-exact whatever the thread count, so decode on every core.
@@ -416,6 +445,7 @@ impl Decoder {
             selection: None,
             skipper: None,
             keys: BTreeMap::new(),
+            hevc_top,
         })
     }
 
@@ -426,7 +456,8 @@ impl Decoder {
     /// depends on it: with only keyframes wanted the decoder skips the others
     /// (`AVDISCARD_NONKEY`, and their packets are not sent), an intra-only codec (MJPEG)
     /// decodes only wanted pictures, and an H.264 picture that is no reference (every slice
-    /// with `nal_ref_idc` 0) is not decoded unless wanted. A frame decoded only as a reference
+    /// with `nal_ref_idc` 0) or an HEVC sub-layer non-reference picture of the stream's top
+    /// sub-layer is not decoded unless wanted. A frame decoded only as a reference
     /// is given out as skipped too (its pixels are not hashed). Numbering, times and
     /// keyframe flags are those of a full decode.
     pub fn select(&mut self, selection: Selection) {
@@ -445,8 +476,11 @@ impl Decoder {
                 intra,
                 keyframes_only,
                 h264: id == ff::codec::Id::H264,
+                hevc: id == ff::codec::Id::HEVC,
+                hevc_top: self.hevc_top,
                 depth: if intra { 0 } else { REORDER_DEPTH },
                 read: 0,
+                sent: 0,
                 ahead: VecDeque::new(),
                 unchosen: BTreeMap::new(),
                 chosen: VecDeque::new(),
@@ -465,6 +499,12 @@ impl Decoder {
     /// True when frames may be left undecoded ([`Decoder::select`]).
     pub fn skips(&self) -> bool {
         self.skipper.is_some()
+    }
+
+    /// With frames left undecoded: how many packets were sent to the decoder so far (the
+    /// wanted pictures and those they depend on).
+    pub fn packets_sent(&self) -> Option<u64> {
+        self.skipper.as_ref().map(|sk| sk.sent)
     }
 
     /// The next frame of the recording, decoded or left undecoded, or `None` at the end.
@@ -714,18 +754,31 @@ impl Decoder {
             let Some((order, packet)) = sk.ahead.pop_front() else { return true };
             let data = packet.data().unwrap_or(&[]);
             let (intra, keyframes_only, h264) = (sk.intra, sk.keyframes_only, sk.h264);
+            // An HEVC packet's parameter sets (they may come in band) before its picture.
+            let hevc = sk.hevc.then(|| hevc_packet(data));
+            if let Some(top) = hevc.and_then(|p| p.top_sub_layer) {
+                sk.hevc_top = Some(top);
+            }
+            let hevc_top = sk.hevc_top;
             let Some(slot) = sk.slot(index) else { continue };
             if slot.packet_sha256.is_empty() {
                 slot.packet_sha256 = hex::encode(Sha256::digest(data));
             }
             let wanted = slot.wanted.iter().any(|w| *w);
-            let skip = !wanted && (intra || (keyframes_only && !packet.is_key()) || (h264 && h264_disposable(data)));
+            let skip = !wanted
+                && (intra
+                    || (keyframes_only && !packet.is_key())
+                    || (h264 && h264_disposable(data))
+                    || hevc.is_some_and(|p| hevc_disposable(&p, hevc_top)));
             if skip {
                 slot.state = SlotState::Skipped;
                 continue;
             }
             match self.decoder.send_packet(&packet) {
                 Ok(()) => {
+                    if let Some(sk) = self.skipper.as_mut() {
+                        sk.sent += 1;
+                    }
                     if let Some(slot) = self.skipper.as_mut().and_then(|sk| sk.slot(index)) {
                         slot.state = SlotState::Sent;
                     }
