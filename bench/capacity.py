@@ -20,7 +20,9 @@ that failed. CPU per camera-frame is the processes' user + system time (/proc/PI
 the hold divided by the frames decoded in it (flat360: flat360_frames_in_total, which counts a
 dropped frame too; ffmpeg: its frame count).
 
-Usage: capacity.py BIN CLIP WORKDIR   (environment: HOLD_SECONDS, WARMUP_SECONDS, MAX_N, ONLY)
+Usage: capacity.py BIN CLIP WORKDIR
+Environment: HOLD_SECONDS, WARMUP_SECONDS, MAX_N, ONLY=flat360|ffmpeg, KEEP_GOING=1 (a failing
+trial is not cut short, so its CPU figures cover the whole hold).
 """
 import os
 import re
@@ -38,6 +40,8 @@ SHARE_OVER = 0.01
 MIN_SHARE_FRAMES = 0.98
 V360 = "v360=input=e:output=flat:h_fov=90:v_fov=58.7155:w=1920:h=1080:interp=linear"
 TICK = os.sysconf("SC_CLK_TCK")
+# KEEP_GOING=1: a failing trial runs its whole hold (its CPU figures then cover all of it).
+KEEP_GOING = os.environ.get("KEEP_GOING", "") not in ("", "0")
 
 
 def free_port():
@@ -167,7 +171,7 @@ def flat360_trial(bin_, url, work, n, hold, warm):
                 v.fail(f"{int(errors)} stream gaps (reconnections)")
             elif over > allowance:
                 v.fail(f"lag over {LAG_LIMIT_S:g} s for {int(over)} frames of one camera (> 1 %)")
-            if not v.ok:
+            if not v.ok and not KEEP_GOING:
                 break
         v.seconds = time.time() - t0
         c1 = cpu_seconds(proc.pid)
@@ -269,7 +273,7 @@ def ffmpeg_trial(url, work, n, hold, warm):
                     v.fail(f"ffmpeg reported: {probs[0][1][:70]}")
                 elif sum(1 for x in lags if x > LAG_LIMIT_S) > allowance:
                     v.fail(f"lag over {LAG_LIMIT_S:g} s in more than 1 % of one process's reports")
-            if not v.ok:
+            if not v.ok and not KEEP_GOING:
                 break
         v.seconds = time.time() - t0
         c1 = [cpu_seconds(c.proc.pid) for c in cams]

@@ -8,7 +8,8 @@
 # (bench/capacity.py says how each is measured).
 #
 # Environment: HOLD_SECONDS (default 60), WARMUP_SECONDS (10), MAX_N (16), BITRATE (8M, of the
-# camera's stream), ONLY=flat360|ffmpeg (one side). A short check: HOLD_SECONDS=10 MAX_N=2.
+# camera's stream), ONLY=flat360|ffmpeg (one side), KEEP_GOING=1 (failing trials run their whole
+# hold, for CPU figures on a loaded machine). A short check: HOLD_SECONDS=10 MAX_N=2.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=target/release/flat360

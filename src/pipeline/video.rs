@@ -23,6 +23,11 @@ use std::time::Instant;
 /// Frames waiting between two stages.
 const QUEUE: usize = 4;
 
+/// Decoded frames of a live source waiting for the remap stage: about half a second of a
+/// 15 fps camera, so a moment's stall of the machine (other cameras, other work) is taken up
+/// as lag instead of being a dropped frame; a stage slower than the camera still drops.
+const LIVE_QUEUE: usize = 8;
+
 /// The luma and chroma tables of one view.
 #[derive(Clone)]
 pub struct YuvLuts {
@@ -613,7 +618,7 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
     std::thread::scope(|s| -> Result<()> {
         let (itx, irx) = bounded::<StreamInfo>(1);
         let (stx, srx) = bounded::<Option<Selection>>(1);
-        let (ftx, frx) = bounded::<Decoded>(QUEUE);
+        let (ftx, frx) = bounded::<Decoded>(if job.live { LIVE_QUEUE } else { QUEUE });
         // Decode stage: the decoder lives on its own thread (FFmpeg's scaler is not Send).
         let decode = s.spawn(move || stage.run(itx, srx, ftx));
         // The views are resolved for the size the stream declares, and the decoder told which
