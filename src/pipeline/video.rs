@@ -4,6 +4,7 @@
 //! resolution, each plane with its own table — straight from the decoder's planes.
 
 use super::frames::{FrameLog, Hashed};
+use super::lag::StreamClock;
 use crate::config::{OutputFormat, ViewPlan};
 use crate::error::{Error, Result};
 use crate::geometry::Camera;
@@ -21,6 +22,11 @@ use std::time::Instant;
 
 /// Frames waiting between two stages.
 const QUEUE: usize = 4;
+
+/// Decoded frames of a live source waiting for the remap stage: about half a second of a
+/// 15 fps camera, so a moment's stall of the machine (other cameras, other work) is taken up
+/// as lag instead of being a dropped frame; a stage slower than the camera still drops.
+const LIVE_QUEUE: usize = 8;
 
 /// The luma and chroma tables of one view.
 #[derive(Clone)]
@@ -276,8 +282,9 @@ pub struct Stats {
     pub errors: AtomicU64,
     /// Times work paused because the disk (or quota) was full; it is tried again later.
     pub out_of_space: AtomicU64,
-    /// Milliseconds between a frame's decoding and its remapping, last frame.
-    pub lag_ms: AtomicU64,
+    /// How far the views are behind the source (see [`super::lag`]): the last frame's lag,
+    /// a histogram and the p99 over the last minute.
+    pub lag: super::lag::Lag,
 }
 
 /// What a video job did.
@@ -632,7 +639,7 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
     std::thread::scope(|s| -> Result<()> {
         let (itx, irx) = bounded::<StreamInfo>(1);
         let (stx, srx) = bounded::<Option<Selection>>(1);
-        let (ftx, frx) = bounded::<Decoded>(QUEUE);
+        let (ftx, frx) = bounded::<Decoded>(if job.live { LIVE_QUEUE } else { QUEUE });
         // Decode stage: the decoder lives on its own thread (FFmpeg's scaler is not Send).
         let decode = s.spawn(move || stage.run(itx, srx, ftx));
         // The views are resolved for the size the stream declares, and the decoder told which
@@ -725,11 +732,11 @@ fn remap_frames(
     let mut frames = job.frames.as_ref().map(|(prefix, n)| FrameLog::new(prefix.clone(), &job.source, *n));
     let mut pending: std::collections::VecDeque<Hashed> = std::collections::VecDeque::new();
     let mut own = selection_of(job, views);
+    let mut clock = StreamClock::new(Instant::now());
     for (f, wanted, decoded_at) in decoded {
         summary.frames += 1;
-        if let Some(s) = &job.stats {
-            s.lag_ms.store(decoded_at.elapsed().as_millis() as u64, Ordering::Relaxed);
-        }
+        // A live frame was available when the stream's clock says; a recording's when decoded.
+        let available = if job.live { clock.available(decoded_at, f.time) } else { decoded_at };
         if let Some(b) = bar {
             b.inc(1);
         }
@@ -744,7 +751,7 @@ fn remap_frames(
             }
         }
         let wanted = wanted.unwrap_or_else(|| own.choose(f.index, f.time, f.key));
-        process_frame(job, views, (luts, bgs), senders, (&f, &wanted), frames.as_mut(), summary)?;
+        process_frame(job, views, (luts, bgs), senders, (&f, &wanted, available), frames.as_mut(), summary)?;
     }
     match (&job.ledger, frames.as_mut()) {
         (Some(l), Some(log)) => {
@@ -763,7 +770,7 @@ fn process_frame(
     views: &[VideoView],
     (luts, bgs): (&[YuvLuts], &[[u8; 3]]),
     senders: &[Sender<Rendered>],
-    (f, wanted): (&VideoFrame, &[bool]),
+    (f, wanted, available): (&VideoFrame, &[bool], Instant),
     frames: Option<&mut FrameLog>,
     summary: &mut VideoSummary,
 ) -> Result<()> {
@@ -781,7 +788,15 @@ fn process_frame(
         (Some((l, log)), Some(h)) => log.push_hash(&h, l),
         _ => Ok(()),
     };
+    // The frame's lag ends when its views are on their way (or when it is known no view wants it).
+    let lagged = || {
+        if let Some(s) = &job.stats {
+            let now = Instant::now();
+            s.lag.record(now.saturating_duration_since(available), now);
+        }
+    };
     if wanted.is_empty() {
+        lagged();
         return commit(hashed);
     }
     let planes = planes?;
@@ -795,6 +810,7 @@ fn process_frame(
             .send(r)
             .map_err(|_| Error::Internal(format!("view '{}': its writer stopped", views[k].plan.name)))?;
     }
+    lagged();
     commit(hashed)
 }
 
