@@ -106,7 +106,65 @@ fn dual() {
     }
 }
 
+fn kb_table() -> Vec<Case> {
+    use LensKind::*;
+    vec![
+        Case {
+            k: Some([-0.03, 0.002, 0.0, 0.0]), ..Case::new("k −0.03, 0.002; 190°, 6 lines", KannalaBrandt, 190.0)
+        },
+        Case {
+            k: Some([-0.03, 0.002, 0.0, 0.0]),
+            extra_lines: true,
+            ..Case::new("k −0.03, 0.002; 190°, 14 lines", KannalaBrandt, 190.0)
+        },
+        Case {
+            k: Some([0.02, -0.01, 0.003, -0.0005]),
+            extra_lines: true,
+            ..Case::new("k 0.02, −0.01, 0.003, −0.0005; 200°, 14 lines", KannalaBrandt, 200.0)
+        },
+        Case {
+            k: Some([0.05, 0.0, 0.0, 0.0]),
+            extra_lines: true,
+            pitch: 5.0,
+            noise: 3.0,
+            jpeg: Some(85),
+            ..Case::new("k 0.05; 170°, pitch 5°, noise + JPEG q85, 14 lines", KannalaBrandt, 170.0)
+        },
+        Case {
+            k: Some([-1.0 / 24.0, 1.0 / 1920.0, 0.0, 0.0]),
+            extra_lines: true,
+            ..Case::new("k −1/24, 1/1920 (≈ equisolid); 180°, 14 lines", KannalaBrandt, 180.0)
+        },
+    ]
+}
+
+fn kb() {
+    println!();
+    println!("| Kannala–Brandt case (`--lens kannala-brandt`) | fov error ° (σ) | k found (σ), k1..kn fitted | θ(r) error ° (max over the circle) | tilt error ° (σ) |");
+    println!("|---|---|---|---|---|");
+    for c in kb_table() {
+        let (cal, e) = run(&c, true, true);
+        let f = cal.lens_fit.as_ref().expect("fitted");
+        let (k, ks) = (f.k.unwrap_or_default(), f.k_sigma.unwrap_or_default());
+        let ks_text: Vec<String> = (0..f.k_fitted).map(|j| format!("{:+.4} ({:.4})", k[j], ks[j])).collect();
+        println!(
+            "| {} | {:+.2} ({:.2}) | {} | {:.2} | {:.2} ({:.2}) |",
+            c.name,
+            e.fov_deg,
+            e.fov_sigma,
+            ks_text.join(", "),
+            e.theta_deg,
+            e.tilt_deg,
+            e.tilt_sigma
+        );
+    }
+}
+
 fn main() {
+    if std::env::args().any(|a| a == "--kb") {
+        kb();
+        return;
+    }
     println!(
         "| case | centre error px (σ) | radius error % (σ) | fov error ° (σ) | lens found | tilt true ° | tilt error ° (σ) |"
     );
@@ -145,5 +203,6 @@ fn main() {
          lens model right in {} of {} cases",
         right_lens.0, right_lens.1
     );
+    kb();
     dual();
 }

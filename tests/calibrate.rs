@@ -61,6 +61,80 @@ fn a_dark_scene_with_burnt_in_text() {
 }
 
 #[test]
+fn kannala_brandt_coefficients_are_fitted_from_the_lines() {
+    // A lens between equidistant and equisolid, as OpenCV's fisheye calibration gives them.
+    let c = Case {
+        k: Some([-0.03, 0.002, 0.0, 0.0]),
+        extra_lines: true,
+        ..Case::new("kannala-brandt 190", LensKind::KannalaBrandt, 190.0)
+    };
+    let (cal, e) = run(&c, true, true);
+    let fit = cal.lens_fit.as_ref().expect("fitted");
+    let (k, ks) = (fit.k.expect("k"), fit.k_sigma.expect("k_sigma"));
+    assert!(fit.k_fitted >= 1 && ks[0] > 0.0, "{fit:?}");
+    // The mapping θ(r) is what the lines fix (k1 alone stands in for k1 and k2 when the lines
+    // do not support two): within about a degree over the whole circle.
+    assert!(e.theta_deg < 1.5, "θ(r) off by {:.3}° ({k:?})", e.theta_deg);
+    assert!(
+        e.fov_deg.abs() < 1.0 && e.fov_deg.abs() < (3.0 * e.fov_sigma).max(0.1),
+        "fov {:+.2}° σ {:.2}",
+        e.fov_deg,
+        e.fov_sigma
+    );
+    assert!(k[0] < 0.0, "k1 {} ± {}: the lens squeezes the rim", k[0], ks[0]);
+    // The camera block carries them, and builds.
+    let spec = cal.spec();
+    assert_eq!(spec.k, Some(k));
+    assert_eq!(spec.k_sigma, Some(ks));
+    assert!(e.tilt_deg < 2.0, "tilt {:.2}°", e.tilt_deg);
+    // `-o camera.toml` writes them in the camera block, which the configuration reads back.
+    let text = flat360::cmds::calibrate::camera_toml(&cal, "kb", Path::new("kb.png"));
+    let cfg = Config::parse(&text, Path::new("camera.toml")).expect("parses");
+    let cam = &cfg.camera[0];
+    assert_eq!(cam.lens, Some(LensField::Model(LensKind::KannalaBrandt)), "{text}");
+    let written = cam.k.expect("k written");
+    assert!((0..4).all(|j| (written[j] - k[j]).abs() < 1e-6), "{text}");
+    assert!(cam.k_sigma.is_some_and(|s| (s[0] - ks[0]).abs() < 1e-6), "{text}");
+}
+
+#[test]
+fn measure_propagates_the_fitted_kannala_brandt_coefficients() {
+    use flat360::geometry::Vec3;
+    use flat360::measure::{measure_with_model, Click, Reference, Request};
+    let c = Case {
+        k: Some([-0.03, 0.002, 0.0, 0.0]),
+        extra_lines: true,
+        ..Case::new("kannala-brandt 190", LensKind::KannalaBrandt, 190.0)
+    };
+    let (cal, _) = run(&c, true, false);
+    let spec = cal.spec();
+    // Pole 1 (120 cm at x 200, z 150), its foot and top where the true camera sees them.
+    let truth = c.camera();
+    let px = |y: f64| {
+        let p = cases::scene().pixel_of(&truth, Vec3::new(200.0, y, 150.0)).expect("seen");
+        Click { u: p[0], v: p[1] }
+    };
+    let req = Request {
+        feet: px(0.0),
+        head: px(120.0),
+        reference: Reference::CameraHeight { height: 150.0, sigma: 0.0 },
+        verticals: Vec::new(),
+        click_sigma: 0.5,
+    };
+    let with_k = measure_with_model(&spec, c.size[0], c.size[1], &req).expect("measures");
+    let without_k = measure_with_model(&CameraSpec { k_sigma: None, ..spec.clone() }, c.size[0], c.size[1], &req)
+        .expect("measures");
+    let (a, b) = (with_k.contributions.lens, without_k.contributions.lens);
+    assert!(a > b * 1.01 && b > 0.0, "lens contribution with k_sigma {a:.3} cm, without {b:.3} cm");
+    assert!(
+        (with_k.height - 120.0).abs() < 3.0 * with_k.height_sigma,
+        "{:.2} ± {:.2}",
+        with_k.height,
+        with_k.height_sigma
+    );
+}
+
+#[test]
 fn a_tilted_stereographic_lens_is_levelled() {
     let c = Case { pitch: 8.0, roll: -5.0, ..Case::new("stereographic 160, pitch 8", LensKind::Stereographic, 160.0) };
     let e = within_targets(&c, true, true);

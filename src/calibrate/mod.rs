@@ -139,6 +139,7 @@ impl Calibration {
                         Some(a) if a.fov_fit != FovFit::Fixed => Some(a.fov_sigma[k]),
                         _ => self.fov_sigma,
                     };
+                    l.k_sigma = self.lens_fit.as_ref().and_then(|f| f.k_sigma);
                 }
             }
             _ => {
@@ -147,15 +148,20 @@ impl Calibration {
                     s.radius_sigma = Some(self.circles[0].radius_sigma);
                 }
                 s.fov_sigma = self.fov_sigma;
+                s.k_sigma = self.lens_fit.as_ref().and_then(|f| f.k_sigma);
             }
         }
         s
     }
 
-    /// The parameters that carry an uncertainty: each circle's centre and radius, then the fov.
+    /// The parameters that carry an uncertainty: each circle's centre and radius, the fov,
+    /// then (Kannala–Brandt) k1..k4.
     fn params(&self) -> Vec<f64> {
         let mut p: Vec<f64> = self.circles.iter().flat_map(|c| [c.center[0], c.center[1], c.radius]).collect();
         p.push(self.fov);
+        if let Some(k) = self.k() {
+            p.extend(k);
+        }
         p
     }
 
@@ -163,13 +169,31 @@ impl Calibration {
         let mut s: Vec<f64> =
             self.circles.iter().flat_map(|c| [c.center_sigma[0], c.center_sigma[1], c.radius_sigma]).collect();
         s.push(self.fov_sigma.unwrap_or(0.0));
+        if let Some(k) = self.lens_fit.as_ref().and_then(|f| f.k_sigma) {
+            s.extend(k);
+        }
         s
+    }
+
+    /// The Kannala–Brandt coefficients, when they were fitted.
+    pub fn k(&self) -> Option<[f64; 4]> {
+        self.lens_fit.as_ref().and_then(|f| f.k)
+    }
+
+    /// The geometry model of the lens found (with its coefficients).
+    pub fn model(&self) -> crate::geometry::LensModel {
+        match (self.lens, self.k()) {
+            (LensKind::KannalaBrandt, Some(k)) => crate::geometry::LensModel::KannalaBrandt { k },
+            (kind, _) => plumb::model_of(kind),
+        }
     }
 }
 
 /// The camera block for parameters `p` (see [`Calibration::params`]).
 fn spec_with(c: &Calibration, p: &[f64]) -> CameraSpec {
-    let fov = p[p.len() - 1];
+    let at = 3 * c.circles.len();
+    let fov = p[at];
+    let kb = (p.len() >= at + 5).then(|| [p[at + 1], p[at + 2], p[at + 3], p[at + 4]]);
     let (yaw, pitch, roll) = match &c.tilt {
         Some(t) => (Some(t.camera_yaw), Some(t.camera_pitch), Some(t.camera_roll)),
         None => (None, None, None),
@@ -189,6 +213,7 @@ fn spec_with(c: &Calibration, p: &[f64]) -> CameraSpec {
                     radius: Some(p[3 * k + 2]),
                     fov: Some(fov),
                     lens: Some(c.lens),
+                    k: kb,
                     yaw: Some(pose.yaw),
                     pitch: (pose.pitch != 0.0).then_some(pose.pitch),
                     roll: Some(pose.roll),
@@ -200,6 +225,7 @@ fn spec_with(c: &Calibration, p: &[f64]) -> CameraSpec {
         _ => CameraSpec {
             lens: Some(LensField::Model(c.lens)),
             fov: Some(fov),
+            k: kb,
             center: Some([p[0], p[1]]),
             radius: Some(p[2]),
             ..base
@@ -244,11 +270,11 @@ fn check_clicks(o: &Options, w: u32, h: u32) -> Result<()> {
             ));
         }
     }
-    if o.lens == Some(LensKind::KannalaBrandt) {
+    if o.lens == Some(LensKind::KannalaBrandt) && o.lines.is_empty() {
         return Err(Error::param(
             "--lens",
             "kannala-brandt",
-            "calibrate does not fit Kannala–Brandt coefficients: give one of equidistant, equisolid, stereographic, orthographic",
+            "Kannala–Brandt coefficients are fitted from lines straight in the world: give --line U,V:U,V:… (or another --lens)",
         ));
     }
     Ok(())
@@ -313,7 +339,11 @@ pub fn calibrate(b: &Brightness, o: &Options) -> Result<Calibration> {
             Some(k) => vec![k],
             None => vec![LensKind::Equidistant, LensKind::Equisolid, LensKind::Stereographic, LensKind::Orthographic],
         };
-        let fit = plumb::fit(&lines, &circles, &kinds)?;
+        let fit = if o.lens == Some(LensKind::KannalaBrandt) {
+            plumb::fit_kannala_brandt(&lines, &circles)?
+        } else {
+            plumb::fit(&lines, &circles, &kinds)?
+        };
         (fit.lens, fit.fov, Some(fit.fov_sigma), Some(fit))
     };
     let mount = o.mount.unwrap_or(if lenses == 1 { Mount::Ceiling } else { Mount::Wall });
@@ -337,7 +367,7 @@ pub fn calibrate(b: &Brightness, o: &Options) -> Result<Calibration> {
     if lenses == 2 && o.align {
         let c = &cal.circles;
         let start = overlap::Start {
-            model: plumb::model_of(cal.lens),
+            model: cal.model(),
             circles: [0, 1].map(|k| [c[k].center[0], c[k].center[1], c[k].radius]),
             circle_sigmas: [0, 1].map(|k| [c[k].center_sigma[0], c[k].center_sigma[1], c[k].radius_sigma]),
             fov: [cal.fov; 2],

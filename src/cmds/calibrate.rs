@@ -216,6 +216,22 @@ fn r3(x: f64) -> f64 {
     (x * 1000.0).round() / 1000.0
 }
 
+/// Seven decimals: Kannala–Brandt coefficients (k4 of a real lens is some 1e-4).
+fn r7(x: f64) -> f64 {
+    (x * 1e7).round() / 1e7
+}
+
+/// `k = [..]` and `k_sigma = [..]` lines of a camera block, when the coefficients were fitted.
+fn k_lines(s: &mut String, c: &Calibration) {
+    if let (Some(k), Some(f)) = (c.k(), c.lens_fit.as_ref()) {
+        let list = |v: [f64; 4]| v.map(|x| r7(x).to_string()).join(", ");
+        let _ = writeln!(s, "k = [{}]   # k1..k{} fitted by the plumb lines, the rest held at 0", list(k), f.k_fitted);
+        if let Some(ks) = f.k_sigma {
+            let _ = writeln!(s, "k_sigma = [{}]", list(ks));
+        }
+    }
+}
+
 /// The `--json` document (keys of SPEC §10, each value with its `_sigma`).
 pub fn json_report(a: &CalibrateArgs, c: &Calibration, seen: &str) -> Value {
     let circle = |k: usize| {
@@ -254,6 +270,10 @@ pub fn json_report(a: &CalibrateArgs, c: &Calibration, seen: &str) -> Value {
         "lens_candidates": c.lens_fit.as_ref().map(|f| f.candidates.iter().map(|k| json!({
             "lens": k.lens.name(), "fov": r3(k.fov), "fov_sigma": r3(k.fov_sigma), "rms_deg": r3(k.rms_deg),
         })).collect::<Vec<_>>()),
+        "k": c.k().map(|k| k.map(r7)),
+        "k_sigma": c.lens_fit.as_ref().and_then(|f| f.k_sigma).map(|k| k.map(r7)),
+        "k_fitted": c.lens_fit.as_ref().filter(|f| f.k.is_some()).map(|f| f.k_fitted),
+        "k_correlation": c.lens_fit.as_ref().filter(|f| f.k.is_some()).map(|f| f.k_correlation.iter().map(|row| row.iter().map(|v| r3(*v)).collect::<Vec<_>>()).collect::<Vec<_>>()),
         "mount": c.mount.name(),
         "camera_pitch": t.map(|t| r3(t.camera_pitch)),
         "camera_pitch_sigma": t.map(|t| r3(t.camera_pitch_sigma)),
@@ -391,6 +411,14 @@ pub fn text_report(c: &Calibration, seen: &str) -> String {
                     "; the lines do not tell the models apart"
                 }
             );
+            if let (Some(k), Some(ks)) = (f.k, f.k_sigma) {
+                let _ = writeln!(
+                    s,
+                    "  Kannala–Brandt k1..k4 = {} (k1..k{} fitted, the rest held at 0)",
+                    (0..4).map(|j| format!("{:.6} ± {:.6}", k[j], ks[j])).collect::<Vec<_>>().join(", "),
+                    f.k_fitted
+                );
+            }
             for k in &f.candidates {
                 let _ = writeln!(
                     s,
@@ -564,6 +592,7 @@ pub fn camera_toml(c: &Calibration, name: &str, input: &Path) -> String {
                         };
                         let _ = writeln!(s, "fov = {}   {fov_note}", r3(al.fov[k]));
                         let _ = writeln!(s, "lens = \"{}\"   {lens_note}", c.lens.name());
+                        k_lines(&mut s, c);
                         let _ = writeln!(s, "yaw = {}   {}", r3(p.yaw), note(ps.yaw));
                         let _ = writeln!(s, "pitch = {}   {}", r3(p.pitch), note(ps.pitch));
                         let roll_note = if k == 0 {
@@ -598,6 +627,7 @@ pub fn camera_toml(c: &Calibration, name: &str, input: &Path) -> String {
                     None => {
                         let _ = writeln!(s, "fov = {}   {fov_note}", r2(c.fov));
                         let _ = writeln!(s, "lens = \"{}\"   {lens_note}", c.lens.name());
+                        k_lines(&mut s, c);
                         let _ = writeln!(s, "yaw = {}   # not aligned (--no-align)", if k == 0 { 0.0 } else { 180.0 });
                         let _ = writeln!(s, "roll = {}", c.lens_roll[k]);
                         sigmas(&mut s, k);
@@ -608,6 +638,7 @@ pub fn camera_toml(c: &Calibration, name: &str, input: &Path) -> String {
         _ => {
             let ci = &c.circles[0];
             let _ = writeln!(s, "lens = \"{}\"   {lens_note}", c.lens.name());
+            k_lines(&mut s, c);
             let _ = writeln!(s, "fov = {}   {fov_note}", r3(c.fov));
             let _ = writeln!(s, "center = [{}, {}]   {}", r3(ci.center[0]), r3(ci.center[1]), centre_note(0));
             let _ = writeln!(s, "radius = {}   {}", r3(ci.radius), circle_note(0));

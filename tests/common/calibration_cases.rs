@@ -35,6 +35,10 @@ pub struct Case {
     pub text: bool,
     /// Jitter of each click, pixels.
     pub click_jitter: f64,
+    /// Kannala–Brandt k1..k4 (with `lens` kannala-brandt).
+    pub k: Option<[f64; 4]>,
+    /// Also click the walls' grid lines 100 cm up and four more floor-tile edges.
+    pub extra_lines: bool,
 }
 
 impl Case {
@@ -53,6 +57,8 @@ impl Case {
             light: 1.0,
             text: false,
             click_jitter: 0.5,
+            k: None,
+            extra_lines: false,
         }
     }
 
@@ -61,6 +67,7 @@ impl Case {
             projection: Some(ProjectionKind::Fisheye),
             lens: Some(LensField::Model(self.lens)),
             fov: Some(self.fov),
+            k: self.k,
             center: Some(self.center),
             radius: Some(self.radius),
             mount: Some(Mount::Ceiling),
@@ -154,6 +161,19 @@ pub fn lines(c: &Case, rng: &mut Rng) -> Vec<Vec<Click>> {
         (Vec3::new(-hw, 0.0, 250.0), Vec3::new(hw, 0.0, 250.0)),
         (Vec3::new(150.0, 0.0, -hd), Vec3::new(150.0, 0.0, hd)),
     ];
+    let mut segments = segments.to_vec();
+    if c.extra_lines {
+        segments.extend([
+            (Vec3::new(-hw, 100.0, hd), Vec3::new(hw, 100.0, hd)),
+            (Vec3::new(-hw, 100.0, -hd), Vec3::new(hw, 100.0, -hd)),
+            (Vec3::new(hw, 100.0, -hd), Vec3::new(hw, 100.0, hd)),
+            (Vec3::new(-hw, 100.0, -hd), Vec3::new(-hw, 100.0, hd)),
+            (Vec3::new(-100.0, 0.0, -hd), Vec3::new(-100.0, 0.0, hd)),
+            (Vec3::new(-hw, 0.0, 100.0), Vec3::new(hw, 0.0, 100.0)),
+            (Vec3::new(-hw, 0.0, -150.0), Vec3::new(hw, 0.0, -150.0)),
+            (Vec3::new(300.0, 0.0, -hd), Vec3::new(300.0, 0.0, hd)),
+        ]);
+    }
     let mut out = Vec::new();
     for (a, b) in segments {
         let mut pts = Vec::new();
@@ -208,6 +228,9 @@ pub struct Errors {
     pub tilt_sigma: f64,
     pub center_sigma: f64,
     pub radius_sigma_pct: f64,
+    /// Largest error of the angle off the axis, θ(r), the found lens gives over the image
+    /// circle (0…0.98 R), degrees.
+    pub theta_deg: f64,
 }
 
 /// The camera's up direction in its own frame.
@@ -215,11 +238,31 @@ fn up_in_camera(r: &Mat3) -> Vec3 {
     r.apply_transpose(Vec3::new(0.0, 1.0, 0.0))
 }
 
+/// Largest |θ_found(r) − θ_true(r)| over 0…0.98 R of the true circle, degrees.
+pub fn theta_error(truth: &Camera, found: &Camera, c: &Case) -> f64 {
+    use flat360::geometry::Projection;
+    let (Projection::Fisheye(a), Projection::Fisheye(b)) = (&truth.projection, &found.projection) else {
+        return f64::NAN;
+    };
+    let mut worst: f64 = 0.0;
+    for i in 1..=98 {
+        let r = c.radius * i as f64 / 100.0;
+        let (u, v) = (c.center[0] + r, c.center[1]);
+        let theta = |d: Vec3| d.z.clamp(-1.0, 1.0).acos().to_degrees();
+        match (a.unproject(u, v), b.unproject(u, v)) {
+            (Some(x), Some(y)) => worst = worst.max((theta(x) - theta(y)).abs()),
+            _ => return f64::NAN,
+        }
+    }
+    worst
+}
+
 /// Runs calibrate on the rendered case with its clicks.
 pub fn run(c: &Case, with_lines: bool, with_verticals: bool) -> (Calibration, Errors) {
     let img = render(c);
     let mut rng = Rng(0xC0FFEE ^ (c.fov * 100.0) as u64 ^ ((c.pitch * 10.0) as i64 as u64));
     let opts = Options {
+        lens: (c.lens == LensKind::KannalaBrandt).then_some(LensKind::KannalaBrandt),
         lines: if with_lines { lines(c, &mut rng) } else { Vec::new() },
         verticals: if with_verticals { verticals(c, &mut rng) } else { Vec::new() },
         click_sigma: c.click_jitter,
@@ -250,6 +293,7 @@ pub fn run(c: &Case, with_lines: bool, with_verticals: bool) -> (Calibration, Er
         tilt_sigma,
         center_sigma: ci.center_sigma[0].hypot(ci.center_sigma[1]),
         radius_sigma_pct: ci.radius_sigma / c.radius * 100.0,
+        theta_deg: theta_error(&truth, &cal.spec().build(c.size[0], c.size[1]).expect("builds"), c),
     };
     (cal, e)
 }
