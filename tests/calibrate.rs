@@ -294,6 +294,8 @@ fn bad_input_is_one_line_naming_what_to_give() {
     fails_cleanly(&["calibrate", &d("f.png"), "--center", "200,200"], "--radius");
     fails_cleanly(&["calibrate", &d("f.png"), "--fov", "400"], "--fov");
     fails_cleanly(&["calibrate", &d("f.png"), "--annotate", &d("a.xyz")], "--annotate");
+    // Kannala–Brandt coefficients come from lines.
+    fails_cleanly(&["calibrate", &d("f.png"), "--lens", "kannala-brandt"], "give --line");
     // Given instead of found, the circle is used as it is.
     let j = json(&run_ok(&["calibrate", &d("f.png"), "--center", "200,200", "--radius", "199", "--json"]));
     assert_eq!(j["circles_found"], false);

@@ -5,7 +5,8 @@
 //!
 //! - [`circle`](Brightness): the lit disc's boundary, sub-pixel, robust to a circle cut off by
 //!   the frame, burnt-in text and dark scenes (over a video, the brightest of many frames);
-//! - `plumb`: fov and model that make the clicked lines straight (great circles);
+//! - `plumb`: fov and model (or Kannala–Brandt coefficients) that make the clicked lines
+//!   straight (great circles);
 //! - `tilt`: `measure`'s levelling from verticals, as `camera_yaw/pitch/roll`;
 //! - `overlap`: a dual fisheye's fields of view and relative orientation of its lenses, from
 //!   where both see (photometric, in the overlap band), and the misalignment before and after;

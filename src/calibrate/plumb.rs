@@ -10,6 +10,10 @@
 //! minimises the sum over lines, for each model; the model with the clearly smallest misfit
 //! wins. One sigma of F from the misfit's curvature (`σ² = 2 s² / S''`, `s²` the misfit per
 //! degree of freedom), with the image circle's own uncertainty added by refitting.
+//!
+//! Kannala–Brandt (`fit_kannala_brandt`): the fov and k1..kn by Levenberg–Marquardt on each
+//! click's distance in pixels from its line's fitted great circle, a coefficient added only
+//! while it lowers the misfit clearly; sigmas from `s² (JᵀJ)⁻¹` and the circle's refits.
 
 use super::circle::Circle;
 use super::overlap::{inverse, solve};
