@@ -31,10 +31,7 @@ impl Cluster {
                 Err(e) => return Err(e.to_string()),
             }
             let Some(entry) = kv.entry(&key).await.map_err(|e| e.to_string())? else { return Ok(None) };
-            let owner = serde_json::from_slice::<serde_json::Value>(&entry.value)
-                .ok()
-                .and_then(|v| v["instance"].as_str().map(str::to_string));
-            if entry.operation == kv::Operation::Put && owner.as_deref() != Some(me.as_str()) {
+            if entry.operation == kv::Operation::Put && !owned_by(&entry, &me) {
                 return Ok(None);
             }
             match kv.update(&key, value(&me), entry.revision).await {
@@ -65,10 +62,7 @@ impl Cluster {
             }
             // Still ours under another revision (a renewal whose answer was lost)?
             let Some(entry) = kv.entry(&key).await.map_err(|e| e.to_string())? else { return Ok(None) };
-            let owner = serde_json::from_slice::<serde_json::Value>(&entry.value)
-                .ok()
-                .and_then(|v| v["instance"].as_str().map(str::to_string));
-            if entry.operation != kv::Operation::Put || owner.as_deref() != Some(me.as_str()) {
+            if entry.operation != kv::Operation::Put || !owned_by(&entry, &me) {
                 return Ok(None);
             }
             Ok(kv.update(&key, value(&me), entry.revision).await.ok().map(|revision| Lease { revision }))
@@ -123,4 +117,9 @@ impl Cluster {
             Ok::<_, String>(out)
         })
     }
+}
+
+/// True when the lease `entry` names instance `me` as its owner.
+fn owned_by(entry: &kv::Entry, me: &str) -> bool {
+    serde_json::from_slice::<serde_json::Value>(&entry.value).ok().is_some_and(|v| v["instance"].as_str() == Some(me))
 }
