@@ -42,7 +42,13 @@ fn chroma_camera(camera: &Camera) -> Camera {
     camera.scaled(0.5, camera.width.div_ceil(2), camera.height.div_ceil(2))
 }
 
-fn even_size(plan: &ViewPlan) -> Result<()> {
+/// The luma and chroma tables of a view, made side by side by `make(input, view)`; a video
+/// view needs an even size (4:2:0 chroma).
+fn both_tables(
+    input: &Camera,
+    plan: &ViewPlan,
+    make: impl Fn(&Camera, &Camera) -> Result<Arc<Lut>> + Sync,
+) -> Result<YuvLuts> {
     if !plan.camera.width.is_multiple_of(2) || !plan.camera.height.is_multiple_of(2) {
         return Err(Error::param(
             format!("view '{}': size", plan.name),
@@ -50,27 +56,19 @@ fn even_size(plan: &ViewPlan) -> Result<()> {
             "video views need an even width and height (4:2:0 chroma)",
         ));
     }
-    Ok(())
+    let (luma, chroma) =
+        rayon::join(|| make(input, &plan.camera), || make(&chroma_camera(input), &chroma_camera(&plan.camera)));
+    Ok(YuvLuts { luma: luma?, chroma: chroma? })
 }
 
 /// Fetches (or builds) both tables of a view for frames of `input`.
 pub fn yuv_luts(cache: &LutCache, input: &Camera, plan: &ViewPlan) -> Result<YuvLuts> {
-    even_size(plan)?;
-    let (luma, chroma) = rayon::join(
-        || cache.get(input, &plan.camera, plan.interp, plan.antialias),
-        || cache.get(&chroma_camera(input), &chroma_camera(&plan.camera), plan.interp, plan.antialias),
-    );
-    Ok(YuvLuts { luma: luma?.0, chroma: chroma?.0 })
+    both_tables(input, plan, |i, v| Ok(cache.get(i, v, plan.interp, plan.antialias)?.0))
 }
 
 /// Both tables of a preview of a view ([`Lut::build_preview`]): built every time, never cached.
 pub fn preview_luts(input: &Camera, plan: &ViewPlan) -> Result<YuvLuts> {
-    even_size(plan)?;
-    let (luma, chroma) = rayon::join(
-        || Lut::build_preview(input, &plan.camera, plan.interp, plan.antialias),
-        || Lut::build_preview(&chroma_camera(input), &chroma_camera(&plan.camera), plan.interp, plan.antialias),
-    );
-    Ok(YuvLuts { luma: Arc::new(luma?), chroma: Arc::new(chroma?) })
+    both_tables(input, plan, |i, v| Ok(Arc::new(Lut::build_preview(i, v, plan.interp, plan.antialias)?)))
 }
 
 /// Renders views of one frame, sharing each plane's pyramid between them.
