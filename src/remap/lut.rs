@@ -221,6 +221,42 @@ impl Samples {
     }
 }
 
+/// A probe of a candidate grid: the exact position of a pixel with a single sample, kept
+/// compact (the plans hold hundreds of thousands); `NaN` where no probe was taken or the pixel
+/// does not have exactly one sample (positions of a hit are finite).
+#[derive(Clone, Copy)]
+struct Probe(f64, f64);
+
+impl Probe {
+    fn of(s: Option<Samples>) -> Probe {
+        match s {
+            Some(s) if s.n == 1 && !s.pos[0].0.is_nan() => Probe(s.pos[0].0, s.pos[0].1),
+            _ => Probe(f64::NAN, f64::NAN),
+        }
+    }
+
+    fn samples(self) -> Option<Samples> {
+        (!self.0.is_nan()).then(|| Samples::of(Hit::One(self.0, self.1)))
+    }
+
+    /// The position in fixed point, as the kernels see it.
+    fn fixed(self) -> Option<(i64, i64)> {
+        (!self.0.is_nan()).then(|| (fixed(self.0) as i64, fixed(self.1) as i64))
+    }
+}
+
+/// `du` moved by whole source widths to within half a width of zero (360° sources); the
+/// same as `du - sw * (du / sw).round()` without a library call for the usual small `du`.
+#[inline(always)]
+fn unwrap_width(du: f64, sw: f64) -> f64 {
+    let k = du / sw;
+    if k.abs() < 0.5 {
+        du
+    } else {
+        du - sw * k.round()
+    }
+}
+
 /// The largest pyramid level whose sides divide the source exactly and stay usable.
 fn max_level(w: u32, h: u32) -> u8 {
     let mut l = 0u8;
@@ -813,7 +849,17 @@ unsafe fn span8(dst: &mut [Entry], s: &Span) {
 
 /// A position in source pixels as fixed point.
 fn fixed(u: f64) -> i32 {
-    (u * (1u32 << POS_BITS) as f64).round().clamp(i32::MIN as f64, i32::MAX as f64) as i32
+    let x = u * (1u32 << POS_BITS) as f64;
+    // Rounded half away from zero (`f64::round`), without its library call: truncation and
+    // the exact remainder decide, for every |x| < 2^52 (the rest clamp anyway).
+    let r = if x.abs() < (1u64 << 52) as f64 {
+        let t = x as i64;
+        let rest = x - t as f64;
+        (t + (rest >= 0.5) as i64 - (rest <= -0.5) as i64) as f64
+    } else {
+        x.round()
+    };
+    r.clamp(i32::MIN as f64, i32::MAX as f64) as i32
 }
 
 fn blend_rows(blends: &[BlendEntry], w: u32, h: u32) -> Vec<u32> {
@@ -904,11 +950,11 @@ struct Plan {
     nodes: Vec<Vec<Samples>>,
     /// The probes: the middle of each cell's top side, by node row then cell column
     /// (`None` where the side's two nodes are not both single samples, so no cell needs it)…
-    across: Vec<Vec<Option<Samples>>>,
+    across: Vec<Vec<Probe>>,
     /// …the middle of each cell's left side, by cell row then node column…
-    down: Vec<Vec<Option<Samples>>>,
+    down: Vec<Vec<Probe>>,
     /// …and each cell's centre, by cell row then cell column.
-    centres: Vec<Vec<Option<Samples>>>,
+    centres: Vec<Vec<Probe>>,
     cells: Vec<Smoothness>,
 }
 
@@ -952,9 +998,9 @@ impl Plan {
     fn sampled(&self, x: usize, y: usize) -> Option<Samples> {
         match (self.gx.at(x)?, self.gy.at(y)?) {
             (AxisAt::Node(c), AxisAt::Node(g)) => Some(self.nodes[g][c]),
-            (AxisAt::Middle(c), AxisAt::Node(g)) => *self.across.get(g)?.get(c)?,
-            (AxisAt::Node(c), AxisAt::Middle(g)) => *self.down.get(g)?.get(c)?,
-            (AxisAt::Middle(c), AxisAt::Middle(g)) => *self.centres.get(g)?.get(c)?,
+            (AxisAt::Middle(c), AxisAt::Node(g)) => self.across.get(g)?.get(c)?.samples(),
+            (AxisAt::Node(c), AxisAt::Middle(g)) => self.down.get(g)?.get(c)?.samples(),
+            (AxisAt::Middle(c), AxisAt::Middle(g)) => self.centres.get(g)?.get(c)?.samples(),
         }
     }
 
@@ -1030,7 +1076,7 @@ impl BuildContext<'_> {
                 .into_par_iter()
                 .map(|g| {
                     (0..gx.cells())
-                        .map(|c| (one(g, c) && one(g, c + 1)).then(|| sample(gx.middle(c), gy.nodes[g])))
+                        .map(|c| Probe::of((one(g, c) && one(g, c + 1)).then(|| sample(gx.middle(c), gy.nodes[g]))))
                         .collect()
                 })
                 .collect();
@@ -1038,7 +1084,7 @@ impl BuildContext<'_> {
                 .into_par_iter()
                 .map(|g| {
                     (0..gx.nodes.len())
-                        .map(|c| (one(g, c) && one(g + 1, c)).then(|| sample(gx.nodes[c], gy.middle(g))))
+                        .map(|c| Probe::of((one(g, c) && one(g + 1, c)).then(|| sample(gx.nodes[c], gy.middle(g)))))
                         .collect()
                 })
                 .collect();
@@ -1048,7 +1094,7 @@ impl BuildContext<'_> {
                     (0..gx.cells())
                         .map(|c| {
                             let corners = one(g, c) && one(g, c + 1) && one(g + 1, c) && one(g + 1, c + 1);
-                            corners.then(|| sample(gx.middle(c), gy.middle(g)))
+                            Probe::of(corners.then(|| sample(gx.middle(c), gy.middle(g))))
                         })
                         .collect()
                 })
@@ -1105,7 +1151,7 @@ impl BuildContext<'_> {
             let dist = |a: &Samples, b: &Samples, n: usize| {
                 let mut du = b.pos[0].0 - a.pos[0].0;
                 if self.wrap {
-                    du -= sw * (du / sw).round();
+                    du = unwrap_width(du, sw);
                 }
                 let dv = b.pos[0].1 - a.pos[0].1;
                 (du * du + dv * dv).sqrt() / n as f64
@@ -1146,12 +1192,9 @@ impl BuildContext<'_> {
             (xb, jc, plan.down[g][c + 1]),
         ];
         for (i, j, probe) in probes {
-            let Some(probe) = probe else {
+            let Some(exact) = probe.fixed() else {
                 return Smoothness::Irregular;
             };
-            if probe.n != 1 {
-                return Smoothness::Irregular;
-            }
             let t = (j - ya) as i64;
             let lerp = |p: (i64, i64), r: (i64, i64)| {
                 (p.0 + div_round(m.unwrap(r.0 - p.0) * t, hgt), p.1 + div_round((r.1 - p.1) * t, hgt))
@@ -1160,7 +1203,6 @@ impl BuildContext<'_> {
             let k = (i - xa) as i64;
             let u = l.0 + div_round(m.unwrap(r.0 - l.0), n) * k;
             let v = l.1 + div_round(r.1 - l.1, n) * k;
-            let exact = q(&probe);
             ok &= (m.unwrap(u - exact.0) as f64).abs() <= tol && ((v - exact.1) as f64).abs() <= tol;
         }
         if ok {
@@ -1265,7 +1307,7 @@ impl BuildContext<'_> {
                 .map(|k| {
                     let mut du = n.pos[k].0 - at.0;
                     if self.wrap {
-                        du -= sw * (du / sw).round();
+                        du = unwrap_width(du, sw);
                     }
                     let dv = n.pos[k].1 - at.1;
                     (du * du + dv * dv).sqrt()
@@ -1320,7 +1362,17 @@ fn level_for(scale: f64, allowed: u8) -> u8 {
     if scale.is_nan() || scale < std::f64::consts::SQRT_2 {
         return 0;
     }
-    let l = libm::log2(scale * std::f64::consts::SQRT_2).floor();
+    let x = scale * std::f64::consts::SQRT_2;
+    // floor(log2 x) is the binary exponent, except that `log2` may round to the next whole
+    // number just below a power of two: there (and near one) ask `log2` itself.
+    let bits = x.to_bits();
+    let mantissa = bits & ((1 << 52) - 1);
+    const NEAR: u64 = 1 << 32;
+    let l = if x.is_finite() && mantissa > NEAR && mantissa < (1 << 52) - NEAR {
+        ((bits >> 52) as i64 - 1023) as f64
+    } else {
+        libm::log2(x).floor()
+    };
     (l as u8).min(allowed)
 }
 
@@ -1360,6 +1412,27 @@ mod tests {
         assert_eq!(level_for(3.0, 6), 2);
         assert_eq!(level_for(100.0, 3), 3);
         assert_eq!(level_for(f64::NAN, 3), 0);
+    }
+
+    proptest::proptest! {
+        /// The table build's shortcuts give what the library calls they stand for, so a
+        /// table is the same bytes as before them: rounding to fixed point, unwrapping a
+        /// 360° step, the pyramid level (also next to powers of two, where `log2` rounds).
+        #[test]
+        fn shortcuts_agree_with_the_library(u in -70000.0f64..70000.0, du in -20000.0f64..20000.0,
+                                            s in 1.0f64..300.0, k in 0u32..12, ulps in -8i64..8) {
+            let reference = (u * 65536.0).round().clamp(i32::MIN as f64, i32::MAX as f64) as i32;
+            proptest::prop_assert_eq!(fixed(u), reference);
+            let half = (u.trunc() + 0.5) / 65536.0;
+            proptest::prop_assert_eq!(fixed(half), (half * 65536.0).round() as i32);
+            let sw = 3840.0;
+            proptest::prop_assert_eq!(unwrap_width(du, sw).to_bits(), (du - sw * (du / sw).round()).to_bits());
+            let level = |x: f64| (libm::log2(x * std::f64::consts::SQRT_2).floor() as u8).min(MAX_LEVELS);
+            proptest::prop_assert_eq!(level_for(s, MAX_LEVELS), if s < std::f64::consts::SQRT_2 { 0 } else { level(s) });
+            let edge = f64::from_bits(((2f64.powi(k as i32 + 1) / std::f64::consts::SQRT_2).to_bits() as i64 + ulps) as u64);
+            let want = if edge < std::f64::consts::SQRT_2 { 0 } else { level(edge) };
+            proptest::prop_assert_eq!(level_for(edge, MAX_LEVELS), want);
+        }
     }
 
     /// The AVX2 span writer gives exactly the scalar entries, for spans of every shape: steps
