@@ -1546,8 +1546,14 @@ impl Recording {
     /// keyframe on, so a caller may keep the run — except H.264 pictures that are no
     /// reference and come before `index - behind`, which are not decoded at all (a seek
     /// decodes about half the pictures of a GOP with B-frames). Frames carry their index in
-    /// presentation order.
-    pub fn decode_run(&self, index: u64, behind: u64, ahead: u64, each: &mut dyn FnMut(VideoFrame)) -> Result<()> {
+    /// presentation order. `each` returns false to stop the run there.
+    pub fn decode_run(
+        &self,
+        index: u64,
+        behind: u64,
+        ahead: u64,
+        each: &mut dyn FnMut(VideoFrame) -> bool,
+    ) -> Result<()> {
         let src = self.path.to_string_lossy().into_owned();
         let opts = OpenOptions { file: Some(self.path.clone()), ..OpenOptions::default() };
         let last = index.saturating_add(ahead);
@@ -1572,8 +1578,7 @@ impl Recording {
                             return Ok(());
                         }
                         let done = f.index == last;
-                        each(f);
-                        if done {
+                        if !each(f) || done {
                             return Ok(());
                         }
                     }
@@ -1586,8 +1591,8 @@ impl Recording {
             if f.index > last {
                 break;
             }
-            if f.index + ahead.max(8) >= index {
-                each(f);
+            if f.index + ahead.max(8) >= index && !each(f) {
+                break;
             }
         }
         Ok(())

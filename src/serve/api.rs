@@ -208,6 +208,8 @@ pub(super) struct Located {
     pub(super) frame: Arc<VideoFrame>,
     /// It was in memory.
     pub(super) cached: bool,
+    /// Dropped with the request: the decoding run waits for it (see `frames`).
+    _answering: Option<std::sync::mpsc::SyncSender<()>>,
 }
 
 impl State {
@@ -244,7 +246,14 @@ impl State {
             other => other.into(),
         })?;
         let got = self.frames.get(&listed.id, &rec, index)?;
-        Ok(Located { camera: spec, listed, recording: rec, frame: got.frame, cached: got.cached })
+        Ok(Located {
+            camera: spec,
+            listed,
+            recording: rec,
+            frame: got.frame,
+            cached: got.cached,
+            _answering: got.answering,
+        })
     }
 
     fn located(&self, q: &Query) -> std::result::Result<Located, ApiError> {

@@ -399,8 +399,11 @@ function measureBody() {
 async function measureNow() {
   const body = measureBody();
   if (!body) return;
+  // Answers can come back out of order (a drag sends many): only the latest one is shown.
+  const seq = (st.measureSeq = (st.measureSeq || 0) + 1);
   try {
     const m = await api("/api/measure", null, { ...base(), ...body });
+    if (seq !== st.measureSeq) return;
     st.lastMeasure = body;
     const el = $("measure-result");
     el.textContent = "height " + m.height.toFixed(1) + " ± " + m.height_sigma.toFixed(1) + " (one sigma)\n" +
@@ -409,7 +412,7 @@ async function measureNow() {
       "dominated by " + (m.dominant || "—");
     el.dataset.height = m.height;
     el.dataset.sigma = m.height_sigma;
-  } catch (e) { $("measure-result").textContent = e.message; }
+  } catch (e) { if (seq === st.measureSeq) $("measure-result").textContent = e.message; }
 }
 
 // ---- bookmarks ----
