@@ -838,6 +838,20 @@ impl Decoder {
         (self.time_base.numerator(), self.time_base.denominator())
     }
 
+    /// Starts again after a seek, as a decoder just opened would: nothing in flight, nothing
+    /// remembered of the frames before (first presentation time `first_pts`).
+    fn restart(&mut self, first_pts: Option<i64>) {
+        self.decoder.flush();
+        self.first_pts = first_pts;
+        self.next_index = 0;
+        self.eof_sent = false;
+        self.finished = false;
+        self.keys.clear();
+        self.unreferenced_before = None;
+        self.damage.clear();
+        let _ = self.errors.take();
+    }
+
     /// The next frame, or `None` at the end.
     pub fn next_frame(&mut self) -> Result<Option<VideoFrame>> {
         // The stall deadline counts from when a frame is asked for: time the caller spends
@@ -1547,8 +1561,13 @@ impl Recording {
     /// reference and come before `index - behind`, which are not decoded at all (a seek
     /// decodes about half the pictures of a GOP with B-frames). Frames carry their index in
     /// presentation order. `each` returns false to stop the run there.
+    ///
+    /// `kept` is a decoder an earlier run of this recording left, used again (seeking spares
+    /// opening the file and starting the decoder's threads), and where this run leaves its
+    /// decoder; the caller keeps it for this recording only.
     pub fn decode_run(
         &self,
+        kept: &mut Option<Decoder>,
         index: u64,
         behind: u64,
         ahead: u64,
@@ -1557,35 +1576,48 @@ impl Recording {
         let src = self.path.to_string_lossy().into_owned();
         let opts = OpenOptions { file: Some(self.path.clone()), ..OpenOptions::default() };
         let last = index.saturating_add(ahead);
-        let mut d = Decoder::open(&src, &opts)?;
+        let (mut d, reused) = match kept.take() {
+            Some(d) => (d, true),
+            None => (Decoder::open(&src, &opts)?, false),
+        };
         if let (Some(target), Some(&first)) = (self.pts_of(index), self.pts.first()) {
             let key = self.keys.iter().copied().filter(|&p| p <= target).max();
             if let Some(kp) = key {
                 let ts = rescale(kp, d.time_base, ff::Rational(1, 1_000_000));
                 if d.ictx.seek(ts, ..ts.saturating_add(1)).is_ok() {
-                    d.decoder.flush();
-                    d.first_pts = Some(first);
+                    d.restart(Some(first));
                     // Nothing refers to a picture that is no reference: those shown before
                     // the first frame given out need not be decoded (the others decode to
                     // the same pixels).
                     if d.decoder.id() == ff::codec::Id::H264 {
                         d.unreferenced_before = self.pts_of(index.saturating_sub(behind));
                     }
-                    while let Some(mut f) = d.next_frame()? {
-                        let Some(k) = f.pts.and_then(|p| self.pts.binary_search(&p).ok()) else { continue };
-                        f.index = k as u64;
-                        if f.index > last {
-                            return Ok(());
+                    let run: Result<()> = 'run: {
+                        loop {
+                            let mut f = match d.next_frame() {
+                                Ok(Some(f)) => f,
+                                Ok(None) => break 'run Ok(()),
+                                Err(e) => break 'run Err(e),
+                            };
+                            let Some(k) = f.pts.and_then(|p| self.pts.binary_search(&p).ok()) else { continue };
+                            f.index = k as u64;
+                            if f.index > last {
+                                break 'run Ok(());
+                            }
+                            let done = f.index == last;
+                            if !each(f) || done {
+                                break 'run Ok(());
+                            }
                         }
-                        let done = f.index == last;
-                        if !each(f) || done {
-                            return Ok(());
-                        }
+                    };
+                    if run.is_ok() && d.damage.is_empty() {
+                        *kept = Some(d);
                     }
-                    return Ok(());
+                    return run;
                 }
             }
         }
+        let mut d = if reused { Decoder::open(&src, &opts)? } else { d };
         // Untimed, or the seek failed: from the start, counting.
         while let Some(f) = d.next_frame()? {
             if f.index > last {

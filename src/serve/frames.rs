@@ -8,7 +8,8 @@
 //! outside what it will still give, is asked for (a scrub or a seek elsewhere does not wait
 //! for it); a request for a frame the run is about to give waits for it instead of decoding
 //! again. The cache holds at most [`BUDGET`] bytes of pixels and forgets the least recently
-//! used frames first. Decoding runs one at a time (two cores).
+//! used frames first. Decoding runs one at a time, on one thread that keeps the last
+//! recording's decoder open (two cores).
 
 use crate::error::Result;
 use crate::media::video::{Recording, VideoFrame};
@@ -78,7 +79,8 @@ pub(super) struct Frames {
     lru: Arc<Mutex<Lru>>,
     /// Signalled whenever a frame is kept or a run ends (with `lru`).
     arrived: Arc<Condvar>,
-    decoding: Arc<Mutex<()>>,
+    /// The decoding thread's queue, started with the first frame not in memory.
+    jobs: Mutex<Option<std::sync::mpsc::Sender<Job>>>,
     run: Arc<Mutex<Option<Run>>>,
     /// Runs started so far.
     runs: Arc<std::sync::atomic::AtomicU64>,
@@ -102,9 +104,16 @@ fn cached(lru: &Mutex<Lru>, key: &Key) -> Option<Arc<VideoFrame>> {
     Some(f)
 }
 
+/// A frame to decode, and where to send it.
+struct Job {
+    key: Key,
+    rec: Arc<Recording>,
+    tx: SyncSender<Result<Got>>,
+}
+
 impl Frames {
     /// Frame `index` of recording `id` (scanned as `rec`). A frame not in memory is decoded
-    /// on a thread of its own that hands it over as soon as it is out; see the module.
+    /// on the decoding thread, which hands it over as soon as it is out; see the module.
     pub(super) fn get(&self, id: &str, rec: &Arc<Recording>, index: u64) -> Result<Got> {
         let key = (id.to_string(), index);
         if let Some(frame) = cached(&self.lru, &key) {
@@ -119,73 +128,85 @@ impl Frames {
                 r.stop.store(true, Ordering::SeqCst);
             }
         }
-        let (lru, arrived, decoding, run_slot, runs, rec) = (
-            self.lru.clone(),
-            self.arrived.clone(),
-            self.decoding.clone(),
-            self.run.clone(),
-            self.runs.clone(),
-            rec.clone(),
-        );
         let (tx, rx) = sync_channel::<Result<Got>>(1);
-        let run = move || {
-            let Ok(_one) = decoding.lock() else {
-                let _ = tx.send(Err(crate::Error::Internal("frame cache poisoned".into())));
-                return;
-            };
-            if let Some(frame) = cached(&lru, &key) {
-                let _ = tx.send(Ok(Got { frame, cached: true, answering: None }));
-                return;
+        let gone = || crate::Error::Internal("the decoding thread has stopped".into());
+        {
+            let mut jobs = self.jobs.lock().map_err(|_| gone())?;
+            if jobs.is_none() {
+                *jobs = Some(self.start_decoding()?);
             }
-            runs.fetch_add(1, Ordering::SeqCst);
-            let stop = Arc::new(AtomicBool::new(false));
-            let set_run = |r: Option<Run>| {
-                if let Ok(mut slot) = run_slot.lock() {
-                    *slot = r;
+            jobs.as_ref().ok_or_else(gone)?.send(Job { key, rec: rec.clone(), tx }).map_err(|_| gone())?;
+        }
+        rx.recv().map_err(|_| crate::Error::Internal("the decoding thread ended without a frame".into()))?
+    }
+
+    /// The thread that decodes, one run at a time, keeping the last recording's decoder open
+    /// for the next run of that recording (a seek then spares opening the file and starting
+    /// the decoder's threads; FFmpeg's decoders stay on the thread that opened them).
+    fn start_decoding(&self) -> Result<std::sync::mpsc::Sender<Job>> {
+        let (jobs, queue) = std::sync::mpsc::channel::<Job>();
+        let (lru, arrived, run_slot, runs) =
+            (self.lru.clone(), self.arrived.clone(), self.run.clone(), self.runs.clone());
+        let work = move || {
+            let mut kept: Option<(Arc<Recording>, crate::media::video::Decoder)> = None;
+            for Job { key, rec, tx } in queue {
+                if let Some(frame) = cached(&lru, &key) {
+                    let _ = tx.send(Ok(Got { frame, cached: true, answering: None }));
+                    continue;
                 }
-                arrived.notify_all();
-            };
-            let first = index.saturating_sub(BEHIND);
-            set_run(Some(Run { id: key.0.clone(), next: first, last: index + AHEAD, stop: stop.clone() }));
-            let mut tx = Some(tx);
-            let done = rec.decode_run(index, BEHIND, AHEAD, &mut |f| {
-                if stop.load(Ordering::SeqCst) {
-                    return false;
-                }
-                if f.index < first {
-                    return true;
-                }
-                let f = Arc::new(f);
-                if let Ok(mut l) = lru.lock() {
-                    l.insert((key.0.clone(), f.index), f.clone());
-                }
-                if let Ok(mut slot) = run_slot.lock() {
-                    if let Some(r) = slot.as_mut() {
-                        r.next = f.index + 1;
+                runs.fetch_add(1, Ordering::SeqCst);
+                let index = key.1;
+                let stop = Arc::new(AtomicBool::new(false));
+                let set_run = |r: Option<Run>| {
+                    if let Ok(mut slot) = run_slot.lock() {
+                        *slot = r;
                     }
-                }
-                arrived.notify_all();
-                if f.index == index {
-                    if let Some(tx) = tx.take() {
-                        let (answering, answered) = sync_channel(0);
-                        let _ = tx.send(Ok(Got { frame: f, cached: false, answering: Some(answering) }));
-                        wait_for_answer(&answered, &stop);
+                    arrived.notify_all();
+                };
+                let first = index.saturating_sub(BEHIND);
+                set_run(Some(Run { id: key.0.clone(), next: first, last: index + AHEAD, stop: stop.clone() }));
+                let mut decoder = kept.take().filter(|(r, _)| Arc::ptr_eq(r, &rec)).map(|(_, d)| d);
+                let mut tx = Some(tx);
+                let done = rec.decode_run(&mut decoder, index, BEHIND, AHEAD, &mut |f| {
+                    if stop.load(Ordering::SeqCst) {
+                        return false;
                     }
+                    if f.index < first {
+                        return true;
+                    }
+                    let f = Arc::new(f);
+                    if let Ok(mut l) = lru.lock() {
+                        l.insert((key.0.clone(), f.index), f.clone());
+                    }
+                    if let Ok(mut slot) = run_slot.lock() {
+                        if let Some(r) = slot.as_mut() {
+                            r.next = f.index + 1;
+                        }
+                    }
+                    arrived.notify_all();
+                    if f.index == index {
+                        if let Some(tx) = tx.take() {
+                            let (answering, answered) = sync_channel(0);
+                            let _ = tx.send(Ok(Got { frame: f, cached: false, answering: Some(answering) }));
+                            wait_for_answer(&answered, &stop);
+                        }
+                    }
+                    true
+                });
+                kept = decoder.map(|d| (rec.clone(), d));
+                set_run(None);
+                if let Some(tx) = tx.take() {
+                    let _ = tx.send(done.and_then(|()| {
+                        Err(crate::Error::param("at", format!("frame:{index}"), "past the end of the recording"))
+                    }));
                 }
-                true
-            });
-            set_run(None);
-            if let Some(tx) = tx.take() {
-                let _ = tx.send(done.and_then(|()| {
-                    Err(crate::Error::param("at", format!("frame:{index}"), "past the end of the recording"))
-                }));
             }
         };
         std::thread::Builder::new()
             .name("flat360-decode".into())
-            .spawn(run)
-            .map_err(|e| crate::Error::Internal(format!("cannot start a decoding thread: {e}")))?;
-        rx.recv().map_err(|_| crate::Error::Internal("the decoding thread ended without a frame".into()))?
+            .spawn(work)
+            .map_err(|e| crate::Error::Internal(format!("cannot start the decoding thread: {e}")))?;
+        Ok(jobs)
     }
 
     /// The frame `key` from the run now decoding, when the run will still give it: waits for
@@ -287,5 +308,20 @@ mod tests {
         assert!(!kept(&frames, 16) && !kept(&frames, 17), "the stopped run decoded on");
         assert!(kept(&frames, 27), "the second run decodes ahead once answered");
         assert_eq!(frames.runs.load(Ordering::SeqCst), 2);
+    }
+
+    /// A run on the decoder an earlier run left (seeking back and forth) gives the frames a
+    /// decoder just opened gives.
+    #[test]
+    fn a_kept_decoder_decodes_what_a_new_one_does() {
+        let dir = tempfile::tempdir().unwrap();
+        let rec = recording(dir.path());
+        let fresh = |k: u64| Frames::default().get("r", &rec, k).unwrap().frame.sha256();
+        let frames = Frames::default();
+        for k in [13, 3, 25, 14, 29, 0] {
+            let got = frames.get("r", &rec, k).unwrap();
+            assert_eq!(got.frame.index, k);
+            assert_eq!(got.frame.sha256(), fresh(k), "frame {k} from the kept decoder");
+        }
     }
 }
