@@ -1,5 +1,5 @@
 //! `flat360 serve` through its HTTP API, the real binary on a free port (SPEC §9): the first
-//! line, the token, Host/Origin refusals, paths outside the watch and case folders (never
+//! line, the token, Host/Origin refusals, a request head that never ends, paths outside the watch and case folders (never
 //! opened: a FIFO there would hang an open), every endpoint, byte equality with `extract`
 //! and `measure --json`, export then `verify --reproduce` on the case ledger; and one route
 //! for video frames (SPEC §5): the daemon, `flatten VIDEO`, `extract` and `serve` give the
@@ -77,6 +77,26 @@ fn the_first_line_the_token_and_foreign_pages() {
     let (st, b) = s.get("/api/view?camera=room");
     assert_eq!(st, 400);
     assert!(error_of(&b).contains("recording"), "names the missing parameter");
+}
+
+/// A client that sends its request head slowly (a slow-loris) is cut off after the head's
+/// time limit, and the server answers others meanwhile.
+#[test]
+fn a_request_head_that_never_ends_is_cut_off() {
+    use std::io::{Read, Write};
+    let f = fixture();
+    let s = Server::start(&f.config, &f.dir.path().join("case"), None);
+    let mut slow = std::net::TcpStream::connect(("127.0.0.1", s.port)).unwrap();
+    slow.write_all(format!("GET /api/cameras HTTP/1.1\r\nHost: 127.0.0.1:{}\r\nX-Slow: ", s.port).as_bytes()).unwrap();
+    slow.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+    let started = Instant::now();
+    assert_eq!(s.get("/api/cameras").0, 200, "others are answered while one is slow");
+    let mut rest = Vec::new();
+    let _ = slow.read_to_end(&mut rest);
+    let waited = started.elapsed();
+    assert!(waited < Duration::from_secs(15), "the slow head was cut off after {waited:?}");
+    let text = String::from_utf8_lossy(&rest);
+    assert!(rest.is_empty() || text.starts_with("HTTP/1.1 408"), "nothing served to it: {text}");
 }
 
 #[test]
