@@ -1,7 +1,8 @@
 //! `make bench` (bench/serve.sh): `flat360 serve` over its HTTP API on this machine —
 //! a changed view (new azimuth, elevation and hfov) of a frame already decoded, 1280×720
 //! bicubic with its table built (p50/p95); the drag preview; a seek to another frame of a
-//! 3840×1920 H.264 recording with a 2 s GOP until its first view is ready.
+//! 3840×1920 H.264 recording with a 2 s GOP until its first view is ready; playing (the next
+//! frame's source picture and a preview, one after another).
 //!
 //! Usage: serve_bench BIN CONFIG CASE_DIR CAMERA [ROUNDS]
 
@@ -80,6 +81,17 @@ fn main() {
         let f = (k as u64 * 7919 + 37) % frames;
         seek.push(view(f, false, &mut rng));
     }
+    // Playing: consecutive frames, each with the source picture the page shows (`max=1024`)
+    // and a preview view, as the page's player asks for them.
+    let mut play = Vec::new();
+    let start = frames / 3;
+    for f in start..(start + 60).min(frames) {
+        let t = Instant::now();
+        let (st, _) = get(port, token, &format!("/api/frame?{base}&at=frame:{f}&max=1024"));
+        assert_eq!(st, 200, "frame {f}");
+        view(f, true, &mut rng);
+        play.push(t.elapsed().as_secs_f64() * 1000.0);
+    }
     let _ = child.kill();
     let _ = child.wait();
     println!("flat360 serve over HTTP ({} rounds; ms)            p50      p95   target p95", rounds);
@@ -97,5 +109,12 @@ fn main() {
         "  seek to another frame, first view ready        {:7.1}  {:7.1}   <= 300",
         pct(&mut seek, 0.5),
         pct(&mut seek, 0.95)
+    );
+    let (p50, p95) = (pct(&mut play, 0.5), pct(&mut play, 0.95));
+    println!(
+        "  playing: next frame, source picture + preview   {:7.1}  {:7.1}   ({:.1} frames/s at the median)",
+        p50,
+        p95,
+        1000.0 / p50
     );
 }

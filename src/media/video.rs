@@ -254,6 +254,9 @@ pub struct Decoder {
     /// H.264 pictures that are no reference and show before this pts are not decoded
     /// ([`Recording::decode_run`]: a seek needs the reference pictures before its frame only).
     unreferenced_before: Option<i64>,
+    /// The index of the last frame [`Recording::decode_run`] consumed (the next one it
+    /// decodes follows it), while that is known.
+    run_at: Option<u64>,
     /// An HEVC stream's highest temporal sub-layer, from the parameter sets of its codec
     /// configuration (in-band ones update it as they come).
     hevc_top: Option<u8>,
@@ -465,6 +468,7 @@ impl Decoder {
             skipper: None,
             keys: BTreeMap::new(),
             unreferenced_before: None,
+            run_at: None,
             hevc_top,
         })
     }
@@ -848,6 +852,7 @@ impl Decoder {
         self.finished = false;
         self.keys.clear();
         self.unreferenced_before = None;
+        self.run_at = None;
         self.damage.clear();
         let _ = self.errors.take();
     }
@@ -1563,8 +1568,10 @@ impl Recording {
     /// presentation order. `each` returns false to stop the run there.
     ///
     /// `kept` is a decoder an earlier run of this recording left, used again (seeking spares
-    /// opening the file and starting the decoder's threads), and where this run leaves its
-    /// decoder; the caller keeps it for this recording only.
+    /// opening the file and starting the decoder's threads; when the frames asked for follow
+    /// the ones it gave, with no keyframe after them before `index`, it goes on without a
+    /// seek, as playing forward does), and where this run leaves its decoder; the caller
+    /// keeps it for this recording only.
     pub fn decode_run(
         &self,
         kept: &mut Option<Decoder>,
@@ -1580,6 +1587,14 @@ impl Recording {
             Some(d) => (d, true),
             None => (Decoder::open(&src, &opts)?, false),
         };
+        if let Some(given) = d.run_at.filter(|&k| reused && k < index && self.keyframe_before(index) <= k + 1) {
+            tracing::debug!(given, index, "decoding goes on from the frames given before, without a seek");
+            let run = self.give(&mut d, last, each);
+            if run.is_ok() && d.damage.is_empty() {
+                *kept = Some(d);
+            }
+            return run;
+        }
         if let (Some(target), Some(&first)) = (self.pts_of(index), self.pts.first()) {
             let key = self.keys.iter().copied().filter(|&p| p <= target).max();
             if let Some(kp) = key {
@@ -1592,24 +1607,7 @@ impl Recording {
                     if d.decoder.id() == ff::codec::Id::H264 {
                         d.unreferenced_before = self.pts_of(index.saturating_sub(behind));
                     }
-                    let run: Result<()> = 'run: {
-                        loop {
-                            let mut f = match d.next_frame() {
-                                Ok(Some(f)) => f,
-                                Ok(None) => break 'run Ok(()),
-                                Err(e) => break 'run Err(e),
-                            };
-                            let Some(k) = f.pts.and_then(|p| self.pts.binary_search(&p).ok()) else { continue };
-                            f.index = k as u64;
-                            if f.index > last {
-                                break 'run Ok(());
-                            }
-                            let done = f.index == last;
-                            if !each(f) || done {
-                                break 'run Ok(());
-                            }
-                        }
-                    };
+                    let run = self.give(&mut d, last, each);
                     if run.is_ok() && d.damage.is_empty() {
                         *kept = Some(d);
                     }
@@ -1627,6 +1625,27 @@ impl Recording {
                 break;
             }
         }
+        Ok(())
+    }
+
+    /// Gives the frames `d` decodes, indexed by their presentation time, up to `last` (or
+    /// until `each` says stop), noting in `d` the last one it consumed.
+    fn give(&self, d: &mut Decoder, last: u64, each: &mut dyn FnMut(VideoFrame) -> bool) -> Result<()> {
+        while let Some(mut f) = d.next_frame()? {
+            let Some(k) = f.pts.and_then(|p| self.pts.binary_search(&p).ok()) else { continue };
+            f.index = k as u64;
+            d.run_at = Some(f.index);
+            if f.index > last {
+                // Consumed but not given: the next run starts with a seek.
+                d.run_at = None;
+                return Ok(());
+            }
+            let done = f.index == last;
+            if !each(f) || done {
+                return Ok(());
+            }
+        }
+        d.run_at = None;
         Ok(())
     }
 }

@@ -234,11 +234,66 @@ impl Plane {
         }
         Plane { width: w as u32, height: h as u32, channels: self.channels, data: data.into() }
     }
+
+    /// The plane shrunk to `w`×`h` (at most its own size, at least 1×1), each output pixel
+    /// the rounded mean of the whole source pixels it covers (`⌊i·W/w⌋ … ⌊(i+1)·W/w⌋` across,
+    /// the same down): a picture to look at (the workstation's source picture), never one kept.
+    pub fn shrink(&self, w: u32, h: u32) -> Plane {
+        let (sw, sh, c) = (self.width as usize, self.height as usize, self.channels as usize);
+        let (w, h) = (w.clamp(1, self.width.max(1)) as usize, h.clamp(1, self.height.max(1)) as usize);
+        let span = |i: usize, n: usize, of: usize| (i * of / n, ((i + 1) * of / n).max(i * of / n + 1));
+        let across: Vec<(usize, usize)> = (0..w).map(|i| span(i, w, sw)).collect();
+        let stride = self.stride();
+        let mut data = vec![0u8; w * h * c];
+        if sw * sh * c > 0 {
+            use rayon::prelude::*;
+            data.par_chunks_exact_mut(w * c).enumerate().for_each(|(j, row)| {
+                let (y0, y1) = span(j, h, sh);
+                let mut sums = vec![0u32; sw * c];
+                for y in y0..y1 {
+                    for (s, &b) in sums.iter_mut().zip(&self.data[y * stride..y * stride + sw * c]) {
+                        *s += b as u32;
+                    }
+                }
+                for (i, &(x0, x1)) in across.iter().enumerate() {
+                    let n = ((x1 - x0) * (y1 - y0)) as u32;
+                    for k in 0..c {
+                        let s: u32 = (x0..x1).map(|x| sums[x * c + k]).sum();
+                        row[i * c + k] = ((s + n / 2) / n) as u8;
+                    }
+                }
+            });
+        }
+        Plane { width: w as u32, height: h as u32, channels: self.channels, data: data.into() }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Each shrunk pixel is the mean of the pixels it covers: exact on a picture of 3×2
+    /// blocks of one value each, and a uniform picture stays uniform at any size.
+    #[test]
+    fn a_shrunk_plane_averages_what_each_pixel_covers() {
+        let (w, h) = (12u32, 8u32);
+        let blocks: Vec<u8> = (0..h).flat_map(|y| (0..w).map(move |x| ((x / 3) * 40 + (y / 2) * 7) as u8)).collect();
+        let p = Plane { width: w, height: h, channels: 1, data: blocks.into() };
+        let s = p.shrink(4, 4);
+        for y in 0..4 {
+            for x in 0..4 {
+                assert_eq!(s.data[(y * 4 + x) as usize], (x * 40 + y * 7) as u8, "({x}, {y})");
+            }
+        }
+        let flat = Plane { width: 3840, height: 1920, channels: 3, data: vec![77u8; 3840 * 1920 * 3].into() };
+        let t = flat.shrink(1024, 512);
+        assert_eq!((t.width, t.height, t.data.len()), (1024, 512, 1024 * 512 * 3));
+        assert!(t.data.iter().all(|&b| b == 77));
+        // Mixed: 0 and 255 alternating columns shrink by 2 to the rounded mean.
+        let stripes: Vec<u8> = (0..16).map(|i| if i % 2 == 0 { 0 } else { 255 }).collect();
+        let q = Plane { width: 16, height: 1, channels: 1, data: stripes.into() }.shrink(8, 1);
+        assert!(q.data.iter().all(|&b| b == 128), "{:?}", &q.data[..]);
+    }
 
     #[test]
     fn planes_for_overwrite_reuse_dropped_buffers_and_clones_keep_their_own() {

@@ -395,14 +395,17 @@ pub(super) fn frame(state: &State, q: &Query) -> Answer {
     match q.number("max")? {
         None => Ok(Reply::Image("image/png", state.original_png(&l)?.as_ref().clone(), headers)),
         Some(m) => {
-            let rgb = crate::media::video::to_rgb(&l.frame.planes, l.frame.full_range)?;
-            let w = (m.clamp(64.0, 8192.0) as u32).min(rgb.width);
-            let h = ((rgb.height as u64 * w as u64) / rgb.width.max(1) as u64).max(1) as u32;
-            let img = image::RgbImage::from_raw(rgb.width, rgb.height, rgb.data.to_vec())
-                .ok_or_else(|| ApiError { status: 500, message: "frame size".into() })?;
-            let small = image::imageops::resize(&img, w, h, image::imageops::FilterType::Triangle);
-            let plane = Plane { width: w, height: h, channels: 3, data: small.into_raw().into() };
-            Ok(Reply::Image("image/jpeg", still::encode(&plane, OutputFormat::Jpeg, 85)?, headers))
+            // Shrunk in YUV (luma and chroma planes on their own, then converted): a picture
+            // to look at, a tenth of the work of converting the whole frame first.
+            let [y, u, v] = &l.frame.planes;
+            let even = |x: u32| (x & !1).max(2);
+            let w = even((m.clamp(64.0, 8192.0) as u32).min(y.width));
+            let h = even(((y.height as u64 * w as u64) / y.width.max(1) as u64) as u32);
+            let (cw, ch) = (w / 2, h / 2);
+            let (ys, (us, vs)) =
+                rayon::join(|| y.shrink(w, h), || rayon::join(|| u.shrink(cw, ch), || v.shrink(cw, ch)));
+            let rgb = crate::media::video::to_rgb(&[ys, us, vs], l.frame.full_range)?;
+            Ok(Reply::Image("image/jpeg", still::encode(&rgb, OutputFormat::Jpeg, 85)?, headers))
         }
     }
 }

@@ -324,4 +324,37 @@ mod tests {
             assert_eq!(got.frame.sha256(), fresh(k), "frame {k} from the kept decoder");
         }
     }
+
+    /// Asked for the frames after those it gave, a kept decoder goes on without a seek (its
+    /// first frame is the one after them, not the keyframe), and decodes the same frames.
+    #[test]
+    fn a_kept_decoder_goes_on_when_the_frames_follow() {
+        let dir = tempfile::tempdir().unwrap();
+        let rec = recording(dir.path());
+        let mut kept = None;
+        let mut given = Vec::new();
+        rec.decode_run(&mut kept, 3, 0, 4, &mut |f| {
+            given.push(f.index);
+            true
+        })
+        .unwrap();
+        assert_eq!(given.last(), Some(&7));
+        let mut on = Vec::new();
+        rec.decode_run(&mut kept, 9, 0, 0, &mut |f| {
+            on.push((f.index, f.sha256()));
+            true
+        })
+        .unwrap();
+        assert_eq!(on.iter().map(|o| o.0).collect::<Vec<_>>(), [8, 9], "went on from frame 8");
+        let fresh = Frames::default().get("r", &rec, 9).unwrap().frame.sha256();
+        assert_eq!(on[1].1, fresh, "the same frame 9");
+        // Past the next keyframe (10), a seek is cheaper: the run starts at that keyframe.
+        let mut after = Vec::new();
+        rec.decode_run(&mut kept, 15, 0, 0, &mut |f| {
+            after.push(f.index);
+            true
+        })
+        .unwrap();
+        assert_eq!(after.first(), Some(&10));
+    }
 }
