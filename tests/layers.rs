@@ -880,3 +880,30 @@ fn the_reader_finds_a_cycle_between_files_and_through_a_subdirectory() {
     assert!(g.edges["plane.rs"].contains_key("k/"), "a re-export through k/mod.rs is k/avx.rs");
     assert!(g.edges["k/"].contains_key("lut.rs"));
 }
+
+/// The workstation never shells out (SPEC §9, #16): no code of `src/serve/` outside its tests
+/// names `std::process` or a `Command`, and the check itself sees one where there is one.
+#[test]
+fn the_workstation_starts_no_process() {
+    let names_a_process = |src: &str| {
+        let toks = strip_test_modules(lex(src));
+        toks.iter().any(|t| t.is("Command"))
+            || toks.windows(3).any(|w| w[0].is("std") && w[1].is("::") && w[2].is("process"))
+    };
+    assert!(names_a_process("fn f() { let _ = std::process::id(); }"));
+    assert!(names_a_process("use std::process::Command as C;"));
+    assert!(!names_a_process("#[cfg(test)]\nmod tests { fn t() { std::process::Command::new(\"x\"); } }"));
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/serve");
+    let mut files = vec![root];
+    let mut seen = 0;
+    while let Some(p) = files.pop() {
+        if p.is_dir() {
+            files.extend(std::fs::read_dir(&p).unwrap().map(|e| e.unwrap().path()));
+        } else if p.extension().is_some_and(|e| e == "rs") {
+            seen += 1;
+            let src = std::fs::read_to_string(&p).unwrap();
+            assert!(!names_a_process(&src), "{} starts a process", p.display());
+        }
+    }
+    assert!(seen >= 5, "read {seen} files of src/serve/");
+}
