@@ -203,6 +203,8 @@ fn the_command_prints_json_writes_a_camera_block_and_a_picture() {
         &d("a.png"),
         "--vertical",
         "100,300,120,310",
+        // The fov is not measured (lines found automatically: tests/calibrate_lines.rs).
+        "--no-auto-lines",
     ]);
     let j = json(&out);
     for k in ["center", "radius", "fov", "lens", "camera_pitch", "camera_roll"] {

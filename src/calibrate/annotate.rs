@@ -1,6 +1,7 @@
 //! The picture of a calibration, drawn over the frame: each image circle and its centre
 //! (green), the clicked line points (red) with the straight world line the fitted lens sees
-//! through them (cyan), the clicked verticals (magenta) with the true vertical through their
+//! through them (cyan) — lines found automatically as orange points, the candidates not used
+//! as violet ones —, the clicked verticals (magenta) with the true vertical through their
 //! lower end once the camera is levelled (yellow), and the values found.
 
 use super::Calibration;
@@ -53,6 +54,12 @@ pub fn annotate(src: &Plane, cal: &Calibration) -> Result<Plane> {
     // Each line: the plane through the lens centre that its points fit, drawn from a little
     // before the first point to a little after the last.
     let dir = |c: &Click| camera.direction(c.u, c.v);
+    let auto = cal.auto_lines.as_ref().is_some_and(|l| l.used > 0);
+    if let Some(l) = &cal.auto_lines {
+        for p in l.rejected.iter().flatten() {
+            dot(&mut img, p.u, p.v, t + 1, [170, 60, 255]);
+        }
+    }
     for (_, pts) in &cal.lines {
         let dirs: Vec<Vec3> = pts.iter().filter_map(dir).collect();
         if dirs.len() >= 2 {
@@ -79,7 +86,11 @@ pub fn annotate(src: &Plane, cal: &Calibration) -> Result<Plane> {
             }
         }
         for p in pts {
-            cross(&mut img, p.u, p.v, (6.0 * scale) as i64, t, [255, 40, 40]);
+            if auto {
+                dot(&mut img, p.u, p.v, t + 1, [255, 150, 0]);
+            } else {
+                cross(&mut img, p.u, p.v, (6.0 * scale) as i64, t, [255, 40, 40]);
+            }
         }
     }
     let up = Vec3::new(0.0, 1.0, 0.0);
@@ -115,6 +126,12 @@ pub fn annotate(src: &Plane, cal: &Calibration) -> Result<Plane> {
     match cal.fov_sigma {
         Some(s) => text.push(format!("FOV {:.2} ± {:.2} DEG  LENS {}", cal.fov, s, cal.lens.name())),
         None => text.push(format!("FOV {:.1} DEG, LENS {} (NOT MEASURED)", cal.fov, cal.lens.name())),
+    }
+    if let Some(l) = &cal.auto_lines {
+        text.push(match l.failure {
+            None => format!("LINES FOUND AUTOMATICALLY: {} USED OF {} CANDIDATES", l.used, l.candidates),
+            Some(_) => format!("LINES NOT FOUND AUTOMATICALLY ({} CANDIDATES)", l.candidates),
+        });
     }
     if let Some(tl) = &cal.tilt {
         text.push(format!(

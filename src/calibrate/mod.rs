@@ -7,6 +7,8 @@
 //!   the frame, burnt-in text and dark scenes (over a video, the brightest of many frames);
 //! - `plumb`: fov and model (or Kannala–Brandt coefficients) that make the clicked lines
 //!   straight (great circles);
+//! - `lines`: lines straight in the world found in a fisheye frame (edges, chains, those some
+//!   lens makes straight and that agree), for `plumb` when none were clicked;
 //! - `tilt`: `measure`'s levelling from verticals, as `camera_yaw/pitch/roll`;
 //! - `overlap`: a dual fisheye's fields of view and relative orientation of its lenses, from
 //!   where both see (photometric, in the overlap band), and the misalignment before and after;
@@ -18,12 +20,14 @@
 
 mod annotate;
 mod circle;
+mod lines;
 mod overlap;
 mod plumb;
 mod tilt;
 
 pub use annotate::annotate;
 pub use circle::{Brightness, Circle};
+pub use lines::AutoLines;
 pub use overlap::{Alignment, FovFit, Misalignment, Pose};
 pub use plumb::{Candidate, LensFit};
 pub use tilt::Tilt;
@@ -58,6 +62,8 @@ pub struct Options {
     pub verticals: Vec<(Click, Click)>,
     /// One-sigma uncertainty of each clicked coordinate, pixels.
     pub click_sigma: f64,
+    /// A fisheye without `lines` (and without a given fov): find lines in the frame.
+    pub auto_lines: bool,
 }
 
 impl Default for Options {
@@ -74,6 +80,7 @@ impl Default for Options {
             lines: Vec::new(),
             verticals: Vec::new(),
             click_sigma: 1.0,
+            auto_lines: false,
         }
     }
 }
@@ -112,6 +119,8 @@ pub struct Calibration {
     pub lines: Vec<(usize, Vec<Click>)>,
     /// The verticals.
     pub verticals: Vec<(Click, Click)>,
+    /// The automatic line search, when it was made (its lines, if used, are `lines`).
+    pub auto_lines: Option<AutoLines>,
 }
 
 fn click_text(c: Click) -> String {
@@ -331,15 +340,26 @@ pub fn calibrate(b: &Brightness, o: &Options) -> Result<Calibration> {
             .collect();
         (given, false)
     };
-    let lines: Vec<(usize, Vec<Click>)> = o.lines.iter().map(|l| (lens_of(&circles, l[0]), l.clone())).collect();
-    let (lens, fov, fov_sigma, lens_fit) = if lines.is_empty() {
+    let mut lines: Vec<(usize, Vec<Click>)> = o.lines.iter().map(|l| (lens_of(&circles, l[0]), l.clone())).collect();
+    let kinds: Vec<LensKind> = match o.lens {
+        Some(k) => vec![k],
+        None => vec![LensKind::Equidistant, LensKind::Equisolid, LensKind::Stereographic, LensKind::Orthographic],
+    };
+    // No lines clicked: look for some (a single fisheye whose fov is not given).
+    let mut auto_lines = None;
+    let mut auto_fit = None;
+    if lines.is_empty() && o.auto_lines && lenses == 1 && o.fov.is_none() && o.lens != Some(LensKind::KannalaBrandt) {
+        let (found, used, fit) = lines::find(b, &circles[0], &kinds);
+        lines = used.into_iter().map(|l| (0, l)).collect();
+        auto_lines = Some(found);
+        auto_fit = fit;
+    }
+    let (lens, fov, fov_sigma, lens_fit) = if let Some(fit) = auto_fit {
+        (fit.lens, fit.fov, Some(fit.fov_sigma), Some(fit))
+    } else if lines.is_empty() {
         let default = if lenses == 1 { 180.0 } else { 190.0 };
         (o.lens.unwrap_or(LensKind::Equidistant), o.fov.unwrap_or(default), None, None)
     } else {
-        let kinds: Vec<LensKind> = match o.lens {
-            Some(k) => vec![k],
-            None => vec![LensKind::Equidistant, LensKind::Equisolid, LensKind::Stereographic, LensKind::Orthographic],
-        };
         let fit = if o.lens == Some(LensKind::KannalaBrandt) {
             plumb::fit_kannala_brandt(&lines, &circles)?
         } else {
@@ -364,6 +384,7 @@ pub fn calibrate(b: &Brightness, o: &Options) -> Result<Calibration> {
         alignment: None,
         lines,
         verticals: o.verticals.clone(),
+        auto_lines,
     };
     if lenses == 2 && o.align {
         let c = &cal.circles;

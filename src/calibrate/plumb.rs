@@ -78,7 +78,7 @@ pub(crate) fn model_of(kind: LensKind) -> LensModel {
 
 /// Lens-frame direction of pixel (u, v) for circle (cx, cy, r), model and fov (radians);
 /// `None` when the model maps no angle there.
-fn direction(m: LensModel, c: (f64, f64, f64), fov: f64, u: f64, v: f64) -> Option<Vec3> {
+pub(super) fn direction(m: LensModel, c: (f64, f64, f64), fov: f64, u: f64, v: f64) -> Option<Vec3> {
     let f = c.2 / m.g(fov / 2.0);
     if !(f.is_finite() && f > 0.0) {
         return None;
@@ -94,7 +94,12 @@ fn direction(m: LensModel, c: (f64, f64, f64), fov: f64, u: f64, v: f64) -> Opti
 }
 
 /// Σ over lines of the smallest eigenvalue of `Σ d dᵀ`; `None` when a point has no direction.
-fn misfit(m: LensModel, lines: &[(usize, Vec<Click>)], circles: &[(f64, f64, f64)], fov: f64) -> Option<f64> {
+pub(super) fn misfit(
+    m: LensModel,
+    lines: &[(usize, Vec<Click>)],
+    circles: &[(f64, f64, f64)],
+    fov: f64,
+) -> Option<f64> {
     let mut total = 0.0;
     for (lens, pts) in lines {
         let c = circles[*lens];

@@ -29,6 +29,10 @@ pub struct CalibrateArgs {
     /// field of view and model; repeatable.
     #[arg(long = "line", value_name = "U,V:U,V:…", value_parser = parse_line, allow_negative_numbers = true)]
     pub lines: Vec<Vec<[f64; 2]>>,
+    /// Without --line: do not look for straight lines in the frame (the fov and model are then
+    /// the defaults, not measured).
+    #[arg(long)]
+    pub no_auto_lines: bool,
     /// The lens model when known (otherwise the lines choose it).
     #[arg(long, value_name = "MODEL", value_parser = str::parse::<LensKind>)]
     pub lens: Option<LensKind>,
@@ -158,6 +162,7 @@ fn options(a: &CalibrateArgs) -> Result<Options> {
         lines: a.lines.iter().map(|l| l.iter().map(|p| click(*p)).collect()).collect(),
         verticals: a.verticals.iter().map(|v| (click([v[0], v[1]]), click([v[2], v[3]]))).collect(),
         click_sigma: a.click_sigma,
+        auto_lines: !a.no_auto_lines,
     })
 }
 
@@ -287,6 +292,9 @@ pub fn json_report(a: &CalibrateArgs, c: &Calibration, seen: &str) -> Value {
         "verticals": c.verticals.len(),
         "click_sigma_px": a.click_sigma,
     });
+    if let Some(m) = doc.as_object_mut() {
+        m.extend(lines_json(a, c));
+    }
     if single {
         if let Some(m) = doc.as_object_mut() {
             for (k, v) in circle(0).as_object().into_iter().flatten() {
@@ -329,6 +337,35 @@ pub fn json_report(a: &CalibrateArgs, c: &Calibration, seen: &str) -> Value {
         m.insert("alignment".into(), c.alignment.as_ref().map(alignment_json).unwrap_or(Value::Null));
     }
     doc
+}
+
+/// Where the lines came from (`lines_source`: clicked, automatic or null), how many the
+/// automatic search found (`lines_auto`) and used (`lines_used`), and what it saw.
+fn lines_json(a: &CalibrateArgs, c: &Calibration) -> serde_json::Map<String, Value> {
+    let auto = c.auto_lines.as_ref();
+    let source = if !a.lines.is_empty() {
+        json!("clicked")
+    } else if auto.is_some_and(|l| l.used > 0) {
+        json!("automatic")
+    } else {
+        Value::Null
+    };
+    let mut m = serde_json::Map::new();
+    m.insert("lines_source".into(), source);
+    m.insert("lines_auto".into(), json!(auto.map(|l| l.candidates)));
+    m.insert("lines_used".into(), json!(c.lines.len()));
+    m.insert(
+        "auto_lines".into(),
+        json!(auto.map(|l| json!({
+            "chains": l.chains,
+            "candidates": l.candidates,
+            "used": l.used,
+            "point_rms_px": l.point_rms_px.map(r3),
+            "point_step_px": r2(l.point_step_px),
+            "failure": l.failure,
+        }))),
+    );
+    m
 }
 
 fn fit_name(f: FovFit) -> &'static str {
@@ -411,6 +448,18 @@ pub fn text_report(c: &Calibration, seen: &str) -> String {
                     "; the lines do not tell the models apart"
                 }
             );
+            if let Some(l) = c.auto_lines.as_ref().filter(|l| l.used > 0) {
+                let _ = writeln!(
+                    s,
+                    "  lines found automatically: {} used of {} candidates ({} edge chains; points every {:.1} px, \
+                     {:.2} px rms off straight)",
+                    l.used,
+                    l.candidates,
+                    l.chains,
+                    l.point_step_px,
+                    l.point_rms_px.unwrap_or(f64::NAN)
+                );
+            }
             if let (Some(k), Some(ks)) = (f.k, f.k_sigma) {
                 let _ = writeln!(
                     s,
@@ -439,14 +488,24 @@ pub fn text_report(c: &Calibration, seen: &str) -> String {
                 c.lens.name()
             );
         }
-        _ => {
-            let _ = writeln!(
-                s,
-                "field of view {:.1}°, lens {}: not measured (give --line U,V:U,V:… along lines straight in the world)",
-                c.fov,
-                c.lens.name()
-            );
-        }
+        _ => match c.auto_lines.as_ref().and_then(|l| l.failure.as_ref()) {
+            Some(why) => {
+                let _ = writeln!(
+                    s,
+                    "field of view {:.1}°, lens {}: not measured — lines not found automatically: {why}",
+                    c.fov,
+                    c.lens.name()
+                );
+            }
+            None => {
+                let _ = writeln!(
+                    s,
+                    "field of view {:.1}°, lens {}: not measured (give --line U,V:U,V:… along lines straight in the world)",
+                    c.fov,
+                    c.lens.name()
+                );
+            }
+        },
     }
     if let Some(a) = &c.alignment {
         let mis = |m: &Option<Misalignment>| match m {
@@ -536,6 +595,9 @@ pub fn camera_toml(c: &Calibration, name: &str, input: &Path) -> String {
     let _ = writeln!(s, "projection = \"{}\"", c.projection.name());
     let _ = writeln!(s, "mount = \"{}\"", c.mount.name());
     let fov_note = match c.fov_sigma {
+        Some(sig) if c.auto_lines.as_ref().is_some_and(|l| l.used > 0) => {
+            format!("# ± {:.2}° (plumb lines found automatically)", sig)
+        }
         Some(sig) if c.lens_fit.is_some() => format!("# ± {:.2}° (plumb lines)", sig),
         Some(sig) => format!("# ± {:.2}°", sig),
         None => "# not measured: the default (give --line to measure it)".into(),
