@@ -5,6 +5,8 @@
 //! Markdown table of the errors against the truth and a summary.
 //!
 //!     cargo run --release --example calibration_table
+//!     cargo run --release --example calibration_table -- --kb     (Kannala–Brandt)
+//!     cargo run --release --example calibration_table -- --auto   (lines found automatically)
 
 #[path = "../tests/common/calibration_cases.rs"]
 mod cases;
@@ -160,7 +162,49 @@ fn kb() {
     }
 }
 
+/// The same cases with no clicked lines: the lines found in the frame (`calibrate::lines`).
+fn auto() {
+    println!("| case, lines found automatically | fov error ° (σ) | lens found | lines used of candidates (edge chains) | points' rms px | time s |");
+    println!("|---|---|---|---|---|---|");
+    let (mut worst, mut within, mut right, mut n) = (0.0f64, 0, 0, 0);
+    let only = std::env::var("CASES").unwrap_or_default();
+    for c in table().into_iter().filter(|c| only.is_empty() || only.split(';').any(|o| c.name == o)) {
+        let c = Case { auto_lines: true, ..c };
+        let t0 = std::time::Instant::now();
+        let (cal, e) = run(&c, true, false);
+        let secs = t0.elapsed().as_secs_f64();
+        let a = cal.auto_lines.as_ref().expect("searched");
+        n += 1;
+        let found = if a.used > 0 {
+            worst = worst.max(e.fov_deg.abs());
+            within += (e.fov_deg.abs() <= 1.0) as usize;
+            right += (e.lens_found == c.lens) as usize;
+            format!(
+                "| {:+.2} ({:.2}) | {}{}{} | {} of {} ({}) | {:.2} |",
+                e.fov_deg,
+                e.fov_sigma,
+                e.lens_found.name(),
+                if e.lens_found == c.lens { "" } else { " ✗" },
+                if e.lens_distinguished { "" } else { " (not distinguished)" },
+                a.used,
+                a.candidates,
+                a.chains,
+                a.point_rms_px.unwrap_or(f64::NAN)
+            )
+        } else {
+            format!("| not found | — | 0 of {} ({}) | — |", a.candidates, a.chains)
+        };
+        println!("| {} {found} {secs:.1} |", c.name);
+    }
+    println!();
+    println!("fov within 1° in {within} of {n} cases (worst {worst:.2}°); lens model right in {right} of {n}");
+}
+
 fn main() {
+    if std::env::args().any(|a| a == "--auto") {
+        auto();
+        return;
+    }
     if std::env::args().any(|a| a == "--kb") {
         kb();
         return;

@@ -43,6 +43,9 @@ pub struct AutoLines {
     pub used: usize,
     /// The edge points' rms distance from their fitted lines, pixels (when fitted).
     pub point_rms_px: Option<f64>,
+    /// The fov's one sigma from the lines' scatter (a jackknife over the lines), degrees; the
+    /// fit's `fov_sigma` is the larger of this and the residuals' own.
+    pub fov_sigma_lines: Option<f64>,
     /// Spacing of the points along each chain, pixels.
     pub point_step_px: f64,
     /// The candidates not used (curved in the world, or disagreeing), as points.
@@ -51,6 +54,9 @@ pub struct AutoLines {
     pub failure: Option<String>,
 }
 
+/// The fov error common to all lines found (sub-pixel edge positions), degrees: on rendered
+/// frames +0.1° where the lines' own scatter says some 0.03°; added to the sigma.
+const EDGE_BIAS_DEG: f64 = 0.1;
 /// The fewest lines a fit is made from.
 const MIN_LINES: usize = 3;
 /// The fov grid of the candidate test and the consensus, degrees.
@@ -91,7 +97,7 @@ fn extent(pts: &[Click]) -> f64 {
 
 /// Pieces of one world line (broken at junctions, occlusions, a checkerboard's corners)
 /// joined: longest first, each piece goes to the first line whose plane at the reference lens
-/// is within 2° of its own, that has a point within 0.4 radii of it (not a parallel edge on
+/// is within 8° of its own (the reference lens may be far from the true one), that has a point within 0.15 radii of one of its ends (not a parallel edge on
 /// the far side) and with which it stays straight for some model and fov.
 fn merge(
     mut pieces: Vec<(usize, Vec<Click>)>,
@@ -101,7 +107,7 @@ fn merge(
     straight: f64,
 ) -> Vec<(usize, Vec<Click>)> {
     pieces.sort_by_key(|p| std::cmp::Reverse(p.1.len()));
-    let cos_max = rad(2.0).cos();
+    let cos_max = rad(8.0).cos();
     let mut lines: Vec<(Vec3, Vec<Click>)> = Vec::new();
     for (_, pts) in pieces {
         let Some(n) = plane(&pts, c) else { continue };
@@ -110,7 +116,7 @@ fn merge(
             if ln.dot(n).abs() < cos_max {
                 continue;
             }
-            let near = |a: &Click| lp.iter().any(|b| (a.u - b.u).hypot(a.v - b.v) < 0.4 * c.radius);
+            let near = |a: &Click| lp.iter().any(|b| (a.u - b.u).hypot(a.v - b.v) < 0.15 * c.radius);
             if !(near(&pts[0]) || near(&pts[pts.len() - 1])) {
                 continue;
             }
@@ -421,6 +427,27 @@ fn misfits(lines: &[(usize, Vec<Click>)], c: &Circle, fit: &LensFit) -> Vec<f64>
         .collect()
 }
 
+/// The jackknife one sigma of the fitted fov over the lines, degrees (`None` below 4 lines).
+fn jackknife(set: &[(usize, Vec<Click>)], c: &Circle, fit: &LensFit) -> Option<f64> {
+    let n = set.len();
+    if n < 4 {
+        return None;
+    }
+    let geo = [(c.center[0], c.center[1], c.radius)];
+    let m = plumb::model_of(fit.lens);
+    let hi = (2.0 * m.max_half_fov()).min(rad(300.0));
+    let mut fovs = Vec::with_capacity(n);
+    for i in 0..n {
+        let rest: Vec<(usize, Vec<Click>)> =
+            set.iter().enumerate().filter(|(k, _)| *k != i).map(|(_, l)| l.clone()).collect();
+        let (lo, top) = ((rad(fit.fov) - rad(4.0)).max(rad(60.0)), (rad(fit.fov) + rad(4.0)).min(hi));
+        let (f, _) = plumb::best_fov(m, &rest, &geo, lo, top)?;
+        fovs.push(f.to_degrees());
+    }
+    let mean = fovs.iter().sum::<f64>() / n as f64;
+    Some(((n - 1) as f64 / n as f64 * fovs.iter().map(|f| (f - mean).powi(2)).sum::<f64>()).sqrt())
+}
+
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     if v.is_empty() {
@@ -505,6 +532,7 @@ pub(super) fn find(b: &Brightness, c: &Circle, kinds: &[LensKind]) -> (AutoLines
         candidates: cand.len(),
         used: 0,
         point_rms_px: None,
+        fov_sigma_lines: None,
         point_step_px: step,
         rejected: Vec::new(),
         failure: None,
@@ -554,7 +582,17 @@ pub(super) fn find(b: &Brightness, c: &Circle, kinds: &[LensKind]) -> (AutoLines
         Some(f) if inliers.len() >= MIN_LINES => {
             // The fit of the final set.
             let set: Vec<(usize, Vec<Click>)> = lines.iter().map(|l| (0, l.clone())).collect();
-            let f = plumb::fit(&set, std::slice::from_ref(c), &kinds).unwrap_or(f);
+            let mut f = plumb::fit(&set, std::slice::from_ref(c), &kinds).unwrap_or(f);
+            // The lines' scatter: a jackknife over the lines (each left out in turn) covers
+            // what the residuals' level does not — neighbouring points that share pixels,
+            // a line slightly off straight.
+            let jack = jackknife(&set, c, &f);
+            auto.fov_sigma_lines = jack;
+            if let Some(j) = jack {
+                f.fov_sigma = f.fov_sigma.max(j);
+            }
+            // And the edges' common bias, seen on rendered frames (docs/calibration.md).
+            f.fov_sigma = f.fov_sigma.hypot(EDGE_BIAS_DEG);
             let r = misfits(&set, c, &f);
             let n: usize = set.iter().map(|l| l.1.len()).sum();
             let ss: f64 = set.iter().zip(&r).map(|(l, v)| l.1.len() as f64 * v * v).sum();

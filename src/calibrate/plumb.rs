@@ -122,7 +122,7 @@ pub(super) fn misfit(
 }
 
 /// Best fov (radians) of one model within [lo, hi]: a 1° grid, then golden section.
-fn best_fov(
+pub(super) fn best_fov(
     m: LensModel,
     lines: &[(usize, Vec<Click>)],
     circles: &[(f64, f64, f64)],

@@ -39,6 +39,8 @@ pub struct Case {
     pub k: Option<[f64; 4]>,
     /// Also click the walls' grid lines 100 cm up and four more floor-tile edges.
     pub extra_lines: bool,
+    /// No clicked lines: calibrate finds lines in the frame (`Options::auto_lines`).
+    pub auto_lines: bool,
 }
 
 impl Case {
@@ -59,6 +61,7 @@ impl Case {
             click_jitter: 0.5,
             k: None,
             extra_lines: false,
+            auto_lines: false,
         }
     }
 
@@ -263,7 +266,8 @@ pub fn run(c: &Case, with_lines: bool, with_verticals: bool) -> (Calibration, Er
     let mut rng = Rng(0xC0FFEE ^ (c.fov * 100.0) as u64 ^ ((c.pitch * 10.0) as i64 as u64));
     let opts = Options {
         lens: (c.lens == LensKind::KannalaBrandt).then_some(LensKind::KannalaBrandt),
-        lines: if with_lines { lines(c, &mut rng) } else { Vec::new() },
+        lines: if with_lines && !c.auto_lines { lines(c, &mut rng) } else { Vec::new() },
+        auto_lines: c.auto_lines,
         verticals: if with_verticals { verticals(c, &mut rng) } else { Vec::new() },
         click_sigma: c.click_jitter,
         ..Options::default()
