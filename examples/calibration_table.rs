@@ -5,11 +5,14 @@
 //! Markdown table of the errors against the truth and a summary.
 //!
 //!     cargo run --release --example calibration_table
+//!
+//! `--circle-coverage [N]`: instead, N (default 200) random image-circle trials and how often
+//! the truth is within 2σ of the centre and radius found (docs/calibration.md, "Image circle").
 
 #[path = "../tests/common/calibration_cases.rs"]
 mod cases;
 
-use cases::{run, run_dual, Case, DualCase};
+use cases::{circle_trial, run, run_circle, run_dual, Case, CircleTrial, DualCase};
 use flat360::config::LensKind;
 
 fn table() -> Vec<Case> {
@@ -160,8 +163,77 @@ fn kb() {
     }
 }
 
+/// The coverage table of the image circle's one-sigma over `n` random trials.
+fn circle_coverage(n: u64) {
+    let mut rows: Vec<(&str, Vec<CircleTrial>)> =
+        ["all", "cut off by the frame", "fov 180° (rim at the walls)", "dark scene (< 50 %)", "JPEG"]
+            .iter()
+            .map(|g| (*g, Vec::new()))
+            .collect();
+    let mut failed = 0;
+    for i in 0..n {
+        let c = circle_trial(i, false);
+        let t = match run_circle(&c) {
+            Ok(t) => t,
+            Err(e) => {
+                eprintln!("trial {i}: {e}");
+                failed += 1;
+                continue;
+            }
+        };
+        if std::env::var_os("CIRCLE_TRIALS").is_some() {
+            eprintln!(
+                "{i}: {:?} fov {:.0} light {:.2} jpeg {:?} err {:+.3} {:+.3} {:+.3} sig {:.3} {:.3} {:.3}",
+                c.lens, c.fov, c.light, c.jpeg, t.error[0], t.error[1], t.error[2], t.sigma[0], t.sigma[1], t.sigma[2]
+            );
+        }
+        let cut = c.center[1] - c.radius < 0.0 || c.center[1] + c.radius > c.size[1] as f64;
+        let groups = [true, cut, c.fov == 180.0, c.light < 0.5, c.jpeg.is_some()];
+        for (row, g) in rows.iter_mut().zip(groups) {
+            if g {
+                row.1.push(t);
+            }
+        }
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    println!("| trials | n | within 2σ: centre x / y / radius | median σ px: x / y / radius | median abs error px: x / y / radius |");
+    println!("|---|---|---|---|---|");
+    for (name, ts) in &rows {
+        let cov = |k: usize| {
+            100.0 * ts.iter().filter(|t| t.error[k].abs() <= 2.0 * t.sigma[k]).count() as f64 / ts.len().max(1) as f64
+        };
+        let ms = |k: usize| median(ts.iter().map(|t| t.sigma[k]).collect());
+        let me = |k: usize| median(ts.iter().map(|t| t.error[k].abs()).collect());
+        println!(
+            "| {name} | {} | {:.0} % / {:.0} % / {:.0} % | {:.3} / {:.3} / {:.3} | {:.3} / {:.3} / {:.3} |",
+            ts.len(),
+            cov(0),
+            cov(1),
+            cov(2),
+            ms(0),
+            ms(1),
+            ms(2),
+            me(0),
+            me(1),
+            me(2)
+        );
+    }
+    if failed > 0 {
+        println!();
+        println!("{failed} of {n} trials found no circle");
+    }
+}
+
 fn main() {
-    if std::env::args().any(|a| a == "--kb") {
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(at) = args.iter().position(|a| a == "--circle-coverage") {
+        circle_coverage(args.get(at + 1).and_then(|n| n.parse().ok()).unwrap_or(200));
+        return;
+    }
+    if args.iter().any(|a| a == "--kb") {
         kb();
         return;
     }

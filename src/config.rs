@@ -484,6 +484,10 @@ pub struct LensSpec {
     /// One-sigma uncertainties of the Kannala–Brandt `k`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub k_sigma: Option<[f64; 4]>,
+    /// Correlation matrix of `fov`, k1..kn (n = 1..4, as `calibrate` fits them): `measure`
+    /// propagates the lens's share with it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k_correlation: Option<Vec<Vec<f64>>>,
 }
 
 /// A camera (input): projection, lens, mount and orientation; in a configuration also its
@@ -535,6 +539,11 @@ pub struct CameraSpec {
     /// One-sigma uncertainties of the Kannala–Brandt `k`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub k_sigma: Option<[f64; 4]>,
+    /// Correlation matrix of `fov`, k1..kn (n = 1..4, as `calibrate` fits them; for a
+    /// dual-fisheye camera it applies to each lens without its own): `measure` propagates the
+    /// lens's share with it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k_correlation: Option<Vec<Vec<f64>>>,
     /// One-sigma uncertainty of `camera_yaw`, degrees.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub camera_yaw_sigma: Option<f64>,
@@ -913,6 +922,7 @@ impl CameraSpec {
                     l.radius_sigma = l.radius_sigma.or(self.radius_sigma);
                     l.fov_sigma = l.fov_sigma.or(self.fov_sigma);
                     l.k_sigma = l.k_sigma.or(self.k_sigma);
+                    l.k_correlation = l.k_correlation.clone().or_else(|| self.k_correlation.clone());
                 }
                 s.lens = Some(LensField::Lenses(lenses));
                 s.fov = None;
@@ -920,6 +930,7 @@ impl CameraSpec {
                 s.radius_sigma = None;
                 s.fov_sigma = None;
                 s.k_sigma = None;
+                s.k_correlation = None;
             }
             _ => {}
         }
@@ -953,6 +964,12 @@ impl CameraSpec {
         for (name, v) in all {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::param(name, v, "an uncertainty must be zero or positive"));
+            }
+        }
+        check_correlation("k_correlation", self.k_correlation.as_deref())?;
+        if let Some(LensField::Lenses(l)) = &self.lens {
+            for (i, l) in l.iter().enumerate() {
+                check_correlation(&format!("lens[{i}].k_correlation"), l.k_correlation.as_deref())?;
             }
         }
         Ok(())
@@ -1374,4 +1391,57 @@ impl Config {
     pub fn camera(&self, name: &str) -> Option<&CameraSpec> {
         self.camera.iter().find(|c| c.name.as_deref() == Some(name))
     }
+}
+
+/// A correlation matrix of fov, k1..kn: 2×2 to 5×5, square, symmetric, ones on the diagonal,
+/// every entry within [−1, 1], and positive semi-definite (a Cholesky factorisation exists).
+fn check_correlation(name: &str, m: Option<&[Vec<f64>]>) -> Result<()> {
+    let Some(m) = m else { return Ok(()) };
+    let text = || format!("{m:?}");
+    let n = m.len();
+    if !(2..=5).contains(&n) || m.iter().any(|row| row.len() != n) {
+        return Err(Error::param(
+            name,
+            text(),
+            "must be a square matrix of 2 to 5 rows (fov, k1..kn), each row as long as there are rows",
+        ));
+    }
+    for (i, row) in m.iter().enumerate() {
+        for (j, &v) in row.iter().enumerate() {
+            if !(v.is_finite() && (-1.0..=1.0).contains(&v)) {
+                return Err(Error::param(format!("{name}[{i}][{j}]"), v, "a correlation must be within −1 and 1"));
+            }
+            if i == j && (v - 1.0).abs() > 1e-6 {
+                return Err(Error::param(format!("{name}[{i}][{i}]"), v, "the diagonal of a correlation matrix is 1"));
+            }
+            if (v - m[j][i]).abs() > 1e-6 {
+                return Err(Error::param(
+                    format!("{name}[{i}][{j}]"),
+                    v,
+                    format!("the matrix must be symmetric ([{j}][{i}] is {})", m[j][i]),
+                ));
+            }
+        }
+    }
+    // Cholesky, allowing rounding (calibrate writes three decimals).
+    let mut l = vec![vec![0.0; n]; n];
+    for i in 0..n {
+        for j in 0..=i {
+            let s: f64 = (0..j).map(|k| l[i][k] * l[j][k]).sum();
+            if i == j {
+                let d = m[i][i] - s;
+                if d < -1e-3 {
+                    return Err(Error::param(
+                        name,
+                        text(),
+                        "not a correlation matrix: not positive semi-definite (no set of values could be so correlated)",
+                    ));
+                }
+                l[i][i] = d.max(0.0).sqrt();
+            } else {
+                l[i][j] = if l[j][j] > 1e-9 { (m[i][j] - s) / l[j][j] } else { 0.0 };
+            }
+        }
+    }
+    Ok(())
 }

@@ -121,17 +121,20 @@ fn measure_propagates_the_fitted_kannala_brandt_coefficients() {
         verticals: Vec::new(),
         click_sigma: 0.5,
     };
-    let with_k = measure_with_model(&spec, c.size[0], c.size[1], &req).expect("measures");
-    let without_k = measure_with_model(&CameraSpec { k_sigma: None, ..spec.clone() }, c.size[0], c.size[1], &req)
-        .expect("measures");
+    assert!(spec.k_correlation.as_ref().is_some_and(|m| m.len() == 2), "{:?}", spec.k_correlation);
+    let uncorrelated = CameraSpec { k_correlation: None, ..spec.clone() };
+    let with_k = measure_with_model(&uncorrelated, c.size[0], c.size[1], &req).expect("measures");
+    let without_k =
+        measure_with_model(&CameraSpec { k_sigma: None, ..uncorrelated.clone() }, c.size[0], c.size[1], &req)
+            .expect("measures");
     let (a, b) = (with_k.contributions.lens, without_k.contributions.lens);
     assert!(a > b * 1.01 && b > 0.0, "lens contribution with k_sigma {a:.3} cm, without {b:.3} cm");
-    assert!(
-        (with_k.height - 120.0).abs() < 3.0 * with_k.height_sigma,
-        "{:.2} ± {:.2}",
-        with_k.height,
-        with_k.height_sigma
-    );
+    // The fov and k1 the lines fit trade off against each other: with their correlation the
+    // lens's share is not the sum of both.
+    let full = measure_with_model(&spec, c.size[0], c.size[1], &req).expect("measures");
+    let l = full.contributions.lens;
+    assert!((l - a).abs() > 0.05 * a && l > 0.0, "lens share {l:.3} cm with the correlation, {a:.3} cm without");
+    assert!((full.height - 120.0).abs() < 3.0 * full.height_sigma, "{:.2} ± {:.2}", full.height, full.height_sigma);
 }
 
 #[test]
@@ -380,4 +383,22 @@ fn a_dual_fisheye_relative_roll_is_searched_all_round() {
     let (cal, e) = cases::run_dual(&c, false, false);
     assert!(e.fov[0].abs() < 0.3, "fov off by {:.3}°", e.fov[0]);
     assert!(e.turn_angle < 0.15, "relative orientation off by {:.3}°: {:?}", e.turn_angle, cal.alignment);
+}
+
+#[test]
+fn the_circles_one_sigma_covers_the_rim_bias() {
+    // Random circles (cut off, tilted, dark, noisy, JPEG, burnt-in text, fov 180° whose rim
+    // sees the walls): the truth within 2σ in most trials, and the sigma not inflated to
+    // make it so (the errors are hundredths of a pixel).
+    let n = 24;
+    let trials: Vec<cases::CircleTrial> =
+        (0..n).map(|i| cases::run_circle(&cases::circle_trial(1000 + i, true)).expect("found")).collect();
+    for k in 0..3 {
+        let inside = trials.iter().filter(|t| t.error[k].abs() <= 2.0 * t.sigma[k]).count();
+        let mut s: Vec<f64> = trials.iter().map(|t| t.sigma[k]).collect();
+        s.sort_by(f64::total_cmp);
+        let what = ["centre x", "centre y", "radius"][k];
+        assert!(inside * 10 >= n as usize * 8, "{what}: truth within 2σ in only {inside} of {n}: {trials:?}");
+        assert!(s[s.len() / 2] < 0.15, "{what}: median σ {:.3} px", s[s.len() / 2]);
+    }
 }

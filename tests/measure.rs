@@ -5,6 +5,7 @@
 mod common;
 
 use common::scenes::*;
+use common::tempdir;
 use flat360::config::{CameraSpec, LensField, LensKind, ProjectionKind};
 use flat360::geometry::Vec3;
 use flat360::measure::{measure, measure_with_model, Click, Reference, Request, Source};
@@ -674,4 +675,81 @@ fn a_dual_fisheye_camera_propagates_each_lens_s_uncertainty() {
     let m3 = measure_with_model(&shared, 1920, 960, &req).unwrap();
     assert!(m3.contributions.lens > 0.0);
     eprintln!("dual fisheye: {:.1} ± {:.2}, {:?}", m.height, m.height_sigma, c);
+}
+
+/// Truth within 2σ, and within 2σ of the uncorrelated propagation, over `n` trials of a
+/// Kannala–Brandt ceiling camera whose fov and k1 were fitted with correlation `rho`.
+fn kb_coverage(rho: f64, n: usize, seed: u64) -> (f64, f64) {
+    let mut rng = Rng(seed);
+    let sg = Sigmas { click: 0.5, center: 0.2, radius: 0.3, fov: 2.0, tilt: 0.1, reference: 0.5 };
+    let scenes = [kb_ceiling(275.0, 250.0, 40.0, 175.0), kb_ceiling(300.0, 350.0, 200.0, 160.0)];
+    let (mut with, mut without, mut total) = (0, 0, 0);
+    for (s, truth) in &scenes {
+        for _ in 0..n {
+            let spec = believed_kb(truth, &sg, 0.03, rho, true, &mut rng);
+            let req = jittered_request(s, &sg, &mut rng);
+            let m = measure_with_model(&spec, 2048, 2048, &req).unwrap();
+            let plain = CameraSpec { k_correlation: None, ..spec };
+            let u = measure_with_model(&plain, 2048, 2048, &req).unwrap();
+            let err = (m.height - s.subject.height).abs();
+            total += 1;
+            with += (err <= 2.0 * m.height_sigma) as usize;
+            without += (err <= 2.0 * u.height_sigma) as usize;
+        }
+    }
+    (with as f64 / total as f64, without as f64 / total as f64)
+}
+
+#[test]
+fn the_lens_share_carries_the_correlation_of_fov_and_k1() {
+    // The same measurement with fov and k1 correlated and not: the lens's share differs, and
+    // the rest does not.
+    let (s, truth) = kb_ceiling(275.0, 300.0, 40.0, 175.0);
+    let mut rng = Rng(17);
+    let req = by_camera_height(&s, Clicking::Exact, 0.5, &mut rng);
+    let spec = |rho: Option<f64>| CameraSpec {
+        fov_sigma: Some(2.0),
+        k_sigma: Some([0.03, 0.0, 0.0, 0.0]),
+        k_correlation: rho.map(|r| vec![vec![1.0, r], vec![r, 1.0]]),
+        ..truth.clone()
+    };
+    let lens = |rho: Option<f64>| measure_with_model(&spec(rho), 2048, 2048, &req).unwrap().contributions;
+    let (none, neg, pos) = (lens(None), lens(Some(-0.9)), lens(Some(0.9)));
+    assert!((neg.lens - none.lens).abs() > 0.1 * none.lens, "{neg:?} vs {none:?}");
+    assert!((pos.lens - none.lens).abs() > 0.1 * none.lens, "{pos:?} vs {none:?}");
+    assert!((pos.lens - neg.lens).abs() > 0.2 * none.lens, "{pos:?} vs {neg:?}");
+    assert_eq!(neg.clicks, none.clicks);
+
+    // Jittered draws of correlated fov and k1: the full covariance is honest.
+    for rho in [-0.9, 0.9] {
+        let (with, without) = kb_coverage(rho, 150, 40 + (rho > 0.0) as u64);
+        eprintln!("ρ {rho}: within 2σ {:.1} % with the correlation, {:.1} % without", with * 100.0, without * 100.0);
+        assert!((0.90..=0.99).contains(&with), "ρ {rho}: 2σ coverage {with}");
+    }
+}
+
+#[test]
+fn a_bad_k_correlation_is_refused_in_one_line() {
+    let dir = tempdir();
+    let path = dir.path().join("camera.toml");
+    let block = |m: &str| {
+        format!(
+            "[[camera]]\nname = \"c\"\nprojection = \"fisheye\"\nlens = \"kannala-brandt\"\nfov = 190\n\
+             k = [-0.03, 0, 0, 0]\nk_sigma = [0.01, 0, 0, 0]\nk_correlation = {m}\n"
+        )
+    };
+    for (m, expect) in [
+        ("[[1.0, 0.5], [0.4, 1.0]]", "symmetric"),
+        ("[[1.0, 1.5], [1.5, 1.0]]", "within"),
+        ("[[1.0, 0.5, 0.1], [0.5, 1.0]]", "square"),
+        ("[[0.9, 0.5], [0.5, 1.0]]", "diagonal"),
+        ("[[1, 0.9, -0.9], [0.9, 1, 0.9], [-0.9, 0.9, 1]]", "positive semi-definite"),
+    ] {
+        std::fs::write(&path, block(m)).unwrap();
+        let e = flat360::config::Config::load(&path).map(|_| ()).unwrap_err().to_string();
+        assert!(e.contains("k_correlation") && e.contains(expect), "{m}: {e}");
+        assert!(e.contains("camera.toml") && !e.contains('\n'), "{m}: {e}");
+    }
+    std::fs::write(&path, block("[[1.0, -0.95], [-0.95, 1.0]]")).unwrap();
+    flat360::config::Config::load(&path).expect("a valid matrix");
 }

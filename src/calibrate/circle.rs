@@ -155,6 +155,9 @@ pub struct Circle {
     pub radius: f64,
     /// Its one-sigma uncertainty.
     pub radius_sigma: f64,
+    /// Median width of the edge's fall (FWHM of the gradient), pixels: about 2.8 for a sharp
+    /// rim; more for a soft, vignetted or compressed one (which widens the sigmas).
+    pub edge_width: f64,
     /// Sub-pixel edge points found.
     pub edge_points: usize,
     /// Of which kept by the fit.
@@ -172,6 +175,8 @@ struct EdgePoint {
     x: f64,
     y: f64,
     angle: f64,
+    /// Width of the fall at half its steepest gradient (FWHM), pixels.
+    width: f64,
 }
 
 /// A small deterministic random source (xorshift64*), so that a fit is repeatable.
@@ -400,7 +405,25 @@ fn edge_points(s: &Brightness, c: (f64, f64, f64), window: f64, lit: f64, min_dr
         let den = a - 2.0 * b + cc;
         let off = if den.abs() > 1e-12 { (0.5 * (a - cc) / den).clamp(-0.5, 0.5) } else { 0.0 };
         let rr = r0 - window + (imin as f64 + 2.0 + off) * step;
-        out.push(EdgePoint { x: cx + rr * dx, y: cy + rr * dy, angle });
+        // The fall's width where the gradient is half its steepest (linear between samples).
+        let half = 0.5 * gmin;
+        let side = |dir: i64| {
+            let mut i = imin as i64;
+            loop {
+                let j = i + dir;
+                if j < 0 || j >= g.len() as i64 {
+                    return (i - imin as i64).abs() as f64;
+                }
+                if g[j as usize] >= half {
+                    let (a, b) = (g[i as usize], g[j as usize]);
+                    let t = if b > a { (half - a) / (b - a) } else { 0.0 };
+                    return (i - imin as i64).abs() as f64 + t;
+                }
+                i = j;
+            }
+        };
+        let width = (side(-1) + side(1)) * step;
+        out.push(EdgePoint { x: cx + rr * dx, y: cy + rr * dy, angle, width });
     }
     out
 }
@@ -439,6 +462,82 @@ fn median(v: &mut [f64]) -> f64 {
     }
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
+}
+
+/// The width (FWHM of the gradient) of an ideal sharp edge as this search sees it: the pixels,
+/// the [1 4 6 4 1] smoothing and the gradient over ±0.5 px (measured on rendered discs), px.
+const SHARP_FWHM: f64 = 2.8;
+
+/// How far a soft edge's found position moves with the scene and compression, as a share of
+/// its width beyond a sharp one's (the rendered trials of `calibration_table --circle-coverage`
+/// give about 0.04: JPEG's ringing, clipped at black, pulls the edge inwards).
+const SOFT_SHARE: f64 = 0.05;
+
+/// Arcs of the circumference the systematic term compares (22.5° each).
+const ARCS: usize = 16;
+
+/// The systematic part of the circle's uncertainty, pixels (centre x, y, radius), from how the
+/// edge differs from arc to arc of the circumference: what the scene does at the rim (a dark
+/// wall, a vignetted or soft rim, JPEG blocks along the edge) moves whole arcs of edge points
+/// together, which the per-ray residuals, correlated over a few rays only, do not show.
+///
+/// - centre and radius: the delete-one-arc jackknife, `(G − 1)/G Σ (θ₋ₐ − θ̄)²` over the G
+///   arcs holding at least 8 points (each left out in turn and the circle refitted);
+/// - each also: the spread (standard deviation) of the arcs' mean residuals, beyond what
+///   their per-ray noise explains — the size of a bias the arcs could share (a rim dark all
+///   round moves every arc inwards, and the jackknife, seeing them agree, would not show it)
+///   or that varies smoothly round the rim (a tilted camera's rim sees the ceiling on one
+///   side and the floor on the other: a bias like cos φ moves the centre by its amplitude,
+///   which the fit absorbs and no residual shows).
+fn systematic(kept: &[(EdgePoint, (f64, f64))], fit: (f64, f64, f64)) -> [f64; 3] {
+    let arc_of = |p: &(f64, f64)| {
+        let a = (p.1 - fit.1).atan2(p.0 - fit.0).rem_euclid(std::f64::consts::TAU);
+        ((a / std::f64::consts::TAU * ARCS as f64) as usize).min(ARCS - 1)
+    };
+    let arcs: Vec<usize> = kept.iter().map(|(_, p)| arc_of(p)).collect();
+    let mut count = [0usize; ARCS];
+    for a in &arcs {
+        count[*a] += 1;
+    }
+    let used: Vec<usize> = (0..ARCS).filter(|a| count[*a] >= 8).collect();
+    let g = used.len();
+    if g < 3 {
+        return [0.0; 3];
+    }
+    // Jackknife over the arcs.
+    let mut est = Vec::with_capacity(g);
+    for &a in &used {
+        let rest: Vec<(f64, f64)> = kept.iter().zip(&arcs).filter(|(_, k)| **k != a).map(|((_, p), _)| *p).collect();
+        let f = geometric(&rest, fit);
+        est.push([f.0, f.1, f.2]);
+    }
+    let mut jk = [0.0; 3];
+    for (i, v) in jk.iter_mut().enumerate() {
+        let mean = est.iter().map(|e| e[i]).sum::<f64>() / g as f64;
+        let ss: f64 = est.iter().map(|e| (e[i] - mean).powi(2)).sum();
+        *v = ((g as f64 - 1.0) / g as f64 * ss).sqrt();
+    }
+    // The arcs' mean residuals and their spread beyond the per-ray noise.
+    let mut sum = [0.0; ARCS];
+    let mut sq = [0.0; ARCS];
+    for ((_, p), a) in kept.iter().zip(&arcs) {
+        let r = (p.0 - fit.0).hypot(p.1 - fit.1) - fit.2;
+        sum[*a] += r;
+        sq[*a] += r * r;
+    }
+    let means: Vec<f64> = used.iter().map(|a| sum[*a] / count[*a] as f64).collect();
+    let noise: f64 = used
+        .iter()
+        .map(|a| {
+            let (n, m) = (count[*a] as f64, sum[*a] / count[*a] as f64);
+            // Neighbouring rays are correlated: count a third of them as independent.
+            (sq[*a] / n - m * m).max(0.0) / (n / 3.0).max(1.0)
+        })
+        .sum::<f64>()
+        / g as f64;
+    let spread = means.iter().map(|m| m * m).sum::<f64>() / (g as f64 - 1.0);
+    let common = (spread - noise).max(0.0).sqrt();
+    [jk[0].hypot(common), jk[1].hypot(common), jk[2].hypot(common)]
 }
 
 /// What to tell the user when no circle can be found.
@@ -532,7 +631,12 @@ pub(super) fn find(b: &Brightness, region: Region, what: &str) -> Result<Circle>
         }
     }
     let cov = inverse3(jtj).ok_or_else(|| not_found(what, "the edge points do not fix a circle"))?;
-    let sig = |i: usize| (cov[i][i] * s2 * inflate).max(0.0).sqrt();
+    let stat = |i: usize| (cov[i][i] * s2 * inflate).max(0.0).sqrt();
+    let sys = systematic(&kept, fit);
+    let mut widths: Vec<f64> = kept.iter().map(|(e, _)| e.width).collect();
+    let edge_width = median(&mut widths);
+    let soft = SOFT_SHARE * (edge_width * edge_width - SHARP_FWHM * SHARP_FWHM).max(0.0).sqrt();
+    let sig = |i: usize| stat(i).hypot(sys[i]).hypot(soft);
     // Coverage: share of 1° sectors holding a kept point.
     let mut sectors = [false; 360];
     for (e, _) in &kept {
@@ -551,6 +655,7 @@ pub(super) fn find(b: &Brightness, region: Region, what: &str) -> Result<Circle>
         inliers: n,
         rms: (ss / n as f64).sqrt(),
         coverage,
+        edge_width,
     })
 }
 

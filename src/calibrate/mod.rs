@@ -141,6 +141,7 @@ impl Calibration {
                         _ => self.fov_sigma,
                     };
                     l.k_sigma = self.lens_fit.as_ref().and_then(|f| f.k_sigma);
+                    l.k_correlation = self.k_correlation();
                 }
             }
             _ => {
@@ -150,6 +151,7 @@ impl Calibration {
                 }
                 s.fov_sigma = self.fov_sigma;
                 s.k_sigma = self.lens_fit.as_ref().and_then(|f| f.k_sigma);
+                s.k_correlation = self.k_correlation();
             }
         }
         s
@@ -174,6 +176,13 @@ impl Calibration {
             s.extend(k);
         }
         s
+    }
+
+    /// The correlation matrix of the fov and k1..kn, when the coefficients were fitted
+    /// (rounded to three decimals, as the camera block writes it).
+    pub fn k_correlation(&self) -> Option<Vec<Vec<f64>>> {
+        let f = self.lens_fit.as_ref().filter(|f| f.k.is_some() && !f.k_correlation.is_empty())?;
+        Some(f.k_correlation.iter().map(|row| row.iter().map(|v| (v * 1000.0).round() / 1000.0).collect()).collect())
     }
 
     /// The Kannala–Brandt coefficients, when they were fitted.
@@ -327,6 +336,7 @@ pub fn calibrate(b: &Brightness, o: &Options) -> Result<Calibration> {
                 inliers: 0,
                 rms: 0.0,
                 coverage: 0.0,
+                edge_width: 0.0,
             })
             .collect();
         (given, false)

@@ -229,6 +229,13 @@ fn k_lines(s: &mut String, c: &Calibration) {
         if let Some(ks) = f.k_sigma {
             let _ = writeln!(s, "k_sigma = [{}]", list(ks));
         }
+        if let Some(m) = c.k_correlation() {
+            let rows: Vec<String> = m
+                .iter()
+                .map(|r| format!("[{}]", r.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(", ")))
+                .collect();
+            let _ = writeln!(s, "k_correlation = [{}]   # of fov, k1..k{}", rows.join(", "), f.k_fitted);
+        }
     }
 }
 
@@ -245,6 +252,7 @@ pub fn json_report(a: &CalibrateArgs, c: &Calibration, seen: &str) -> Value {
             "inliers": ci.inliers,
             "rms_px": r3(ci.rms),
             "coverage": r3(ci.coverage),
+            "edge_width": r3(ci.edge_width),
         })
     };
     let single = c.projection == ProjectionKind::Fisheye;

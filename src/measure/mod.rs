@@ -605,6 +605,7 @@ pub fn measure_with_model(spec: &CameraSpec, width: u32, height: u32, req: &Requ
     let mut acc = Accumulator::default();
     request_terms(req, &base, &mut acc, |r| solve(&camera, r).ok());
     let centre = triple(&base);
+    let mut lens_terms: Vec<(Knob, [f64; 3], f64)> = Vec::new();
     for (knob, sigma) in knobs(&spec) {
         let h = knob.step();
         let eval = |delta: f64| {
@@ -619,8 +620,37 @@ pub fn measure_with_model(spec: &CameraSpec, width: u32, height: u32, req: &Requ
             )
         })?;
         acc.add(knob.source(), grad, sigma);
+        lens_terms.push((knob, grad, sigma));
+    }
+    // The lens's values are fitted together: their correlations (fov with k1 strongly) add
+    // the cross terms 2 ρ σᵢ σⱼ gᵢ gⱼ of the full covariance.
+    for (a, (ka, ga, sa)) in lens_terms.iter().enumerate() {
+        for (kb, gb, sb) in &lens_terms[a + 1..] {
+            if let Some(rho) = correlation(&spec, *ka, *kb) {
+                acc.add_cross(Source::Lens, *ga, *gb, rho * sa * sb);
+            }
+        }
     }
     Ok(acc.finish(&base))
+}
+
+/// The correlation between two of the lens's values (fov, k1..kn of the same lens) from the
+/// camera's `k_correlation`, when it has one covering both.
+fn correlation(spec: &CameraSpec, a: Knob, b: Knob) -> Option<f64> {
+    let index = |k: Knob| match k {
+        Knob::Fov(l) => Some((l, 0)),
+        Knob::K(l, j) => Some((l, j + 1)),
+        _ => None,
+    };
+    let ((la, i), (lb, j)) = (index(a)?, index(b)?);
+    if la != lb {
+        return None;
+    }
+    let m = match (&spec.lens, la) {
+        (Some(LensField::Lenses(list)), Some(l)) => list.get(l)?.k_correlation.as_ref()?,
+        _ => spec.k_correlation.as_ref()?,
+    };
+    m.get(i)?.get(j).copied()
 }
 
 /// The clicks' and the reference length's terms.
@@ -657,18 +687,27 @@ impl Accumulator {
         self.height_by_source[i] += (grad[0] * sigma).powi(2);
     }
 
+    /// The cross term of two correlated inputs of one source (`cov` = ρ σa σb).
+    fn add_cross(&mut self, source: Source, ga: [f64; 3], gb: [f64; 3], cov: f64) {
+        for (v, (a, b)) in self.var.iter_mut().zip(ga.iter().zip(gb)) {
+            *v += 2.0 * a * b * cov;
+        }
+        let i = Source::ALL.iter().position(|&s| s == source).unwrap_or(0);
+        self.height_by_source[i] += 2.0 * ga[0] * gb[0] * cov;
+    }
+
     fn finish(&self, base: &Solution) -> Measurement {
         let mut contributions = Contributions::default();
         for (i, s) in Source::ALL.into_iter().enumerate() {
-            *contributions.slot(s) = self.height_by_source[i].sqrt();
+            *contributions.slot(s) = self.height_by_source[i].max(0.0).sqrt();
         }
         Measurement {
             height: base.height,
-            height_sigma: self.var[0].sqrt(),
+            height_sigma: self.var[0].max(0.0).sqrt(),
             camera_height: base.camera_height,
-            camera_height_sigma: self.var[1].sqrt(),
+            camera_height_sigma: self.var[1].max(0.0).sqrt(),
             ground_distance: base.distance,
-            ground_distance_sigma: self.var[2].sqrt(),
+            ground_distance_sigma: self.var[2].max(0.0).sqrt(),
             feet_depression: deg(base.depression),
             head_elevation: deg(base.elevation),
             azimuth: deg(base.azimuth),

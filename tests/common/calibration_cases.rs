@@ -422,3 +422,51 @@ pub fn run_dual(c: &DualCase, roll_given: bool, per_lens: bool) -> (Calibration,
     };
     (cal, e)
 }
+
+/// A random image-circle trial `i` (deterministic): frame size, circle centre and radius (a
+/// third of them cut off by the frame), lens model, fov 160–220° (a quarter exactly 180°, whose
+/// rim sees the walls at the camera's height), tilt, light (down to a dark scene), noise, JPEG
+/// and burnt-in text drawn at random. `small`: frames of 640×480 (fast, for a test).
+pub fn circle_trial(i: u64, small: bool) -> Case {
+    use LensKind::*;
+    let mut rng = Rng(0xC1C1_E5ED ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    for _ in 0..4 {
+        rng.uniform();
+    }
+    let mut u = || rng.uniform();
+    let size = if small { [640, 480] } else { [[960, 720], [800, 600], [1280, 720]][(u() * 3.0) as usize % 3] };
+    let (w, h) = (size[0] as f64, size[1] as f64);
+    let lens = [Equidistant, Equisolid, Stereographic, Orthographic][(u() * 4.0) as usize % 4];
+    let fov = if u() < 0.25 { 180.0 } else { 160.0 + 60.0 * u() };
+    // Orthographic lenses reach 180° at most.
+    let fov = if lens == Orthographic { fov.min(180.0) } else { fov };
+    let center = [w / 2.0 + 30.0 * (u() - 0.5), h / 2.0 + 30.0 * (u() - 0.5)];
+    let cut = u() < 0.33;
+    let radius = if cut { h * (0.55 + 0.1 * u()) } else { h * (0.40 + 0.08 * u()) };
+    let light = if u() < 0.3 { 0.25 + 0.2 * u() } else { 0.6 + 0.4 * u() };
+    let noise = 4.0 * u();
+    let jpeg = if u() < 0.5 { Some(50 + (u() * 45.0) as u8) } else { None };
+    let text = u() < 0.3;
+    let pitch = 8.0 * (u() - 0.5);
+    let roll = 8.0 * (u() - 0.5);
+    Case { size, center, radius, pitch, roll, noise, jpeg, light, text, ..Case::new("circle trial", lens, fov) }
+}
+
+/// One circle trial's errors (found − true: centre x, y, radius) and one-sigmas, pixels.
+#[derive(Debug, Clone, Copy)]
+pub struct CircleTrial {
+    pub error: [f64; 3],
+    pub sigma: [f64; 3],
+}
+
+/// Finds the circle of a rendered trial (`None` when it is not found; the trial's case is
+/// then in the message).
+pub fn run_circle(c: &Case) -> Result<CircleTrial, String> {
+    let img = render(c);
+    let cal = calibrate(&Brightness::of_plane(&img), &Options::default()).map_err(|e| format!("{c:?}: {e}"))?;
+    let ci = &cal.circles[0];
+    Ok(CircleTrial {
+        error: [ci.center[0] - c.center[0], ci.center[1] - c.center[1], ci.radius - c.radius],
+        sigma: [ci.center_sigma[0], ci.center_sigma[1], ci.radius_sigma],
+    })
+}

@@ -111,6 +111,7 @@ pub fn by_tripod(s: &Situation, how: Clicking, sigma: f64, rng: &mut Rng) -> Req
 }
 
 /// One-sigma uncertainties of every input of a Monte-Carlo case.
+#[derive(Clone, Copy)]
 pub struct Sigmas {
     pub click: f64,
     pub center: f64,
@@ -174,4 +175,45 @@ pub fn tilted_ceiling(hc: f64, dist: f64, az: f64, h: f64) -> (Situation, Camera
     let mut s = ceiling(hc, dist, az, h);
     s.camera = truth.build(2048, 2048).unwrap();
     (s, truth)
+}
+
+/// A ceiling Kannala–Brandt camera (170°, k1 0.02, otherwise as [`tilted_ceiling`]).
+pub fn kb_ceiling(hc: f64, dist: f64, az: f64, h: f64) -> (Situation, CameraSpec) {
+    let truth = CameraSpec {
+        projection: Some(ProjectionKind::Fisheye),
+        lens: Some(LensField::Model(LensKind::KannalaBrandt)),
+        fov: Some(170.0),
+        k: Some([0.02, 0.0, 0.0, 0.0]),
+        center: Some([1031.0, 1012.0]),
+        radius: Some(1005.0),
+        camera_pitch: Some(2.0),
+        camera_roll: Some(-1.5),
+        ..CameraSpec::default()
+    };
+    let mut s = ceiling(hc, dist, az, h);
+    s.camera = truth.build(2048, 2048).unwrap();
+    (s, truth)
+}
+
+/// The examiner's belief about a Kannala–Brandt camera whose fov (σ `fov`°) and k1 (σ `k1`)
+/// were fitted together with correlation `rho`: drawn jointly around the truth, the rest as
+/// [`believed`]; the block carries `k_correlation` when `with_correlation`.
+pub fn believed_kb(
+    truth: &CameraSpec,
+    sg: &Sigmas,
+    k1: f64,
+    rho: f64,
+    with_correlation: bool,
+    rng: &mut Rng,
+) -> CameraSpec {
+    let mut b = believed(truth, &Sigmas { fov: 0.0, ..*sg }, rng);
+    let (z1, z2) = (rng.gauss(), rng.gauss());
+    b.fov = Some(truth.fov.unwrap() + sg.fov * z1);
+    let mut k = truth.k.unwrap();
+    k[0] += k1 * (rho * z1 + (1.0 - rho * rho).sqrt() * z2);
+    b.k = Some(k);
+    b.fov_sigma = Some(sg.fov);
+    b.k_sigma = Some([k1, 0.0, 0.0, 0.0]);
+    b.k_correlation = with_correlation.then(|| vec![vec![1.0, rho], vec![rho, 1.0]]);
+    b
 }
