@@ -7,7 +7,8 @@
 //!     cargo run --release --example calibration_table
 //!
 //! `--circle-coverage [N]`: instead, N (default 200) random image-circle trials and how often
-//! the truth is within 2σ of the centre and radius found (docs/calibration.md, "Image circle").
+//! the truth is within 2σ of the centre and radius found (docs/calibration.md, "Image circle");
+//! with `CIRCLE_TRIALS=1` in the environment each trial's errors and sigmas on stderr.
 
 #[path = "../tests/common/calibration_cases.rs"]
 mod cases;
