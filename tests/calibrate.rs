@@ -387,6 +387,52 @@ fn a_dual_fisheye_relative_roll_is_searched_all_round() {
     assert!(e.turn_angle < 0.15, "relative orientation off by {:.3}°: {:?}", e.turn_angle, cal.alignment);
 }
 
+/// A dual fisheye in the Theta S live layout (lenses rolled −90°/90°) calibrated without
+/// `--lens-roll` comes out turned by 90° (lens 0 keeps roll 0); verticals clicked bottom
+/// first level it: the block then shows every world point where the true camera does. The
+/// same verticals refused by `measure`'s 60° check before (a tilt of 90°).
+#[test]
+fn verticals_level_a_dual_fisheye_turned_by_90_degrees() {
+    use flat360::geometry::Vec3;
+    let c = cases::DualCase::new("Theta live layout", 196.0, [0.0, 0.0, 0.0]);
+    let truth = c.spec().build(c.size[0], c.size[1]).unwrap();
+    let scene = cases::scene();
+    let (hw, hd) = (scene.room_width / 2.0, scene.room_depth / 2.0);
+    let mut verticals = Vec::new();
+    for (x, z) in [(hw, hd), (-hw, hd), (hw, -hd), (-hw, -hd)] {
+        let (a, b) = (scene.pixel_of(&truth, Vec3::new(x, 0.0, z)), scene.pixel_of(&truth, Vec3::new(x, 150.0, z)));
+        let (a, b) = (a.unwrap(), b.unwrap());
+        verticals.push((flat360::measure::Click { u: a[0], v: a[1] }, flat360::measure::Click { u: b[0], v: b[1] }));
+    }
+    let img = c.render();
+    let opts = Options { projection: ProjectionKind::DualFisheye, verticals: verticals.clone(), ..Options::default() };
+    let cal = calibrate(&Brightness::of_plane(&img), &opts).expect("calibrates");
+    let t = cal.tilt.expect("levelled");
+    assert!((t.tilt - 90.0).abs() < 3.0, "the layout found is turned by {:.2}° ± {:.2}", t.tilt, t.tilt_sigma);
+    assert!(t.tilt_sigma > 0.0 && t.tilt_sigma < 3.0, "tilt sigma {:.3}", t.tilt_sigma);
+    let found = cal.spec().build(c.size[0], c.size[1]).unwrap();
+    let mut worst = 0.0f64;
+    for p in [
+        Vec3::new(hw, 200.0, 0.0),
+        Vec3::new(0.0, 50.0, -hd),
+        Vec3::new(-hw, 120.0, hd * 0.5),
+        Vec3::new(0.0, 0.0, 0.0),
+    ] {
+        let (a, b) = (scene.pixel_of(&truth, p).unwrap(), scene.pixel_of(&found, p).unwrap());
+        worst = worst.max((a[0] - b[0]).hypot(a[1] - b[1]));
+    }
+    assert!(worst < 4.0, "world points off by up to {worst:.2} px after levelling: {t:?}");
+    // Clicked the other way round (top first), the verticals say the camera is upside down
+    // about another axis: not where the truth is.
+    let flipped: Vec<_> = verticals.iter().map(|(a, b)| (*b, *a)).collect();
+    let opts = Options { projection: ProjectionKind::DualFisheye, verticals: flipped, ..Options::default() };
+    let wrong =
+        calibrate(&Brightness::of_plane(&img), &opts).expect("calibrates").spec().build(c.size[0], c.size[1]).unwrap();
+    let p = Vec3::new(hw, 200.0, 0.0);
+    let (a, b) = (scene.pixel_of(&truth, p).unwrap(), scene.pixel_of(&wrong, p).unwrap());
+    assert!((a[0] - b[0]).hypot(a[1] - b[1]) > 20.0, "the click order decides which way is up");
+}
+
 #[test]
 fn the_circles_one_sigma_covers_the_rim_bias() {
     // Random circles (cut off, tilted, dark, noisy, JPEG, burnt-in text, fov 180° whose rim

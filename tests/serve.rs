@@ -1,9 +1,9 @@
 //! `flat360 serve` through its HTTP API, the real binary on a free port (SPEC §9): the first
-//! line, the token, Host/Origin refusals, a request head that never ends, paths outside the watch and case folders (never
-//! opened: a FIFO there would hang an open), every endpoint, byte equality with `extract`
-//! and `measure --json`, export then `verify --reproduce` on the case ledger; and one route
-//! for video frames (SPEC §5): the daemon, `flatten VIDEO`, `extract` and `serve` give the
-//! same bytes for the same frame and view.
+//! line, the token, Host/Origin refusals, a request head that never ends, paths outside the
+//! watch and case folders (never opened: a FIFO there would hang an open), every endpoint, byte
+//! equality with `extract` and `measure --json`, export then `verify --reproduce` on the case
+//! ledger; and one route for video frames (SPEC §5): the daemon, `flatten VIDEO`, `extract` and
+//! `serve` give the same bytes for the same frame and view.
 
 mod common;
 

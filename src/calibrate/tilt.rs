@@ -12,7 +12,7 @@
 use crate::config::CameraSpec;
 use crate::error::Result;
 use crate::geometry::{deg, Mat3};
-use crate::measure::{estimate_up, leveller, Click};
+use crate::measure::{estimate_up_any_tilt, leveller, Click};
 
 /// The orientation that levels the camera, degrees, with one-sigma uncertainties.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -59,7 +59,7 @@ fn mount_pitch(spec: &CameraSpec) -> f64 {
 /// [yaw, pitch, roll, tilt] in degrees for one camera and set of verticals.
 fn angles(spec: &CameraSpec, w: u32, h: u32, verticals: &[(Click, Click)]) -> Result<[f64; 4]> {
     let camera = spec.build(w, h)?;
-    let up = estimate_up(&camera, verticals)?;
+    let up = estimate_up_any_tilt(&camera, verticals)?;
     let level = leveller(up).mul(&camera.rotation);
     let (yaw, pitch, roll) = yaw_pitch_roll(&level);
     Ok([deg(yaw), deg(pitch) - mount_pitch(spec), deg(roll), deg(up.y.clamp(-1.0, 1.0).acos())])

@@ -22,7 +22,8 @@ pub struct CalibrateArgs {
     /// fisheye | dual-fisheye
     #[arg(long, value_name = "KIND", default_value = "fisheye", value_parser = str::parse::<ProjectionKind>)]
     pub projection: ProjectionKind,
-    /// A segment vertical in the world (door frame, pole), to find the tilt; repeatable.
+    /// A segment vertical in the world (door frame, pole), bottom end first, to find the tilt;
+    /// repeatable (two or more for a camera turned over 60°).
     #[arg(long = "vertical", value_name = "U1,V1,U2,V2", value_parser = parse_array::<4>, allow_negative_numbers = true)]
     pub verticals: Vec<[f64; 4]>,
     /// Points along one line straight in the world (U,V:U,V:…, at least 3), to find the lens's

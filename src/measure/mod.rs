@@ -197,14 +197,51 @@ pub fn smallest_eigenvector(m: [[f64; 3]; 3]) -> Vec3 {
 /// (each segment's plane through the lens centre holds it; the one direction closest to all
 /// those planes). Errors name `--vertical[k]`.
 pub fn estimate_up(camera: &Camera, verticals: &[(Click, Click)]) -> Result<Vec3> {
+    let (up, _) = up_of_planes(camera, verticals)?;
+    if up.y < (60f64).to_radians().cos() {
+        return Err(Error::param(
+            "--vertical",
+            format!("{} segments", verticals.len()),
+            "they imply a tilt over 60°; check the clicks",
+        ));
+    }
+    Ok(up)
+}
+
+/// [`estimate_up`] for a camera that may be turned any way (`calibrate`, a dual fisheye whose
+/// roll is not known): up to a tilt of 60° the same; beyond it, which way is up comes from the
+/// order of the clicks — each segment's bottom first, its top second — and needs two segments
+/// or more that agree.
+pub fn estimate_up_any_tilt(camera: &Camera, verticals: &[(Click, Click)]) -> Result<Vec3> {
+    let (up, ends) = up_of_planes(camera, verticals)?;
+    if up.y >= (60f64).to_radians().cos() {
+        return Ok(up);
+    }
+    let along: Vec<f64> = ends.iter().map(|(a, b)| b.minus(*a).dot(up)).collect();
+    let agree = along.iter().all(|&t| t > 0.0) || along.iter().all(|&t| t < 0.0);
+    if verticals.len() < 2 || !agree {
+        return Err(Error::param(
+            "--vertical",
+            format!("{} segments", verticals.len()),
+            "they imply a tilt over 60°: for a camera turned that far give two or more, each clicked bottom first, top second",
+        ));
+    }
+    Ok(if along[0] < 0.0 { up.scale(-1.0) } else { up })
+}
+
+/// The up direction the verticals' planes hold (the one closest to the camera's own up for a
+/// single segment; its sign towards +y) and each segment's two end directions.
+fn up_of_planes(camera: &Camera, verticals: &[(Click, Click)]) -> Result<(Vec3, Vec<(Vec3, Vec3)>)> {
     let y = Vec3::new(0.0, 1.0, 0.0);
     if verticals.is_empty() {
-        return Ok(y);
+        return Ok((y, Vec::new()));
     }
     let mut normals = Vec::with_capacity(verticals.len());
+    let mut ends = Vec::with_capacity(verticals.len());
     for (k, (a, b)) in verticals.iter().enumerate() {
         let name = format!("--vertical[{k}]");
-        let n = direction(camera, &name, *a)?.cross(direction(camera, &name, *b)?);
+        let (da, db) = (direction(camera, &name, *a)?, direction(camera, &name, *b)?);
+        let n = da.cross(db);
         if n.norm() < 1e-9 {
             return Err(Error::param(
                 name,
@@ -213,6 +250,7 @@ pub fn estimate_up(camera: &Camera, verticals: &[(Click, Click)]) -> Result<Vec3
             ));
         }
         normals.push(n.normalized());
+        ends.push((da, db));
     }
     let up = if normals.len() == 1 {
         // One segment: the up direction closest to the camera's that lies in its plane.
@@ -230,15 +268,7 @@ pub fn estimate_up(camera: &Camera, verticals: &[(Click, Click)]) -> Result<Vec3
         }
         smallest_eigenvector(m)
     };
-    let up = if up.y < 0.0 { up.scale(-1.0) } else { up };
-    if up.y < (60f64).to_radians().cos() {
-        return Err(Error::param(
-            "--vertical",
-            format!("{} segments", verticals.len()),
-            "they imply a tilt over 60°; check the clicks",
-        ));
-    }
-    Ok(up)
+    Ok((if up.y < 0.0 { up.scale(-1.0) } else { up }, ends))
 }
 
 /// Azimuth and elevation in the levelled frame.

@@ -132,10 +132,23 @@ impl Frames {
         let gone = || crate::Error::Internal("the decoding thread has stopped".into());
         {
             let mut jobs = self.jobs.lock().map_err(|_| gone())?;
-            if jobs.is_none() {
-                *jobs = Some(self.start_decoding()?);
+            let mut job = Job { key, rec: rec.clone(), tx };
+            // A decoding thread that has gone (it cannot, but a server must not stop decoding
+            // for good if it does) is started again.
+            for _ in 0..2 {
+                let queue = match jobs.as_ref() {
+                    Some(q) => q,
+                    None => jobs.insert(self.start_decoding()?),
+                };
+                match queue.send(job) {
+                    Ok(()) => break,
+                    Err(std::sync::mpsc::SendError(back)) => {
+                        tracing::warn!("the decoding thread had stopped; starting it again");
+                        *jobs = None;
+                        job = back;
+                    }
+                }
             }
-            jobs.as_ref().ok_or_else(gone)?.send(Job { key, rec: rec.clone(), tx }).map_err(|_| gone())?;
         }
         rx.recv().map_err(|_| crate::Error::Internal("the decoding thread ended without a frame".into()))?
     }

@@ -179,18 +179,13 @@ pub fn tilted_ceiling(hc: f64, dist: f64, az: f64, h: f64) -> (Situation, Camera
 
 /// A ceiling Kannala–Brandt camera (170°, k1 0.02, otherwise as [`tilted_ceiling`]).
 pub fn kb_ceiling(hc: f64, dist: f64, az: f64, h: f64) -> (Situation, CameraSpec) {
+    let (mut s, tilted) = tilted_ceiling(hc, dist, az, h);
     let truth = CameraSpec {
-        projection: Some(ProjectionKind::Fisheye),
         lens: Some(LensField::Model(LensKind::KannalaBrandt)),
         fov: Some(170.0),
         k: Some([0.02, 0.0, 0.0, 0.0]),
-        center: Some([1031.0, 1012.0]),
-        radius: Some(1005.0),
-        camera_pitch: Some(2.0),
-        camera_roll: Some(-1.5),
-        ..CameraSpec::default()
+        ..tilted
     };
-    let mut s = ceiling(hc, dist, az, h);
     s.camera = truth.build(2048, 2048).unwrap();
     (s, truth)
 }
