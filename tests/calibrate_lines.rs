@@ -37,6 +37,13 @@ fn lines_found_under_noise_and_jpeg_tell_a_stereographic_lens() {
     auto(Case { jpeg: Some(50), ..Case::new("stereographic 170, JPEG q50", LensKind::Stereographic, 170.0) });
 }
 
+#[test]
+fn lines_found_at_the_rim_of_a_220_degree_lens_do_not_outvote_the_right_model() {
+    // With a loose consensus the rim's lines, a little bent by a stereographic lens of 197°,
+    // made that the answer (−23° off, σ 0.34°).
+    auto(Case::new("equidistant 220", LensKind::Equidistant, 220.0));
+}
+
 fn json(out: &std::process::Output) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).expect("one JSON object")
 }

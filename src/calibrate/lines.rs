@@ -547,8 +547,12 @@ pub(super) fn find(b: &Brightness, c: &Circle, kinds: &[LensKind]) -> (AutoLines
         return (auto, Vec::new(), None);
     }
     // Consensus: the model and fov that make the most candidate points straight (each line's
-    // squared misfit truncated at 1.6 px, more for a large circle).
-    let tau: f64 = 1.6 * scale;
+    // squared misfit truncated at 0.6 px, more for a large circle), and the inliers those
+    // within it, judged again after each fit. Tight: with 1.6 px the lines a wrong lens
+    // leaves a little bent (the rim of a 220° equidistant lens taken for a stereographic
+    // one, 0.3–1 px) outvoted, and then pulled the fit from, the lines the right lens makes
+    // straight.
+    let tau: f64 = 0.6 * scale;
     let mut best = (f64::INFINITY, 0, 0);
     for (m, i) in (0..kinds.len()).flat_map(|m| (0..fovs.len()).map(move |i| (m, i))) {
         let t: f64 = cand.iter().map(|&j| pieces[j].1.len() as f64 * tab[j][m][i].powi(2).min(tau * tau)).sum();
