@@ -1587,33 +1587,16 @@ impl Recording {
             Some(d) => (d, true),
             None => (Decoder::open(&src, &opts)?, false),
         };
-        if let Some(given) = d.run_at.filter(|&k| reused && k < index && self.keyframe_before(index) <= k + 1) {
+        let goes_on = d.run_at.filter(|&k| reused && k < index && self.keyframe_before(index) <= k + 1);
+        if let Some(given) = goes_on {
             tracing::debug!(given, index, "decoding goes on from the frames given before, without a seek");
+        }
+        if goes_on.is_some() || self.seek_before(&mut d, index, behind) {
             let run = self.give(&mut d, last, each);
             if run.is_ok() && d.damage.is_empty() {
                 *kept = Some(d);
             }
             return run;
-        }
-        if let (Some(target), Some(&first)) = (self.pts_of(index), self.pts.first()) {
-            let key = self.keys.iter().copied().filter(|&p| p <= target).max();
-            if let Some(kp) = key {
-                let ts = rescale(kp, d.time_base, ff::Rational(1, 1_000_000));
-                if d.ictx.seek(ts, ..ts.saturating_add(1)).is_ok() {
-                    d.restart(Some(first));
-                    // Nothing refers to a picture that is no reference: those shown before
-                    // the first frame given out need not be decoded (the others decode to
-                    // the same pixels).
-                    if d.decoder.id() == ff::codec::Id::H264 {
-                        d.unreferenced_before = self.pts_of(index.saturating_sub(behind));
-                    }
-                    let run = self.give(&mut d, last, each);
-                    if run.is_ok() && d.damage.is_empty() {
-                        *kept = Some(d);
-                    }
-                    return run;
-                }
-            }
         }
         let mut d = if reused { Decoder::open(&src, &opts)? } else { d };
         // Untimed, or the seek failed: from the start, counting.
@@ -1626,6 +1609,25 @@ impl Recording {
             }
         }
         Ok(())
+    }
+
+    /// Seeks `d` to the keyframe before `index` and starts it again there (H.264 pictures
+    /// that are no reference and show before `index - behind` left undecoded); false when the
+    /// recording is untimed or the seek fails.
+    fn seek_before(&self, d: &mut Decoder, index: u64, behind: u64) -> bool {
+        let (Some(target), Some(&first)) = (self.pts_of(index), self.pts.first()) else { return false };
+        let Some(kp) = self.keys.iter().copied().filter(|&p| p <= target).max() else { return false };
+        let ts = rescale(kp, d.time_base, ff::Rational(1, 1_000_000));
+        if d.ictx.seek(ts, ..ts.saturating_add(1)).is_err() {
+            return false;
+        }
+        d.restart(Some(first));
+        // Nothing refers to a picture that is no reference: those shown before the first
+        // frame given out need not be decoded (the others decode to the same pixels).
+        if d.decoder.id() == ff::codec::Id::H264 {
+            d.unreferenced_before = self.pts_of(index.saturating_sub(behind));
+        }
+        true
     }
 
     /// Gives the frames `d` decodes, indexed by their presentation time, up to `last` (or
