@@ -15,6 +15,9 @@
 //! A re-export in a `mod.rs` or `lib.rs` is the module's facade, not a dependency of it; a
 //! re-export in any other file is both.
 //!
+//! The same reader checks the code's shape (#26): no file of `src/` over 900 lines, no function
+//! over 80, and few `json!` literals left (ledger bodies and documents are types).
+//!
 //! A cycle that must be lived with for a while can be listed in [`KNOWN_TOP_LEVEL_CYCLES`] or
 //! [`KNOWN_FILE_CYCLES`] (both empty now): a cycle not in those lists fails, and so does an
 //! entry of those lists that no longer is a cycle. Run with `--nocapture` to see the report.
@@ -906,4 +909,178 @@ fn the_workstation_starts_no_process() {
         }
     }
     assert!(seen >= 5, "read {seen} files of src/serve/");
+}
+
+// ---------------------------------------------------------------------------------------------
+// The code's shape (#26): files that hold one idea, functions that fit on a screen, ledger
+// bodies and documents as types rather than `json!` literals.
+
+/// The longest a function of `src/` may be, in lines from its `fn` to its closing brace
+/// (functions of `#[cfg(test)]` modules are not counted).
+const MAX_FUNCTION_LINES: usize = 80;
+
+/// The longest a file of `src/` may be, in lines (tests included).
+const MAX_FILE_LINES: usize = 900;
+
+/// The most `json!` invocations `src/` may hold outside its tests.
+const MAX_JSON_MACROS: usize = 141;
+
+/// Functions over [`MAX_FUNCTION_LINES`] to be lived with for a while: (file under `src/`,
+/// function name). A function over the limit not listed fails, and so does an entry that is no
+/// longer over it. Keep it empty.
+const KNOWN_LONG_FUNCTIONS: &[(&str, &str)] = &[
+    ("calibrate/annotate.rs", "annotate"),
+    ("calibrate/circle.rs", "find"),
+    ("calibrate/lines.rs", "chains"),
+    ("calibrate/lines.rs", "find"),
+    ("calibrate/mod.rs", "calibrate"),
+    ("calibrate/overlap.rs", "align"),
+    ("calibrate/overlap.rs", "misalignment"),
+    ("calibrate/plumb.rs", "fit"),
+    ("calibrate/plumb.rs", "fit_kannala_brandt"),
+    ("cluster/check.rs", "cross_check"),
+    ("cmds/calibrate.rs", "camera_toml"),
+    ("cmds/calibrate.rs", "json_report"),
+    ("cmds/calibrate.rs", "text_report"),
+    ("cmds/ledger.rs", "run_verify"),
+    ("config.rs", "validate"),
+    ("daemon/folder.rs", "flatten"),
+    ("daemon/folder.rs", "run"),
+    ("daemon/folder.rs", "work_on"),
+    ("daemon/mod.rs", "run"),
+    ("media/video.rs", "open"),
+    ("pipeline/video.rs", "run"),
+    ("pipeline/video.rs", "sink_thread"),
+    ("provenance/ledger.rs", "open"),
+    ("provenance/proof.rs", "prove_frame"),
+    ("remap/lut.rs", "build_within"),
+    ("report/case.rs", "gather"),
+    ("report/compose.rs", "processing"),
+    ("report/compose.rs", "results"),
+    ("report/describe.rs", "camera_facts"),
+    ("report/describe.rs", "view_facts"),
+    ("report/verdict.rs", "words"),
+    ("serve/case.rs", "export"),
+];
+
+/// Files over [`MAX_FILE_LINES`] to be lived with for a while (under `src/`). Keep it empty.
+const KNOWN_LONG_FILES: &[&str] = &["config.rs", "media/video.rs", "remap/lut.rs"];
+
+/// Every `.rs` file under `src/`, as (path relative to `src/`, text).
+fn sources() -> Vec<(String, String)> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut out = Vec::new();
+    let mut stack = vec![root.clone()];
+    while let Some(p) = stack.pop() {
+        if p.is_dir() {
+            stack.extend(std::fs::read_dir(&p).unwrap().map(|e| e.unwrap().path()));
+        } else if p.extension().is_some_and(|e| e == "rs") {
+            let rel = p.strip_prefix(&root).unwrap().to_string_lossy().replace('\\', "/");
+            out.push((rel, std::fs::read_to_string(&p).unwrap()));
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The functions of `src` with a body, outside test modules: (name, first line, lines).
+fn functions(src: &str) -> Vec<(String, usize, usize)> {
+    let toks = strip_test_modules(lex(src));
+    let mut out = Vec::new();
+    for i in 0..toks.len() {
+        if !(toks[i].is("fn") && toks.get(i + 1).is_some_and(|t| t.ident)) {
+            continue;
+        }
+        let mut depth = 0i32;
+        let mut j = i + 2;
+        while j < toks.len() {
+            match toks[j].text.as_str() {
+                "(" | "[" => depth += 1,
+                ")" | "]" => depth -= 1,
+                ";" if depth == 0 => break,
+                "{" if depth == 0 => {
+                    let end = skip_group(&toks, j) - 1;
+                    out.push((toks[i + 1].text.clone(), toks[i].line, toks[end].line - toks[i].line + 1));
+                    break;
+                }
+                _ => {}
+            }
+            j += 1;
+        }
+    }
+    out
+}
+
+#[test]
+fn the_shape_reader_measures_functions() {
+    let src = "fn a() {\n  let s = \"}\";\n}\ntrait T { fn b(&self); }\nfn c<F: Fn(u8) -> u8>(f: F) -> [u8; 2] where F: Copy {\n\n  [f(1), 2]\n}\n#[cfg(test)]\nmod tests {\n fn d() {\n }\n}\n";
+    let f = functions(src);
+    assert_eq!(f, vec![("a".to_string(), 1, 3), ("c".to_string(), 5, 4)]);
+}
+
+#[test]
+fn no_function_longer_than_a_screen() {
+    let mut failures = Vec::new();
+    let mut found = BTreeSet::new();
+    let mut longest = Vec::new();
+    for (rel, src) in sources() {
+        for (name, line, n) in functions(&src) {
+            longest.push((n, format!("{rel}:{line} {name}")));
+            if n > MAX_FUNCTION_LINES {
+                found.insert((rel.clone(), name.clone()));
+                if !KNOWN_LONG_FUNCTIONS.contains(&(rel.as_str(), name.as_str())) {
+                    failures.push(format!("{rel}:{line} fn {name} is {n} lines (at most {MAX_FUNCTION_LINES})"));
+                }
+            }
+        }
+    }
+    for (f, name) in KNOWN_LONG_FUNCTIONS {
+        if !found.contains(&(f.to_string(), name.to_string())) {
+            failures.push(format!("{f} fn {name} is no longer over the limit: remove it from KNOWN_LONG_FUNCTIONS"));
+        }
+    }
+    longest.sort_by(|a, b| b.cmp(a));
+    for (n, at) in longest.iter().take(10) {
+        println!("{n:4} {at}");
+    }
+    assert!(failures.is_empty(), "functions too long:\n  {}", failures.join("\n  "));
+}
+
+#[test]
+fn no_file_longer_than_it_needs() {
+    let mut failures = Vec::new();
+    let all = sources();
+    for (rel, src) in &all {
+        let n = src.lines().count();
+        let known = KNOWN_LONG_FILES.contains(&rel.as_str());
+        if n > MAX_FILE_LINES && !known {
+            failures.push(format!("{rel} is {n} lines (at most {MAX_FILE_LINES})"));
+        }
+        if n <= MAX_FILE_LINES && known {
+            failures.push(format!("{rel} is no longer over the limit: remove it from KNOWN_LONG_FILES"));
+        }
+    }
+    for f in KNOWN_LONG_FILES {
+        if !all.iter().any(|(r, _)| r == f) {
+            failures.push(format!("{f} is listed in KNOWN_LONG_FILES but does not exist"));
+        }
+    }
+    assert!(failures.is_empty(), "files too long:\n  {}", failures.join("\n  "));
+}
+
+/// Ledger bodies, API answers and `--json` documents are typed (`serde::Serialize` structs);
+/// a `json!` literal is left only where a document is truly free-form.
+#[test]
+fn few_json_literals_left() {
+    let mut sites = Vec::new();
+    for (rel, src) in sources() {
+        let toks = strip_test_modules(lex(&src));
+        for w in toks.windows(2) {
+            if w[0].is("json") && w[1].is("!") {
+                sites.push(format!("{rel}:{}", w[0].line));
+            }
+        }
+    }
+    println!("{} json! sites: {}", sites.len(), sites.join(" "));
+    assert!(sites.len() <= MAX_JSON_MACROS, "{} json! sites in src/ (at most {MAX_JSON_MACROS})", sites.len());
 }
