@@ -64,6 +64,9 @@ pub fn fixture() -> Fixture {
         "10",
         "-c:v",
         "libx264",
+        // One thread: the same bytes on any machine (x264's frame threads change its choices).
+        "-threads",
+        "1",
         "-g",
         "8",
         "-pix_fmt",
