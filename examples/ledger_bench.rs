@@ -4,7 +4,7 @@
 //!
 //!     cargo run --release --example ledger_bench
 
-use flat360::provenance::{Ledger, LedgerWriter};
+use flat360::provenance::{Kind, Ledger, LedgerWriter};
 use serde_json::json;
 use std::time::Instant;
 
@@ -20,7 +20,7 @@ fn main() {
         let n = 2000;
         let t = Instant::now();
         for i in 0..n {
-            l.append("frame", frame_body(i)).unwrap();
+            l.append_json(Kind::Frame, frame_body(i)).unwrap();
             l.commit().unwrap();
         }
         let s = t.elapsed().as_secs_f64();
@@ -33,7 +33,7 @@ fn main() {
         let n = 200_000;
         let t = Instant::now();
         for i in 0..n {
-            l.append("frame", frame_body(i)).unwrap();
+            l.append_json(Kind::Frame, frame_body(i)).unwrap();
             if (i + 1) % g == 0 {
                 l.commit().unwrap();
             }
@@ -55,7 +55,7 @@ fn main() {
                 let c = w.client();
                 s.spawn(move || {
                     for i in 0..per {
-                        c.append("frame", frame_body(p * per + i)).unwrap();
+                        c.append_json(Kind::Frame, frame_body(p * per + i)).unwrap();
                     }
                 });
             }
@@ -74,9 +74,9 @@ fn main() {
         let frames = 20_000u64;
         let t = Instant::now();
         for i in 0..frames {
-            l.append("frame", frame_body(i)).unwrap();
+            l.append_json(Kind::Frame, frame_body(i)).unwrap();
             for v in 0..4 {
-                l.append("output", json!({ "frame": i, "view": v, "path": format!("/var/lib/flat360/out/cam/v{v}/{i:06}.png"), "sha256": format!("{:064x}", i * 4 + v), "size": 1_234_567, "lut_sha256": format!("{:064x}", v) })).unwrap();
+                l.append_json(Kind::Output, json!({ "frame": i, "view": v, "path": format!("/var/lib/flat360/out/cam/v{v}/{i:06}.png"), "sha256": format!("{:064x}", i * 4 + v), "size": 1_234_567, "lut_sha256": format!("{:064x}", v) })).unwrap();
             }
             if (i + 1) % 30 == 0 {
                 l.commit().unwrap();

@@ -356,6 +356,10 @@ def frames_summary(body):
         raise Bad("frames: first, last and count do not agree")
     out["merkle_root"] = root
     out["input"] = f.get("input") if isinstance(f.get("input"), str) else ""
+    sha = f.get("input_sha256")
+    if sha is not None and not (isinstance(sha, str) and HEX64.match(sha)):
+        raise Bad("frames.input_sha256: not 64 lower-case hex digits")
+    out["input_sha256"] = sha
     return out
 
 
@@ -695,6 +699,9 @@ def check_frame_proof(proof, trusted, bad):
     """docs/ledger.md "Frame proofs": both record proofs, then the frame in the record's root."""
     frec, size, fp = check_record_proof(proof.get("frames_record"), trusted, bad, "frames_record: ")
     irec, _, _ = check_record_proof(proof.get("input_record"), trusted, bad, "input_record: ")
+    if proof["frames_record"].get("checkpoint") != proof["input_record"].get("checkpoint"):
+        bad("the frames record and the input record are proven against different checkpoints: both must be in one "
+            "tree")
     if frec["kind"] != "output" or not isinstance(frec["body"].get("frames"), dict):
         bad(f"frames_record: record {frec['seq']} is not a frames record")
     try:
@@ -704,6 +711,9 @@ def check_frame_proof(proof, trusted, bad):
     if irec["kind"] != "input" or irec["seq"] >= frec["seq"] or not names_recording(irec["body"], s["input"]):
         bad(f"input_record: record {irec['seq']} is not an earlier input record of the recording that record "
             f"{frec['seq']} commits")
+    if s["input_sha256"] is not None and irec["body"].get("sha256") != s["input_sha256"]:
+        bad(f"input_record: record {irec['seq']} has another SHA-256 than the recording record {frec['seq']} "
+            "commits frames of")
     frame = proof.get("frame")
     if not isinstance(frame, dict):
         bad("frame missing")

@@ -285,38 +285,39 @@ fn a_recorded_output_is_never_overwritten() {
 /// opened, and holds for `Ledger::publish` and for the writer thread's `publish_file`.
 #[test]
 fn the_library_refuses_a_second_write_to_a_recorded_path_across_sessions() {
+    use flat360::provenance::body::Output;
     use flat360::provenance::{Ledger, LedgerWriter};
-    use serde_json::json;
     let dir = tempdir();
     let ledger = dir.path().join("l.jsonl");
     let out = dir.path().join("o.bin");
     let (mut l, _) = Ledger::open(&ledger, None).unwrap();
-    let seq = l.publish(&out, b"first", json!({ "view": "t" })).unwrap();
-    let e = l.publish(&out, b"second", json!({ "view": "t" })).unwrap_err().to_string();
+    let seq = l.publish(&out, b"first", Output::of_view("t")).unwrap();
+    let e = l.publish(&out, b"second", Output::of_view("t")).unwrap_err().to_string();
     assert!(e.contains(&format!("record {seq}")) && e.contains(out.to_str().unwrap()), "{e}");
-    l.publish(&out, b"first", json!({ "view": "t" })).unwrap();
+    l.publish(&out, b"first", Output::of_view("t")).unwrap();
     l.close().unwrap();
     let (l, _) = Ledger::open(&ledger, None).unwrap();
     let w = LedgerWriter::spawn(l);
     let c = w.client();
-    let e = c.publish(&out, b"third", json!({ "view": "t" })).unwrap_err().to_string();
+    let e = c.publish(&out, b"third", Output::of_view("t")).unwrap_err().to_string();
     assert!(e.contains(&format!("record {seq}")), "{e}");
     let tmp = dir.path().join("o.bin.part");
     std::fs::write(&tmp, b"fourth").unwrap();
-    assert!(c.publish_file(&out, &tmp, json!({ "view": "t" })).is_err());
+    assert!(c.publish_file(&out, &tmp, Output::of_view("t")).is_err());
     assert!(!tmp.exists(), "the refused temporary file was left behind");
     std::fs::write(&tmp, b"first").unwrap();
-    c.publish_file(&out, &tmp, json!({ "view": "t" })).unwrap();
+    c.publish_file(&out, &tmp, Output::of_view("t")).unwrap();
     assert!(!tmp.exists());
-    c.publish(&dir.path().join("p.bin"), b"new", json!({ "view": "t" })).unwrap();
+    c.publish(&dir.path().join("p.bin"), b"new", Output::of_view("t")).unwrap();
     w.close().unwrap();
     assert_eq!(std::fs::read(&out).unwrap(), b"first");
     flat360::provenance::verify(&ledger, &Default::default(), None).unwrap();
     // A retired output (deleted past its retention) frees its path for a new file.
     let (mut l, _) = Ledger::open(&ledger, None).unwrap();
-    l.append("retired", json!({ "paths": [out.to_str().unwrap()], "reason": "retention" })).unwrap();
+    let paths = vec![flat360::provenance::RecordedPath::given(&out)];
+    l.append(flat360::provenance::body::Retired { paths, reason: "retention".into() }).unwrap();
     std::fs::remove_file(&out).unwrap();
-    l.publish(&out, b"after retirement", json!({ "view": "t" })).unwrap();
+    l.publish(&out, b"after retirement", Output::of_view("t")).unwrap();
     l.close().unwrap();
     let text = std::fs::read_to_string(&ledger).unwrap();
     assert!(text.contains("\"paths\":[\"o.bin\"]"), "the retired path is not in recorded form");
@@ -531,14 +532,15 @@ fn frames_dropped_by_a_live_source_verify_and_prove_with_a_note() {
     }
     std::fs::create_dir_all(dir.path().join("ledger.jsonl.frames")).unwrap();
     let (mut l, _) = Ledger::open(&ledger, None).unwrap();
-    let (_, sha) = l.record_input(&rec, json!({ "command": "run" })).unwrap();
+    let (_, sha) = l.record_input(&rec, "run").unwrap();
     l.publish(
         &dir.path().join("ledger.jsonl.frames/rec.mp4.000000000.frames"),
         sidecar.as_bytes(),
-        json!({ "view": "frame hashes", "frames": {
+        serde_json::from_value(json!({ "view": "frame hashes", "frames": {
             "input": rec.to_str().unwrap(), "first": 0, "last": 6, "count": 5,
             "merkle_root": hex::encode(root(&leaves)), "tree": "rfc6962-sha256", "leaf": "…",
-            "width": 2, "height": 2, "pixel_format": "yuv420p", "time_base": "1/30" } }),
+            "width": 2, "height": 2, "pixel_format": "yuv420p", "time_base": "1/30" } }))
+        .unwrap(),
     )
     .unwrap();
     l.close().unwrap();

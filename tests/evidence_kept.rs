@@ -181,12 +181,12 @@ fn a_full_disk_never_leaves_a_broken_record_in_the_ledger() {
     let disk = SmallDisk::mount(&root.path().join("disk"), 1 << 20);
     let ledger = disk.dir.join("ledger.jsonl");
     let (mut l, _) = flat360::provenance::Ledger::open(&ledger, None).unwrap();
-    l.append("error", json!({ "error": "before the disk filled" })).unwrap();
+    l.append_json(flat360::provenance::Kind::Error, json!({ "error": "before the disk filled" })).unwrap();
     l.commit().unwrap();
     disk.fill(0);
     let big = "x".repeat(40_000);
     for k in 0..4 {
-        l.append("error", json!({ "error": big, "attempt": k })).unwrap();
+        l.append_json(flat360::provenance::Kind::Error, json!({ "error": big, "attempt": k })).unwrap();
         let e = l.commit().expect_err("a write to a full disk succeeded");
         assert!(e.out_of_space(), "{e}");
         // While the disk is full the file holds only whole, good records.
@@ -194,7 +194,7 @@ fn a_full_disk_never_leaves_a_broken_record_in_the_ledger() {
         assert!(v.status.success(), "attempt {k}: {}", String::from_utf8_lossy(&v.stderr));
     }
     disk.free();
-    l.append("error", json!({ "error": "after space returned" })).unwrap();
+    l.append_json(flat360::provenance::Kind::Error, json!({ "error": "after space returned" })).unwrap();
     l.commit().unwrap();
     l.close().unwrap();
     both_verify(&ledger);
@@ -378,7 +378,11 @@ fn a_ledger_naming_a_device_is_refused_at_once() {
     let ledger = root.path().join("hostile.jsonl");
     let (mut l, _) = flat360::provenance::Ledger::open(&ledger, None).unwrap();
     let zeros = flat360::provenance::record::sha256_hex(&[0u8; 1000]);
-    l.append("input", json!({ "path": "/dev/zero", "size": 1000, "sha256": zeros, "command": "flatten" })).unwrap();
+    l.append_json(
+        flat360::provenance::Kind::Input,
+        json!({ "path": "/dev/zero", "size": 1000, "sha256": zeros, "command": "flatten" }),
+    )
+    .unwrap();
     l.close().unwrap();
     let started = Instant::now();
     for (who, o) in

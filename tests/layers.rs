@@ -923,7 +923,7 @@ const MAX_FUNCTION_LINES: usize = 80;
 const MAX_FILE_LINES: usize = 900;
 
 /// The most `json!` invocations `src/` may hold outside its tests.
-const MAX_JSON_MACROS: usize = 141;
+const MAX_JSON_MACROS: usize = 68;
 
 /// Functions over [`MAX_FUNCTION_LINES`] to be lived with for a while: (file under `src/`,
 /// function name). A function over the limit not listed fails, and so does an entry that is no
@@ -942,7 +942,6 @@ const KNOWN_LONG_FUNCTIONS: &[(&str, &str)] = &[
     ("cmds/calibrate.rs", "camera_toml"),
     ("cmds/calibrate.rs", "json_report"),
     ("cmds/calibrate.rs", "text_report"),
-    ("cmds/ledger.rs", "run_verify"),
     ("config.rs", "validate"),
     ("daemon/folder.rs", "flatten"),
     ("daemon/folder.rs", "run"),
@@ -951,7 +950,6 @@ const KNOWN_LONG_FUNCTIONS: &[(&str, &str)] = &[
     ("media/video.rs", "open"),
     ("pipeline/video.rs", "run"),
     ("pipeline/video.rs", "sink_thread"),
-    ("provenance/ledger.rs", "open"),
     ("provenance/proof.rs", "prove_frame"),
     ("remap/lut.rs", "build_within"),
     ("report/case.rs", "gather"),

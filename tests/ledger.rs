@@ -538,7 +538,7 @@ fn the_independent_verifier_agrees_on_ledgers_with_every_record_kind() {
         if k == "retired" {
             b["paths"] = serde_json::json!([]);
         }
-        l.append(k, b).unwrap();
+        l.append_json(k.parse().unwrap(), b).unwrap();
     }
     l.close().unwrap();
     let k2 = format!("{}.pub", p("k2").display());

@@ -194,7 +194,7 @@ fn every_kind_of_record() -> Vec<String> {
         &flat360::provenance::keys::read_signing(&k1).unwrap(),
         &flat360::provenance::keys::read_signing(&k2).unwrap().verifying_key(),
     );
-    std::fs::write(format!("{}.rotation", k2.display()), format!("{}\n", cert.body())).unwrap();
+    std::fs::write(format!("{}.rotation", k2.display()), format!("{}\n", cert.line())).unwrap();
     run_ok(&[
         "flatten",
         s(&p("examiner/eq.png")),

@@ -22,8 +22,8 @@ fn genuine() -> &'static (tempfile::TempDir, Vec<Vec<u8>>) {
         let (mut l, _) = Ledger::open(&path, Some(keys::read_signing(&key_path).unwrap())).unwrap();
         l.set_checkpoint_every(3);
         for i in 0..6 {
-            l.append(
-                "frame",
+            l.append_json(
+                flat360::provenance::Kind::Frame,
                 json!({ "index": i, "azimuth": -46.0 - i as f64 / 3.0, "r": [0.15829391283065575, -0.9945218953682733, 1e-7],
                         "note": "é € 😀 \u{2028} \"q\" \\ \t", "nested": { "b": [true, null], "a": u64::MAX } }),
             )

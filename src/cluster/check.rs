@@ -243,7 +243,7 @@ mod tests {
         let path = dir.join(format!("{instance}.jsonl"));
         let (mut l, _) = Ledger::open(&path, None).unwrap();
         for (kind, body) in records {
-            l.append(*kind, body.clone()).unwrap();
+            l.append_json(kind.parse().unwrap(), body.clone()).unwrap();
         }
         l.close().unwrap();
         InstanceLedger::read(&path).unwrap()

@@ -7,12 +7,14 @@ use crate::geometry::Camera;
 use crate::media::still;
 use crate::media::video::VideoFrame;
 use crate::media::video::{frame_at, to_rgb, FrameTarget};
+use crate::pipeline::frames::frame_record;
+use crate::pipeline::reproduce::frame_recipe;
 use crate::pipeline::{flatten_video_frame, FlatView};
+use crate::provenance::body::{Extract, Output};
 use crate::provenance::{absolute, keys, Ledger};
 use crate::remap::LutCache;
 use crate::remap::Plane;
 use clap::Args;
-use serde_json::json;
 use std::path::Path;
 use std::path::PathBuf;
 
@@ -128,31 +130,38 @@ impl Extracted<'_> {
             (self.frame, self.rgb, self.camera, self.plans, self.specs, self.rendered);
         let nnnnnn = format!("{:06}", frame.index);
         let original_bytes = still::encode(rgb, crate::config::OutputFormat::Png, 95)?;
-        let input_abs = absolute(&a.video);
-        let frame_body = json!({
-            "index": frame.index, "pts": frame.pts, "time_base": format!("{}/{}", frame.time_base.0, frame.time_base.1),
-            "time": frame.time, "width": frame.width(), "height": frame.height(),
-            "pixel_format": if frame.full_range { "yuvj420p" } else { "yuv420p" }, "sha256": frame.sha256(),
-        });
         match ledger.as_mut() {
             Some(l) => {
-                let (_, input_sha) = l.record_input(&a.video, json!({ "command": "extract" }))?;
-                l.append("frame", frame_body.clone())?;
-                l.append("extract", json!({ "at": a.at, "frame": frame.index, "camera": a.camera, "config": absolute(&a.config).to_string_lossy() }))?;
-                let recipe = |view: serde_json::Value| {
-                    json!({ "op": "extract-frame", "input": { "path": input_abs.to_string_lossy(), "sha256": input_sha }, "frame": frame.index,
-                        "camera": cam_spec_json(cam), "view": view, "format": "png", "quality": 95 })
+                let (_, input_sha) = l.record_input(&a.video, "extract")?;
+                l.append(frame_record(frame))?;
+                l.append(Extract {
+                    at: serde_json::to_value(a.at).unwrap_or_default(),
+                    frame: frame.index,
+                    camera: Some(a.camera.clone()),
+                    config: absolute(&a.config).to_string_lossy().into_owned(),
+                    ..Extract::default()
+                })?;
+                let recipe = |view: Option<&ViewSpec>| frame_recipe(&a.video, &input_sha, frame.index, cam, view);
+                let untouched = Output {
+                    frame: Some(frame.index),
+                    frame_sha256: Some(frame.sha256().into()),
+                    recipe: Some(recipe(None)),
+                    ..Output::of_view("original")
                 };
-                l.publish(original, &original_bytes, json!({ "view": "original", "frame": frame.index, "frame_sha256": frame.sha256(), "recipe": recipe(serde_json::Value::Null) }))?;
+                l.publish(original, &original_bytes, untouched)?;
                 for ((plan, spec), r) in plans.iter().zip(specs).zip(rendered) {
                     let path = a.out.join(format!("frame_{nnnnnn}_{}.png", plan.name));
                     let bytes = still::encode(&r.rgb, crate::config::OutputFormat::Png, 95)?;
-                    l.publish(
-                    &path,
-                    &bytes,
-                    json!({ "view": plan.name, "frame": frame.index, "lut_sha256": r.luts.luma.sha256(), "chroma_lut_sha256": r.luts.chroma.sha256(), "camera": camera, "plan": plan,
-                            "recipe": recipe(serde_json::to_value(spec).unwrap_or_default()) }),
-                )?;
+                    let body = Output {
+                        frame: Some(frame.index),
+                        lut_sha256: Some(Some(r.luts.luma.sha256())),
+                        chroma_lut_sha256: Some(Some(r.luts.chroma.sha256())),
+                        camera: Some(serde_json::to_value(camera).unwrap_or_default()),
+                        plan: Some(serde_json::to_value(plan).unwrap_or_default()),
+                        recipe: Some(recipe(Some(spec))),
+                        ..Output::of_view(plan.name.clone())
+                    };
+                    l.publish(&path, &bytes, body)?;
                 }
             }
             None => {
@@ -167,12 +176,4 @@ impl Extracted<'_> {
         }
         Ok(())
     }
-}
-
-fn cam_spec_json(cam: &crate::config::CameraSpec) -> serde_json::Value {
-    let mut c = cam.clone();
-    c.view.clear();
-    c.name = None;
-    c.source = None;
-    serde_json::to_value(c).unwrap_or_default()
 }

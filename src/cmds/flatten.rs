@@ -14,13 +14,13 @@ use crate::pipeline::{
     self,
     video::{FrameNames, Sink, VideoJob, VideoSummary, VideoView},
 };
-use crate::provenance::record::sha256_hex;
+use crate::provenance::body::{Damage, ErrorRecord, Frame, Input, Output, Summary};
 use crate::provenance::LedgerWriter;
+use crate::provenance::Sha256;
 use crate::provenance::{absolute, keys, Ledger};
 use crate::remap::LutCache;
 use crate::remap::Plane;
 use clap::Args;
-use serde_json::json;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
@@ -155,10 +155,11 @@ pub fn run(a: FlattenArgs) -> Result<()> {
         render_and_write(&a, &cache, &camera_spec, &camera, &view_specs, &plans, &src, &target, ledger.as_mut());
     if let Some(mut l) = ledger {
         if let Err(e) = &result {
-            l.append(
-                "error",
-                json!({ "command": "flatten", "input": absolute(&a.input).to_string_lossy(), "error": e.to_string() }),
-            )?;
+            l.append(ErrorRecord {
+                command: Some("flatten".into()),
+                input: Some(absolute(&a.input).to_string_lossy().into_owned()),
+                error: e.to_string(),
+            })?;
         }
         l.close()?;
     }
@@ -234,12 +235,16 @@ fn render_and_write(
 ) -> Result<()> {
     let mut input_sha = String::new();
     if let Some(l) = ledger.as_deref_mut() {
-        let (_, sum) = l.record_input(&a.input, json!({ "command": "flatten" }))?;
+        let (_, sum) = l.record_input(&a.input, "flatten")?;
         input_sha = sum;
-        l.append(
-            "frame",
-            json!({ "index": 0, "width": src.width, "height": src.height, "pixel_format": "rgb24", "sha256": sha256_hex(&src.data) }),
-        )?;
+        l.append(Frame {
+            index: 0,
+            width: src.width as u64,
+            height: src.height as u64,
+            pixel_format: "rgb24".into(),
+            sha256: Sha256::of(&src.data),
+            ..Frame::default()
+        })?;
     }
     let rendered = render_views(cache, camera, plans, src)?;
     for ((plan, spec), r) in plans.iter().zip(view_specs).zip(&rendered) {
@@ -265,16 +270,16 @@ fn render_and_write(
             None => still::write_atomic(&path, &bytes)?,
             Some(l) => {
                 let recipe = still_recipe(&a.input, &input_sha, camera_spec, spec, format, quality);
-                let body = json!({
-                    "view": plan.name,
-                    "frame": 0,
-                    "input_sha256": input_sha,
-                    "lut_sha256": r.lut.sha256(),
-                    "lut_bytes_per_pixel": r.lut.bytes_per_pixel(),
-                    "camera": camera,
-                    "plan": plan,
-                    "recipe": recipe,
-                });
+                let body = Output {
+                    frame: Some(0),
+                    input_sha256: Some(input_sha.as_str().into()),
+                    lut_sha256: Some(Some(r.lut.sha256())),
+                    lut_bytes_per_pixel: Some(r.lut.bytes_per_pixel()),
+                    camera: Some(serde_json::to_value(camera).unwrap_or_default()),
+                    plan: Some(serde_json::to_value(plan).unwrap_or_default()),
+                    recipe: Some(recipe),
+                    ..Output::of_view(plan.name.clone())
+                };
                 l.publish(&path, &bytes, body)?;
             }
         }
@@ -363,7 +368,7 @@ fn run_video(a: FlattenArgs) -> Result<()> {
             })
             .collect()
     };
-    let writer = video_ledger(&a, &source)?;
+    let (writer, source_sha256) = video_ledger(&a, &source)?.unzip();
     let job = VideoJob {
         source: source.clone(),
         camera: &first_frame_camera,
@@ -382,6 +387,7 @@ fn run_video(a: FlattenArgs) -> Result<()> {
         live: false,
         stats: None,
         frames: a.ledger.as_deref().map(|l| (frames_prefix(l, &a.input), DEFAULT_SEGMENT_FRAMES)),
+        source_sha256: source_sha256.flatten(),
     };
     let result = pipeline::video::run(job);
     let damage = result.as_ref().ok().and_then(|s| judge(&a.input, s).err());
@@ -402,18 +408,20 @@ fn frames_prefix(ledger: &Path, input: &Path) -> PathBuf {
     PathBuf::from(dir).join(name)
 }
 
-/// With `--ledger`, the ledger's writer, the input already recorded.
-fn video_ledger(a: &FlattenArgs, source: &str) -> Result<Option<LedgerWriter>> {
+/// With `--ledger`, the ledger's writer, the input already recorded, and the recording's
+/// SHA-256 (None for a stream).
+fn video_ledger(a: &FlattenArgs, source: &str) -> Result<Option<(LedgerWriter, Option<String>)>> {
     let Some(path) = &a.ledger else { return Ok(None) };
     let key = a.signing_key.as_deref().map(keys::read_signing).transpose()?;
     let (mut l, _) = Ledger::open(path, key)?;
-    if video::is_url(source) {
-        l.append("input", json!({ "url": video::redacted(source), "command": "flatten" }))?;
+    let sha = if video::is_url(source) {
+        l.append(Input { url: Some(video::redacted(source)), command: Some("flatten".into()), ..Input::default() })?;
+        None
     } else {
-        l.record_input(&a.input, json!({ "command": "flatten" }))?;
-    }
+        Some(l.record_input(&a.input, "flatten")?.1)
+    };
     l.commit()?;
-    Ok(Some(LedgerWriter::spawn(l)))
+    Ok(Some((LedgerWriter::spawn(l), sha)))
 }
 
 /// A recording with damage is done only in part.
@@ -443,14 +451,20 @@ fn close_video_ledger(
 ) -> Result<()> {
     let client = w.client();
     if let Some(summary) = summary {
-        client.append(
-            "summary",
-            json!({ "input": source, "frames": summary.frames, "processed": summary.processed, "outputs": summary.outputs,
-                    "damage": summary.damage.iter().map(|(f, r)| json!({"frame": f, "reason": r})).collect::<Vec<_>>() }),
-        )?;
+        client.append(Summary {
+            input: source.to_string(),
+            frames: summary.frames,
+            processed: summary.processed,
+            outputs: summary.outputs,
+            damage: summary.damage.iter().map(|(f, r)| Damage { frame: *f, reason: r.clone() }).collect(),
+        })?;
     }
     if let Some(e) = error {
-        client.append("error", json!({ "command": "flatten", "input": source, "error": e.to_string() }))?;
+        client.append(ErrorRecord {
+            command: Some("flatten".into()),
+            input: Some(source.to_string()),
+            error: e.to_string(),
+        })?;
     }
     w.close()
 }

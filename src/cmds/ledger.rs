@@ -2,7 +2,8 @@
 //! examiner's tools for the provenance ledger.
 
 use crate::error::{Error, Result};
-use crate::provenance::{keys, proof, verify, Ledger, Options, Trust};
+use crate::provenance::body::Output;
+use crate::provenance::{keys, proof, verify, Kind, Ledger, Options, Trust};
 use clap::{Args, Subcommand};
 use ed25519_dalek::VerifyingKey;
 use serde_json::json;
@@ -114,8 +115,7 @@ pub fn run_verify(a: VerifyArgs) -> Result<()> {
         skip_files: a.skip_files,
         root: a.root.clone(),
     };
-    let reproduce =
-        |recipe: &serde_json::Value, input: &std::path::Path| crate::pipeline::reproduce::output_bytes(recipe, input);
+    let reproduce = crate::pipeline::reproduce::output_bytes;
     if let Some(dir) = &a.cluster {
         let files = super::cluster::ClusterFiles {
             config: a.config.as_deref(),
@@ -255,6 +255,39 @@ pub enum LedgerOp {
     },
 }
 
+/// What `ledger check-proof` says of a frame proof that checked; `signed` the signature's words.
+fn print_frame_check(c: &proof::CheckedFrame, signed: &str) {
+    let (f, i) = (&c.frames_record, &c.input_record);
+    println!(
+        "ok: frame {} of {}{} has {}SHA-256 {}: it is in the Merkle root of frames record {}; records {} \
+         and {} are included in the tree of {} records with head {}{signed}",
+        c.index,
+        c.input,
+        c.input_sha256.as_deref().map(|s| format!(" (SHA-256 {s})")).unwrap_or_default(),
+        if c.packet { "not been decoded (no view wanted it); its compressed packet has " } else { "" },
+        c.sha256,
+        f.seq,
+        i.seq,
+        f.seq,
+        f.tree_size,
+        f.root,
+    );
+    if !c.bound_by_content && c.input_sha256.is_some() {
+        println!(
+            "note: this frames record (written before frames.input_sha256) does not name its recording's \
+             SHA-256: the frame is bound to the input record by the recording's name and by both records \
+             being in one tree"
+        );
+    }
+    if !c.index_proven {
+        println!(
+            "note: frames of this live recording were dropped, so the tree fixes the frame's hash and its \
+             place among the committed frames, not its index: the sidecar (whose SHA-256 the record holds) \
+             gives the index"
+        );
+    }
+}
+
 /// Runs `ledger …`.
 pub fn run_ledger(a: LedgerArgs) -> Result<()> {
     match a.op {
@@ -283,29 +316,7 @@ pub fn run_ledger(a: LedgerArgs) -> Result<()> {
             };
             if p.get("format").and_then(serde_json::Value::as_str) == Some(proof::FRAME_FORMAT) {
                 let c = proof::check_frame(&p, &trusted).map_err(|reason| Error::decode(file.clone(), reason))?;
-                let (f, i) = (&c.frames_record, &c.input_record);
-                println!(
-                    "ok: frame {} of {}{} has {}SHA-256 {}: it is in the Merkle root of frames record {}; records {} \
-                     and {} are included in the tree of {} records with head {}{}",
-                    c.index,
-                    c.input,
-                    c.input_sha256.as_deref().map(|s| format!(" (SHA-256 {s})")).unwrap_or_default(),
-                    if c.packet { "not been decoded (no view wanted it); its compressed packet has " } else { "" },
-                    c.sha256,
-                    f.seq,
-                    i.seq,
-                    f.seq,
-                    f.tree_size,
-                    f.root,
-                    signed(&f.signed_by)
-                );
-                if !c.index_proven {
-                    println!(
-                        "note: frames of this live recording were dropped, so the tree fixes the frame's hash and its \
-                         place among the committed frames, not its index: the sidecar (whose SHA-256 the record holds) \
-                         gives the index"
-                    );
-                }
+                print_frame_check(&c, &signed(&c.frames_record.signed_by));
                 return Ok(());
             }
             let c = proof::check(&p, &trusted).map_err(|reason| Error::decode(file.clone(), reason))?;
@@ -325,13 +336,13 @@ pub fn run_ledger(a: LedgerArgs) -> Result<()> {
             let start = l.len();
             for i in 0..count {
                 for k in 0..records_per_output {
-                    l.append("frame", json!({ "index": i, "part": k }))?;
+                    l.append_json(Kind::Frame, json!({ "index": i, "part": k }))?;
                 }
                 let name = out.join(format!("out_{start:08}_{i:08}.bin"));
                 l.publish(
                     &name,
                     format!("output {i} of session starting at {start}\n").as_bytes(),
-                    json!({ "view": "stress" }),
+                    Output::of_view("stress"),
                 )?;
             }
             l.close()

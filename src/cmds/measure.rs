@@ -7,6 +7,7 @@ use crate::error::{Error, Result};
 use crate::geometry::Camera;
 use crate::measure::{annotate, measure, measure_with_model, Click, Measurement, Reference, Request, Source};
 use crate::media::still;
+use crate::provenance::body::Output;
 use crate::provenance::{absolute, keys, Ledger};
 use crate::remap::Plane;
 use clap::Args;
@@ -291,42 +292,28 @@ fn record(
         None => None,
     };
     if let Some(l) = ledger.as_mut() {
-        l.record_input(&a.image, json!({ "command": "measure" }))?;
+        l.record_input(&a.image, "measure")?;
     }
     if let Some(out) = &a.annotate {
         let pic = annotate(img, camera, req, m)?;
         let bytes = still::encode(&pic, still::format_of(out).unwrap_or(crate::config::OutputFormat::Png), 92)?;
         match ledger.as_mut() {
             Some(l) => {
-                l.publish(out, &bytes, json!({ "view": "measurement annotation" }))?;
+                l.publish(out, &bytes, Output::of_view("measurement annotation"))?;
             }
             None => still::write_atomic(out, &bytes)?,
         }
     }
     if let Some(mut l) = ledger {
-        l.append(
-            "measure",
-            json!({
-                "image": absolute(&a.image).to_string_lossy(),
-                "camera": camera,
-                "feet": req.feet,
-                "head": req.head,
-                "verticals": req.verticals,
-                "reference": req.reference,
-                "click_sigma": req.click_sigma,
-                "camera_model": model.map(model_json),
-                "config": a.config.as_ref().map(|p| absolute(p).to_string_lossy().into_owned()),
-                "config_camera": a.camera,
-                "result": m,
-            }),
-        )?;
+        let source = crate::measure::Clicked {
+            image: absolute(&a.image).to_string_lossy().into_owned(),
+            config: a.config.as_ref().map(|p| absolute(p).to_string_lossy().into_owned()),
+            config_camera: a.camera.as_deref(),
+        };
+        l.append(crate::measure::record(source, camera, model, req, m))?;
         l.close()?;
     }
     Ok(())
-}
-
-fn model_json(spec: &CameraSpec) -> serde_json::Value {
-    crate::measure::model_json(spec)
 }
 
 /// The `--json` document.

@@ -76,8 +76,7 @@ pub fn run(a: ReportArgs) -> Result<()> {
     if a.reproduce {
         args.push_str(" --reproduce");
     }
-    let reproduce =
-        |recipe: &serde_json::Value, input: &std::path::Path| crate::pipeline::reproduce::output_bytes(recipe, input);
+    let reproduce = crate::pipeline::reproduce::output_bytes;
     let req = Request {
         ledger: &a.ledger,
         output: &a.output,

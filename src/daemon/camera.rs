@@ -143,6 +143,7 @@ pub(super) fn camera_job<'a>(
         live,
         stats: Some(cam.stats.clone()),
         frames: Some(frames),
+        source_sha256: None,
     }
 }
 

@@ -8,7 +8,9 @@ use super::camera::Shared;
 use crate::cluster::witness::Publisher;
 use crate::cluster::{Cluster, Settings};
 use crate::pipeline::Stop;
+use crate::provenance::body::{self, Input, Interrupted, Watched};
 use crate::provenance::record::Record;
+use crate::provenance::FileName;
 use serde_json::json;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -35,18 +37,18 @@ pub(super) fn record_unfinished(shared: &Shared, records: &[Record]) {
     let mut open: Vec<&Record> = open.into_values().collect();
     open.sort_by_key(|r| r.seq);
     for r in open {
-        let mut body = json!({
-            "camera": r.body["camera"],
-            "sha256": r.body["sha256"],
-            "frames": 0,
-            "reason": format!("record {} began it and this instance stopped in the middle (killed or crashed); the job goes back to the cluster", r.seq),
-        });
-        let path = crate::provenance::paths::get(&r.body, "abs_path")
-            .or_else(|| crate::provenance::paths::get(&r.body, "path"));
-        if let (Some(o), Some(p)) = (body.as_object_mut(), path) {
-            crate::provenance::paths::put(o, "path", &p);
-        }
-        if let Err(e) = shared.ledger.append("interrupted", body) {
+        let began: Input = body::read(&r.body).unwrap_or_default();
+        let path = began.file.abs_path.clone().unwrap_or(began.file.path);
+        let body = Interrupted {
+            of: Watched {
+                camera: began.camera.unwrap_or_default(),
+                file: FileName::given(&path),
+                sha256: began.sha256.unwrap_or_default(),
+            },
+            frames: 0,
+            reason: Some(format!("record {} began it and this instance stopped in the middle (killed or crashed); the job goes back to the cluster", r.seq)),
+        };
+        if let Err(e) = shared.ledger.append(body) {
             tracing::error!(error = %e, "cannot record an attempt left unfinished");
         }
     }

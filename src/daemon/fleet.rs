@@ -131,12 +131,15 @@ fn run_leased(shared: &Shared, cam: &CameraRun, daemon: &crate::config::DaemonSp
         };
         cl.counters.leases_owned.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         if seen_elsewhere {
-            let _ = shared.ledger.append(
-                "gap",
-                serde_json::json!({ "camera": cam.name, "url": shown, "session": 0, "frames": 0, "dropped": 0,
-                    "reason": "taken over: the instance that owned the camera stopped renewing its lease",
-                    "retry_in_s": 0.0 }),
-            );
+            let _ = shared.ledger.append(crate::provenance::body::Gap(crate::provenance::body::Session {
+                camera: cam.name.clone(),
+                url: Some(shown.clone()),
+                session: 0,
+                frames: Some(0),
+                dropped: Some(0),
+                reason: Some("taken over: the instance that owned the camera stopped renewing its lease".into()),
+                retry_in_s: Some(0.0),
+            }));
         }
         tracing::info!(camera = %cam.name, "this instance owns the stream camera");
         let run =

@@ -7,7 +7,8 @@ use crate::cluster::{Claim, Cluster, Delivery};
 use crate::error::{Error, Result};
 use crate::media::video;
 use crate::pipeline::video::run;
-use serde_json::json;
+use crate::provenance::body::{Duplicate, Failed, Input, Interrupted, Processed, Superseded, Watched};
+use crate::provenance::FileName;
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
@@ -413,7 +414,7 @@ fn work_on(shared: &Shared, cam: &CameraRun, cl: &Cluster, d: &Delivery) -> Resu
                 } else {
                     cl.counters.jobs_failed.fetch_add(1, Ordering::Relaxed);
                     let reason = format!("the same content as {first}, which failed");
-                    shared.ledger.append("failed", about(cam, &abs, json!({ "sha256": sha, "reason": reason })))?;
+                    shared.ledger.append(Failed { of: about(cam, &abs, &sha), reason })?;
                     shared.remember(&key, &sha, "duplicate");
                 }
             }
@@ -482,15 +483,10 @@ pub(super) fn file_sha256(path: &Path) -> Result<(String, u64)> {
     crate::provenance::record::sha256_file(path).map_err(|e| Error::io(path, e))
 }
 
-/// A record body about the watched file `abs`: its path written without loss (the bytes of
-/// a name that is not UTF-8 kept beside it), with `camera` and `more`.
-pub(super) fn about(cam: &CameraRun, abs: &Path, more: serde_json::Value) -> serde_json::Value {
-    let mut body = json!({ "camera": cam.name });
-    if let Some(o) = body.as_object_mut() {
-        crate::provenance::paths::put(o, "path", abs);
-    }
-    crate::provenance::merge(&mut body, more);
-    body
+/// What a record says of the watched file `abs` with content `sha`: its camera and its path,
+/// written without loss (the bytes of a name that is not UTF-8 kept beside it).
+pub(super) fn about(cam: &CameraRun, abs: &Path, sha: &str) -> Watched {
+    Watched::new(&cam.name, abs, sha)
 }
 
 /// Records that the file at `key` now holds other content than it was last recorded with (a
@@ -500,7 +496,7 @@ pub(super) fn note_version(shared: &Shared, cam: &CameraRun, abs: &Path, key: &s
     let before = lock()?.get(key).cloned();
     match before {
         Some(old) if old != sha => {
-            shared.ledger.append("superseded", about(cam, abs, json!({ "previous_sha256": old, "sha256": sha })))?;
+            shared.ledger.append(Superseded { of: about(cam, abs, sha), previous_sha256: old.as_str().into() })?;
             tracing::info!(camera = %cam.name, file = %key, previous = %old, "the file was replaced or grew; recorded as a new version");
         }
         Some(_) => return Ok(()),
@@ -536,7 +532,7 @@ pub(super) fn process_file(shared: &Shared, cam: &CameraRun, path: &Path) -> Res
 /// Records that the file at `abs` has the content already processed as `prev_path`.
 pub(super) fn record_duplicate(shared: &Shared, cam: &CameraRun, abs: &Path, sha: &str, prev_path: &str) -> Result<()> {
     let key = abs.to_string_lossy();
-    shared.ledger.append("duplicate", about(cam, abs, json!({ "sha256": sha, "same_as": prev_path })))?;
+    shared.ledger.append(Duplicate { of: about(cam, abs, sha), same_as: prev_path.to_string() })?;
     shared.remember(&key, sha, "duplicate");
     tracing::info!(camera = %cam.name, file = %key, same_as = %prev_path, "duplicate content; not processed again");
     Ok(())
@@ -571,7 +567,14 @@ pub(super) fn flatten(
     let key = abs.to_string_lossy().to_string();
     let sha = sha.to_string();
     tracing::info!(camera = %cam.name, file = %key, "processing");
-    shared.ledger.append("input", about(cam, &abs, json!({ "size": size, "sha256": sha, "command": "run" })))?;
+    shared.ledger.append(Input {
+        file: FileName::given(&abs),
+        size: Some(size),
+        sha256: Some(sha.as_str().into()),
+        command: Some("run".into()),
+        camera: Some(cam.name.clone()),
+        ..Input::default()
+    })?;
     // Outputs are named after the file and its content, so a file that grew and is processed
     // again never overwrites the outputs of its earlier version.
     let stem = format!("{}_{}", path.file_stem().and_then(|s| s.to_str()).unwrap_or("video"), &sha[..8]);
@@ -581,7 +584,8 @@ pub(super) fn flatten(
     let make_views = |camera: &crate::geometry::Camera| camera_views(cam, &out_root, camera, &naming);
     let camera_fn = |w: u32, h: u32| spec.build(w, h);
     let open = video::OpenOptions { file: Some(abs.clone()), ..video::OpenOptions::default() };
-    let job = camera_job(shared, cam, key.clone(), &camera_fn, &make_views, open, &naming);
+    let mut job = camera_job(shared, cam, key.clone(), &camera_fn, &make_views, open, &naming);
+    job.source_sha256 = Some(sha.clone());
     let result = run(job);
     let stopped = cam.stop.is_stopped();
     let full = match &result {
@@ -592,8 +596,8 @@ pub(super) fn flatten(
     if let Some(reason) = full {
         // Cut short by a full disk: recorded if the ledger still can be written, and tried again.
         let frames = result.as_ref().map_or(0, |s| s.frames);
-        let body = about(cam, &abs, json!({ "sha256": sha, "frames": frames, "reason": reason }));
-        let _ = shared.ledger.append("interrupted", body);
+        let body = Interrupted { of: about(cam, &abs, &sha), frames, reason: Some(reason.to_string()) };
+        let _ = shared.ledger.append(body);
         return Err(match result {
             Err(e) => e,
             Ok(_) => Error::io(&abs, std::io::Error::new(std::io::ErrorKind::StorageFull, reason)),
@@ -604,34 +608,27 @@ pub(super) fn flatten(
             if cam.stop.is_stopped() {
                 // Stopped while NATS did not answer: not known to be another's; the job comes back.
                 let reason = "stopped before the cluster could confirm the claim";
-                let body = about(cam, &abs, json!({ "sha256": sha, "frames": s.frames, "reason": reason }));
-                shared.ledger.append("interrupted", body)?;
+                let body = Interrupted { of: about(cam, &abs, &sha), frames: s.frames, reason: Some(reason.into()) };
+                shared.ledger.append(body)?;
                 return Ok(Outcome::Interrupted);
             }
-            shared.ledger.append(
-                "interrupted",
-                about(
-                    cam,
-                    &abs,
-                    json!({ "sha256": sha, "frames": s.frames,
-                    "reason": "another instance took the recording over" }),
-                ),
-            )?;
+            shared.ledger.append(Interrupted {
+                of: about(cam, &abs, &sha),
+                frames: s.frames,
+                reason: Some("another instance took the recording over".into()),
+            })?;
             tracing::warn!(camera = %cam.name, file = %key, "finished, but another instance had taken it over; recorded as interrupted");
             Ok(Outcome::Lost)
         }
         Ok(s) if s.damage.is_empty() && !stopped => {
-            shared.ledger.append(
-                "processed",
-                about(cam, &abs, json!({ "sha256": sha, "frames": s.frames, "outputs": s.outputs })),
-            )?;
+            shared.ledger.append(Processed { of: about(cam, &abs, &sha), frames: s.frames, outputs: s.outputs })?;
             shared.remember(&key, &sha, "processed");
             tracing::info!(camera = %cam.name, file = %key, frames = s.frames, outputs = s.outputs, "processed");
             Ok(Outcome::Processed)
         }
         Ok(s) if stopped => {
             // Cut short by shutdown or reload: recorded, and taken up again next time.
-            shared.ledger.append("interrupted", about(cam, &abs, json!({ "sha256": sha, "frames": s.frames })))?;
+            shared.ledger.append(Interrupted { of: about(cam, &abs, &sha), frames: s.frames, reason: None })?;
             Ok(Outcome::Interrupted)
         }
         Ok(s) => {
@@ -646,7 +643,7 @@ pub(super) fn fail(shared: &Shared, cam: &CameraRun, abs: &Path, sha: &str, reas
     cam.stats.errors.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let key = abs.to_string_lossy();
     tracing::warn!(camera = %cam.name, file = %key, %reason, "set aside");
-    shared.ledger.append("failed", about(cam, abs, json!({ "sha256": sha, "reason": reason })))?;
+    shared.ledger.append(Failed { of: about(cam, abs, sha), reason: reason.to_string() })?;
     shared.remember(&key, sha, "failed");
     Ok(Outcome::Failed)
 }

@@ -26,7 +26,6 @@ use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::provenance::{keys, read_records, Ledger, LedgerWriter};
 use crate::remap::LutCache;
-use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
@@ -224,13 +223,16 @@ pub fn run(opts: RunOptions) -> Result<()> {
     let min_age = settings.as_ref().map(|_| std::time::Duration::from_secs(600));
     remove_stray_temporaries(&output_dir, min_age);
     let config_sha = crate::provenance::record::sha256_file(&opts.config).map(|(s, _)| s).unwrap_or_default();
-    let mut config_body =
-        json!({ "path": crate::provenance::absolute(&opts.config).to_string_lossy(), "sha256": config_sha });
-    if let Some(s) = &settings {
+    ledger.append(crate::provenance::body::Config {
+        path: crate::provenance::absolute(&opts.config).to_string_lossy().into_owned(),
+        sha256: config_sha,
         // Who this ledger's writer is in the cluster (the server URLs without credentials).
-        config_body["cluster"] = json!({ "name": s.name, "instance": s.instance, "nats": s.shown_urls() });
-    }
-    ledger.append("config", config_body)?;
+        cluster: settings.as_ref().map(|s| crate::provenance::body::ClusterIdentity {
+            name: s.name.clone(),
+            instance: s.instance.clone(),
+            nats: s.shown_urls(),
+        }),
+    })?;
     let cluster = settings.map(cluster::connect).transpose()?;
     let writer = LedgerWriter::spawn(ledger);
     let cache = match &cfg.daemon.cache_dir {

@@ -4,7 +4,8 @@
 //! put under `output_dir` stays.
 
 use super::camera::Shared;
-use serde_json::json;
+use crate::provenance::body::Retired;
+use crate::provenance::RecordedPath;
 use std::path::Path;
 use std::time::Duration;
 
@@ -41,14 +42,9 @@ pub(super) fn apply(shared: &Shared, root: &Path, days: f64) {
     }
     let retired: Vec<_> = retired.into_iter().zip(recorded).filter_map(|(p, r)| r.then_some(p)).collect();
     for chunk in retired.chunks(500) {
-        let paths: Vec<String> =
-            chunk.iter().map(|p| crate::provenance::absolute(p).to_string_lossy().to_string()).collect();
+        let paths: Vec<RecordedPath> = chunk.iter().map(|p| RecordedPath::given(p)).collect();
         // Recorded first: a crash between record and deletion leaves a file verify no longer needs.
-        if shared
-            .ledger
-            .append("retired", json!({ "paths": paths, "reason": format!("retention of {days} days") }))
-            .is_ok()
-        {
+        if shared.ledger.append(Retired { paths, reason: format!("retention of {days} days") }).is_ok() {
             for p in chunk {
                 let _ = std::fs::remove_file(p);
             }

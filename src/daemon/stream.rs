@@ -10,8 +10,8 @@ use super::clock::Clock;
 use crate::media::video;
 use crate::pipeline::video::{run as run_video, Sink, VideoView};
 use crate::pipeline::Stop;
+use crate::provenance::body::{Connect, Disconnect, Gap, Session};
 use crate::provenance::LedgerClient;
-use serde_json::json;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
@@ -89,27 +89,38 @@ impl StreamLoop<'_> {
         while !self.stop.is_stopped() {
             session += 1;
             let started = clock.now();
-            let _ = self
-                .ledger
-                .append("connect", json!({ "camera": self.camera, "url": self.shown_url, "session": session }));
+            let _ = self.ledger.append(Connect(Session {
+                camera: self.camera.to_string(),
+                url: Some(self.shown_url.to_string()),
+                session,
+                ..Session::default()
+            }));
             let end = opener.session(session);
             if self.stop.is_stopped() {
-                let _ = self.ledger.append(
-                    "disconnect",
-                    json!({ "camera": self.camera, "session": session, "frames": end.frames,
-                            "dropped": end.dropped, "reason": "stopped" }),
-                );
+                let _ = self.ledger.append(Disconnect(Session {
+                    camera: self.camera.to_string(),
+                    url: None,
+                    session,
+                    frames: Some(end.frames),
+                    dropped: Some(end.dropped),
+                    reason: Some("stopped".into()),
+                    retry_in_s: None,
+                }));
                 break;
             }
             self.errors.fetch_add(1, Ordering::Relaxed);
             let wait = backoff.after(clock.now().saturating_duration_since(started), end.frames);
             tracing::warn!(camera = %self.camera, url = %self.shown_url, reason = %end.reason, frames = end.frames,
                 dropped = end.dropped, wait_s = wait.as_secs_f64(), "stream gap; reconnecting");
-            let _ = self.ledger.append(
-                "gap",
-                json!({ "camera": self.camera, "url": self.shown_url, "session": session, "frames": end.frames,
-                        "dropped": end.dropped, "reason": end.reason, "retry_in_s": wait.as_secs_f64() }),
-            );
+            let _ = self.ledger.append(Gap(Session {
+                camera: self.camera.to_string(),
+                url: Some(self.shown_url.to_string()),
+                session,
+                frames: Some(end.frames),
+                dropped: Some(end.dropped),
+                reason: Some(end.reason.clone()),
+                retry_in_s: Some(wait.as_secs_f64()),
+            }));
             if clock.sleep(wait, self.stop) {
                 break;
             }

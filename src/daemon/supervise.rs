@@ -11,7 +11,7 @@ use super::metrics::{self, Cameras};
 use super::{retention, systemd};
 use crate::config::{CameraSpec, Config};
 use crate::error::{Error, Result};
-use serde_json::json;
+use crate::provenance::body::Reload;
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
@@ -229,7 +229,8 @@ async fn reload_config(opts: &Options, cfg: &mut Config, shared: &Arc<Shared>, f
     let changed: Vec<&str> = fixed.iter().filter(|(_, c)| *c).map(|(n, _)| *n).collect();
     if !changed.is_empty() {
         tracing::error!(fields = %changed.join(", "), "configuration not reloaded: these take effect only on a restart; keeping the running configuration");
-        let _ = shared.ledger.append("reload", json!({ "refused": changed, "reason": "needs a restart" }));
+        let refused = Some(changed.iter().map(|c| c.to_string()).collect());
+        let _ = shared.ledger.append(Reload { refused, reason: Some("needs a restart".into()), cameras: None });
         return;
     }
     systemd::notify("RELOADING=1");
@@ -256,7 +257,8 @@ async fn reload_config(opts: &Options, cfg: &mut Config, shared: &Arc<Shared>, f
             }
         }
     }
-    let _ = shared.ledger.append("reload", json!({ "cameras": fleet.running.keys().collect::<Vec<_>>() }));
+    let _ =
+        shared.ledger.append(Reload { cameras: Some(fleet.running.keys().cloned().collect()), ..Reload::default() });
     *cfg = new;
     systemd::notify("READY=1");
 }

@@ -20,6 +20,7 @@ pub(crate) use font::{draw_text, fill_rect};
 use crate::config::{CameraSpec, LensField, LensSpec};
 use crate::error::{Error, Result};
 use crate::geometry::{deg, Camera, Mat3, Vec3};
+use crate::provenance::body::Measure;
 
 /// A clicked point in the image's pixel frame (pixel (i, j) has its centre at (i + .5, j + .5)).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -757,6 +758,47 @@ pub fn model_json(spec: &CameraSpec) -> serde_json::Value {
     c.name = None;
     c.source = None;
     serde_json::to_value(c).unwrap_or_default()
+}
+
+/// What a measurement was made on, for its ledger record: the clicked image, the
+/// configuration and camera it names (absolute path, or None when given by options).
+pub struct Clicked<'a> {
+    /// The clicked image's path.
+    pub image: String,
+    /// `--config`'s path.
+    pub config: Option<String>,
+    /// `--camera`.
+    pub config_camera: Option<&'a str>,
+}
+
+/// The ledger record of a measurement: the clicks, the reference, the camera resolved and as
+/// given, and the result.
+pub fn record(
+    src: Clicked<'_>,
+    camera: &Camera,
+    model: Option<&CameraSpec>,
+    req: &Request,
+    m: &Measurement,
+) -> Measure {
+    Measure {
+        image: src.image,
+        camera: value(camera),
+        feet: value(&req.feet),
+        head: value(&req.head),
+        verticals: value(&req.verticals),
+        reference: value(&req.reference),
+        click_sigma: req.click_sigma,
+        camera_model: model.map(model_json),
+        config: src.config,
+        config_camera: src.config_camera.map(String::from),
+        view: None,
+        result: value(m),
+    }
+}
+
+/// A value as JSON.
+fn value<T: serde::Serialize>(v: &T) -> serde_json::Value {
+    serde_json::to_value(v).unwrap_or_default()
 }
 
 /// The document `measure --json` prints (and `serve`'s `/api/measure` answers); `image`

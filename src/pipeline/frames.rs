@@ -14,8 +14,7 @@ use crate::error::{Error, Result};
 use crate::media::video::{SkippedFrame, VideoFrame};
 use crate::provenance::frames::frame_leaf;
 use crate::provenance::merkle::Frontier;
-use crate::provenance::LedgerClient;
-use serde_json::json;
+use crate::provenance::{body, LedgerClient, RecordedPath, Sha256};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -24,6 +23,59 @@ pub use crate::provenance::frames::{parse_sidecar, SIDECAR_HEADER, SIDECAR_HEADE
 
 /// Frames per sidecar when a recording is longer (one hour at 30 fps).
 pub const DEFAULT_SEGMENT_FRAMES: u64 = 108_000;
+
+/// A decoded frame's size, pixel format and time base, as its records give them.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FrameFormat {
+    /// Width in pixels.
+    pub width: Option<u64>,
+    /// Height in pixels.
+    pub height: Option<u64>,
+    /// `yuv420p` or `yuvj420p` (full range).
+    pub pixel_format: Option<String>,
+    /// The stream's time base, "num/den" seconds.
+    pub time_base: Option<String>,
+}
+
+impl FrameFormat {
+    /// Of a decoded frame.
+    pub fn of(f: &VideoFrame) -> FrameFormat {
+        FrameFormat {
+            width: Some(u64::from(f.width())),
+            height: Some(u64::from(f.height())),
+            pixel_format: Some(pixel_format(f).into()),
+            time_base: Some(time_base(f)),
+        }
+    }
+}
+
+/// The pixel format a decoded frame's hash is of: `yuvj420p` for full range, else `yuv420p`.
+pub fn pixel_format(f: &VideoFrame) -> &'static str {
+    if f.full_range {
+        "yuvj420p"
+    } else {
+        "yuv420p"
+    }
+}
+
+fn time_base(f: &VideoFrame) -> String {
+    format!("{}/{}", f.time_base.0, f.time_base.1)
+}
+
+/// A decoded video frame's `frame` record (`extract`, the workstation's exports): its index,
+/// timestamps, size, pixel format and the SHA-256 of its pixels.
+pub fn frame_record(f: &VideoFrame) -> body::Frame {
+    body::Frame {
+        index: f.index,
+        width: u64::from(f.width()),
+        height: u64::from(f.height()),
+        pixel_format: pixel_format(f).into(),
+        sha256: f.sha256().into(),
+        pts: Some(f.pts),
+        time_base: Some(time_base(f)),
+        time: Some(f.time),
+    }
+}
 
 /// A decoded frame as its commitment needs it.
 #[derive(Debug, Clone)]
@@ -34,8 +86,8 @@ pub struct Hashed {
     pub pts: Option<i64>,
     /// SHA-256 of the packed planes, hex.
     pub sha256: String,
-    /// Size, pixel format and time base, as recorded (null for a frame not decoded).
-    pub format: serde_json::Value,
+    /// Size, pixel format and time base, as recorded (None for a frame not decoded).
+    pub format: Option<FrameFormat>,
     /// The hash is of the frame's compressed packet: it was not decoded (or only as a
     /// reference for others) and its pixels were not hashed.
     pub packet: bool,
@@ -44,26 +96,12 @@ pub struct Hashed {
 impl Hashed {
     /// Hashes a decoded frame.
     pub fn of(f: &VideoFrame) -> Hashed {
-        Hashed {
-            index: f.index,
-            pts: f.pts,
-            sha256: f.sha256(),
-            format: json!({ "width": f.width(), "height": f.height(),
-                            "pixel_format": if f.full_range { "yuvj420p" } else { "yuv420p" },
-                            "time_base": format!("{}/{}", f.time_base.0, f.time_base.1) }),
-            packet: false,
-        }
+        Hashed { index: f.index, pts: f.pts, sha256: f.sha256(), format: Some(FrameFormat::of(f)), packet: false }
     }
 
     /// A frame left undecoded, by its packet.
     pub fn packet(f: &SkippedFrame) -> Hashed {
-        Hashed {
-            index: f.index,
-            pts: f.pts,
-            sha256: f.packet_sha256.clone(),
-            format: serde_json::Value::Null,
-            packet: true,
-        }
+        Hashed { index: f.index, pts: f.pts, sha256: f.packet_sha256.clone(), format: None, packet: true }
     }
 }
 
@@ -73,22 +111,25 @@ pub struct FrameLog {
     prefix: PathBuf,
     /// The recording, as recorded.
     input: String,
+    /// Its SHA-256, when it is a file.
+    input_sha256: Option<String>,
     segment_frames: u64,
     text: String,
     frontier: Frontier,
     first: Option<u64>,
     last: u64,
-    format: Option<serde_json::Value>,
+    format: Option<FrameFormat>,
     /// Frames of the segment committed by their packet.
     packets: u64,
 }
 
 impl FrameLog {
     /// A log for `input` whose sidecars start with `prefix`.
-    pub fn new(prefix: PathBuf, input: &str, segment_frames: u64) -> FrameLog {
+    pub fn new(prefix: PathBuf, input: &str, input_sha256: Option<&str>, segment_frames: u64) -> FrameLog {
         FrameLog {
             prefix,
             input: input.to_string(),
+            input_sha256: input_sha256.map(String::from),
             segment_frames: segment_frames.max(1),
             text: String::new(),
             frontier: Frontier::default(),
@@ -116,8 +157,8 @@ impl FrameLog {
         self.packets += u64::from(f.packet);
         self.first.get_or_insert(f.index);
         self.last = f.index;
-        if !f.format.is_null() {
-            self.format.get_or_insert_with(|| f.format.clone());
+        if let Some(format) = &f.format {
+            self.format.get_or_insert_with(|| format.clone());
         }
         if self.frontier.size() >= self.segment_frames {
             self.commit(ledger)?;
@@ -141,30 +182,30 @@ impl FrameLog {
         let header = if packets > 0 { SIDECAR_HEADER_V2 } else { SIDECAR_HEADER };
         let body = format!("{header}\n{}", std::mem::take(&mut self.text));
         let frontier = std::mem::take(&mut self.frontier);
-        let mut record = json!({
-            "view": "frame hashes",
-            "frames": {
-                "input": self.input, "first": first, "last": self.last, "count": frontier.size(),
-                "merkle_root": hex::encode(frontier.root()), "tree": "rfc6962-sha256",
-                "leaf": "sha256 of the frame's packed Y, U, V planes (32 raw bytes)",
-            },
-        });
+        let format = self.format.take().unwrap_or_default();
+        let mut frames = body::Frames {
+            input: RecordedPath(self.input.clone()),
+            input_sha256: self.input_sha256.as_deref().map(Sha256::from),
+            first,
+            last: self.last,
+            count: frontier.size(),
+            merkle_root: hex::encode(frontier.root()),
+            tree: "rfc6962-sha256".into(),
+            leaf: "sha256 of the frame's packed Y, U, V planes (32 raw bytes)".into(),
+            width: format.width,
+            height: format.height,
+            pixel_format: format.pixel_format,
+            time_base: format.time_base,
+            ..body::Frames::default()
+        };
         if packets > 0 {
-            if let Some(o) = record.get_mut("frames").and_then(|f| f.as_object_mut()) {
-                o.insert("decoded".into(), json!(frontier.size() - packets));
-                o.insert("not_decoded".into(), json!(packets));
-                o.insert(
-                    "leaf".into(),
-                    json!(
-                        "decoded: sha256 of the frame's packed Y, U, V planes (32 raw bytes); not decoded: \
+            frames.decoded = Some(frontier.size() - packets);
+            frames.not_decoded = Some(packets);
+            frames.leaf = "decoded: sha256 of the frame's packed Y, U, V planes (32 raw bytes); not decoded: \
                            \"packet\" then the sha256 of its compressed packet (6 + 32 bytes)"
-                    ),
-                );
-            }
+                .into();
         }
-        if let (Some(frames), Some(format)) = (record.get_mut("frames"), self.format.take()) {
-            crate::provenance::merge(frames, format);
-        }
+        let record = body::Output { frames: Some(frames), ..body::Output::of_view("frame hashes") };
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         }

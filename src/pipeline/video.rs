@@ -11,10 +11,10 @@ use crate::geometry::Camera;
 use crate::media::selection::Selection;
 use crate::media::still;
 use crate::media::video::{to_rgb, Decoder, Item, OpenOptions, VideoCodec, VideoFrame, VideoWriter};
-use crate::provenance::{temp_name, LedgerClient};
+use crate::provenance::{body, temp_name, LedgerClient};
 use crate::remap::{remap_together, Lut, LutCache, Plane, Pyramid};
 use crossbeam_channel::{bounded, Receiver, Sender};
-use serde_json::{json, Value};
+use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -263,6 +263,9 @@ pub struct VideoJob<'a> {
     /// With a ledger: where the frames' hashes go (sidecar path prefix) and how many frames
     /// each sidecar holds (see [`super::frames`]).
     pub frames: Option<(PathBuf, u64)>,
+    /// The recording's SHA-256 as its input record has it (None for a stream): each frames
+    /// record names it, so a frame proof is bound to the file's content, not only its name.
+    pub source_sha256: Option<String>,
 }
 
 /// Live counters of a camera's pipeline, for metrics and `flat360 status`.
@@ -315,7 +318,7 @@ fn sink_thread(
     view: &VideoView,
     rx: Receiver<Rendered>,
     ledger: Option<LedgerClient>,
-    info: (Value, (i32, i32), Option<(i32, i32)>),
+    info: (body::Output, (i32, i32), Option<(i32, i32)>),
     stats: Option<Arc<Stats>>,
 ) -> Result<u64> {
     let (base_body, time_base, rate) = info;
@@ -324,9 +327,12 @@ fn sink_thread(
     let mut segment = 0u64;
     let mut counted = 0u64;
     let mut writer: Option<Unpublished> = None;
-    let body = |index: u64| {
+    let record_of = |index: u64| {
         let mut b = base_body.clone();
-        crate::provenance::merge(&mut b, json!({ "frame": index }));
+        b.frame = Some(index);
+        if let Some(body::Recipe::FlattenVideoFrame(r)) = &mut b.recipe {
+            r.frame = Some(index);
+        }
         b
     };
     for r in rx {
@@ -338,11 +344,7 @@ fn sink_thread(
                 let bytes = still::encode(&rgb, *format, *quality)?;
                 match &ledger {
                     Some(l) => {
-                        let mut b = body(r.index);
-                        if let Some(recipe) = b.get_mut("recipe") {
-                            crate::provenance::merge(recipe, json!({ "frame": r.index }));
-                        }
-                        l.publish(&path, &bytes, b)?;
+                        l.publish(&path, &bytes, record_of(r.index))?;
                     }
                     None => still::write_atomic(&path, &bytes)?,
                 }
@@ -409,7 +411,7 @@ struct Unpublished {
 
 impl Unpublished {
     /// Finishes the file and publishes it (the publishing takes care of the temporary file).
-    fn publish(mut self, ledger: &Option<LedgerClient>, base_body: &Value) -> Result<()> {
+    fn publish(mut self, ledger: &Option<LedgerClient>, base_body: &body::Output) -> Result<()> {
         if let Some(w) = self.writer.take() {
             w.finish()?;
         }
@@ -427,11 +429,8 @@ impl Drop for Unpublished {
     }
 }
 
-fn publish_video(ledger: &Option<LedgerClient>, base_body: &Value, abs: &Path, tmp: &Path) -> Result<()> {
-    let mut b = base_body.clone();
-    if let Some(o) = b.as_object_mut() {
-        o.remove("recipe");
-    }
+fn publish_video(ledger: &Option<LedgerClient>, base_body: &body::Output, abs: &Path, tmp: &Path) -> Result<()> {
+    let b = body::Output { recipe: None, ..base_body.clone() };
     match ledger {
         Some(l) => {
             l.publish_file(abs, tmp, b)?;
@@ -568,33 +567,40 @@ fn selection_of(job: &VideoJob<'_>, views: &[VideoView]) -> Selection {
 
 /// The body every output record of view `v` shares: the resolved camera and view, the
 /// tables' digests and the recipe that reproduces a still.
-fn record_base(job: &VideoJob<'_>, camera: &Camera, v: &VideoView, luts: &YuvLuts) -> Value {
-    json!({
-        "view": v.plan.name,
-        "camera": camera,
-        "plan": v.plan,
+fn record_base(job: &VideoJob<'_>, camera: &Camera, v: &VideoView, luts: &YuvLuts) -> body::Output {
+    let (format, quality) = match &v.sink {
+        Sink::Images { format, quality, .. } => (json_of(format), json_of(quality)),
+        _ => (Value::Null, Value::Null),
+    };
+    body::Output {
+        camera: Some(json_of(camera)),
+        plan: Some(json_of(&v.plan)),
         // The tables' digests are for the records; without a ledger they are not needed.
-        "lut_sha256": job.ledger.as_ref().map(|_| luts.luma.sha256()),
-        "chroma_lut_sha256": job.ledger.as_ref().map(|_| luts.chroma.sha256()),
-        "recipe": {
-            "op": "flatten-video-frame",
-            "input": recipe_input(&job.source),
-            "camera": job.camera_spec,
-            "view": v.spec,
-            "format": match &v.sink { Sink::Images { format, .. } => json!(format), _ => Value::Null },
-            "quality": match &v.sink { Sink::Images { quality, .. } => json!(quality), _ => Value::Null },
-        },
-    })
+        lut_sha256: Some(job.ledger.as_ref().map(|_| luts.luma.sha256())),
+        chroma_lut_sha256: Some(job.ledger.as_ref().map(|_| luts.chroma.sha256())),
+        recipe: Some(body::Recipe::FlattenVideoFrame(body::FrameRecipe {
+            input: recipe_input(&job.source),
+            frame: None,
+            camera: job.camera_spec.clone(),
+            view: v.spec.clone(),
+            format,
+            quality,
+        })),
+        ..body::Output::of_view(v.plan.name.clone())
+    }
+}
+
+fn json_of<T: serde::Serialize>(v: &T) -> Value {
+    serde_json::to_value(v).unwrap_or_default()
 }
 
 /// A recipe's input: a recording's path; a stream's URL without its password, marked as not
 /// reproducible from a file (a live stream is not kept).
-fn recipe_input(source: &str) -> Value {
+fn recipe_input(source: &str) -> body::RecipeInput {
     if crate::media::video::is_url(source) {
-        json!({ "url": crate::media::video::redacted(source), "reproducible": false,
-                "reason": "a live stream: nothing but the outputs was kept" })
+        body::RecipeInput::stream(source)
     } else {
-        json!({ "path": crate::provenance::absolute(Path::new(source)).to_string_lossy() })
+        body::RecipeInput::file(Path::new(source), None)
     }
 }
 
@@ -674,9 +680,7 @@ pub fn run(job: VideoJob<'_>) -> Result<VideoSummary> {
             let (tx, rx) = bounded::<Rendered>(QUEUE);
             senders.push(tx);
             let mut base = record_base(&job, &camera, v, l);
-            if let (Some(r), Some(o)) = (info.rotation, base.as_object_mut()) {
-                o.insert("display_rotation".into(), json!(r));
-            }
+            base.display_rotation = info.rotation;
             let (ledger, stats) = (job.ledger.clone(), job.stats.clone());
             sinks.push(s.spawn(move || sink_thread(v, rx, ledger, (base, info.time_base, info.rate), stats)));
         }
@@ -727,7 +731,10 @@ fn remap_frames(
     bar: Option<&indicatif::ProgressBar>,
     summary: &mut VideoSummary,
 ) -> Result<()> {
-    let mut frames = job.frames.as_ref().map(|(prefix, n)| FrameLog::new(prefix.clone(), &job.source, *n));
+    let mut frames = job
+        .frames
+        .as_ref()
+        .map(|(prefix, n)| FrameLog::new(prefix.clone(), &job.source, job.source_sha256.as_deref(), *n));
     let mut pending: std::collections::VecDeque<Hashed> = std::collections::VecDeque::new();
     let mut own = selection_of(job, views);
     let mut clock = StreamClock::new(Instant::now());

@@ -97,6 +97,8 @@ pub fn parse_lines(text: &str) -> std::result::Result<Vec<Line>, String> {
 pub struct Summary {
     /// The recording as recorded (its path, or a stream's URL).
     pub input: String,
+    /// The recording's SHA-256, when the record names it (`frames.input_sha256`).
+    pub input_sha256: Option<String>,
     /// The first frame's index.
     pub first: u64,
     /// The last frame's index.
@@ -141,7 +143,16 @@ pub fn summary(body: &Value) -> std::result::Result<Summary, String> {
         return Err(format!("frames: first = {first}, last = {last} and count = {count} do not agree"));
     }
     let input = f.get("input").and_then(Value::as_str).unwrap_or("").to_string();
-    Ok(Summary { input, first, last, count, merkle_root })
+    let input_sha256 = match f.get("input_sha256") {
+        None => None,
+        Some(v) => Some(
+            v.as_str()
+                .filter(|h| is_hex(h, 64))
+                .ok_or("frames.input_sha256: not 64 lower-case hex digits")?
+                .to_string(),
+        ),
+    };
+    Ok(Summary { input, input_sha256, first, last, count, merkle_root })
 }
 
 /// The Merkle leaf of a frame's hash (hex): of its 32 raw bytes for a decoded frame, of
@@ -265,7 +276,14 @@ mod tests {
         let text = format!("{SIDECAR_HEADER_V2}\n0 0 {}\n1 512 {} packet\n2 1024 {} packet\n", hs[0], hs[1], hs[2]);
         let leaves: Vec<Hash> = hs.iter().enumerate().map(|(k, h)| frame_leaf(h, k > 0).unwrap()).collect();
         assert_ne!(leaves[1], frame_leaf(&hs[1], false).unwrap(), "the tree tells a packet from pixels");
-        let s = Summary { input: "x".into(), first: 0, last: 2, count: 3, merkle_root: hex::encode(root(&leaves)) };
+        let s = Summary {
+            input: "x".into(),
+            input_sha256: None,
+            first: 0,
+            last: 2,
+            count: 3,
+            merkle_root: hex::encode(root(&leaves)),
+        };
         let (frames, _) = check_sidecar(&s, &text).unwrap();
         assert_eq!(frames.iter().map(|f| f.2).collect::<Vec<_>>(), vec![false, true, true]);
         // The same hashes claimed as pixels do not meet the root; "packet" only in version 2.

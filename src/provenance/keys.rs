@@ -14,7 +14,6 @@ use crate::error::{Error, Result};
 use ed25519_dalek::{Signature, Signer, SigningKey, Verifier, VerifyingKey};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 
 /// The public key file beside a secret key file.
 pub fn public_path(secret: &Path) -> PathBuf {
@@ -64,18 +63,63 @@ fn read_hex32(path: &Path, what: &str) -> Result<[u8; 32]> {
     bytes.try_into().map_err(|_| Error::decode(path.to_path_buf(), format!("not a flat360 {what} (64 hex digits)")))
 }
 
-/// Reads a secret key written by [`generate`], and the rotation certificates beside it
-/// (FILE.rotation), which the ledger writer then finds with [`rotation_chain`].
-pub fn read_signing(path: &Path) -> Result<SigningKey> {
+/// A signing key with the rotation certificates that travel with it (FILE.rotation): what a
+/// ledger writer signs with, and how it finds the chain from the key a ledger was last signed
+/// with ([`LedgerKey::rotation_chain`]). It dereferences to the Ed25519 key.
+#[derive(Clone)]
+pub struct LedgerKey {
+    key: SigningKey,
+    rotations: Vec<Rotation>,
+}
+
+impl LedgerKey {
+    /// A key without certificates.
+    pub fn new(key: SigningKey) -> LedgerKey {
+        LedgerKey { key, rotations: Vec::new() }
+    }
+
+    /// The certificates leading from the key with fingerprint `from` to this one, oldest
+    /// first (an empty chain when `from` is this key's own fingerprint).
+    pub fn rotation_chain(&self, from: &str) -> Option<Vec<Rotation>> {
+        let mut chain = Vec::new();
+        let mut at = self.key.verifying_key();
+        while fingerprint(&at) != from {
+            let step = self.rotations.iter().find(|c| c.new == at)?;
+            if chain.len() > self.rotations.len() {
+                return None;
+            }
+            chain.push(step.clone());
+            at = step.old;
+        }
+        chain.reverse();
+        Some(chain)
+    }
+}
+
+impl std::ops::Deref for LedgerKey {
+    type Target = SigningKey;
+    fn deref(&self) -> &SigningKey {
+        &self.key
+    }
+}
+
+impl std::fmt::Debug for LedgerKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "LedgerKey({}, {} rotations)", fingerprint(&self.key.verifying_key()), self.rotations.len())
+    }
+}
+
+/// Reads a secret key written by [`generate`], with the rotation certificates beside it
+/// (FILE.rotation).
+pub fn read_signing(path: &Path) -> Result<LedgerKey> {
     let key = SigningKey::from_bytes(&read_hex32(path, "signing key")?);
-    let certs = read_rotations(&rotation_path(path))?;
-    if let Some(last) = certs.last() {
+    let rotations = read_rotations(&rotation_path(path))?;
+    if let Some(last) = rotations.last() {
         if last.new != key.verifying_key() {
             return Err(Error::decode(rotation_path(path), "the last rotation certificate does not name this key"));
         }
     }
-    remember_rotations(&certs);
-    Ok(key)
+    Ok(LedgerKey { key, rotations })
 }
 
 /// Reads a public key (FILE.pub).
@@ -137,15 +181,20 @@ impl Rotation {
         verify(&self.old, &rotation_message(&self.old, &self.new), &self.signature)
     }
 
-    /// The body of the ledger's `rotation` record.
-    pub fn body(&self) -> serde_json::Value {
-        serde_json::json!({
-            "new_key_fingerprint": fingerprint(&self.new),
-            "new_public_key": hex::encode(self.new.to_bytes()),
-            "old_key_fingerprint": fingerprint(&self.old),
-            "old_public_key": hex::encode(self.old.to_bytes()),
-            "signature": self.signature,
-        })
+    /// The body of the ledger's `rotation` record (also a line of FILE.rotation).
+    pub fn body(&self) -> super::body::Rotation {
+        super::body::Rotation {
+            new_key_fingerprint: fingerprint(&self.new),
+            new_public_key: hex::encode(self.new.to_bytes()),
+            old_key_fingerprint: fingerprint(&self.old),
+            old_public_key: hex::encode(self.old.to_bytes()),
+            signature: self.signature.clone(),
+        }
+    }
+
+    /// The certificate as one line of FILE.rotation (members sorted, as in the ledger).
+    pub fn line(&self) -> String {
+        serde_json::to_value(self.body()).map(|v| v.to_string()).unwrap_or_default()
     }
 
     /// Reads a certificate from a rotation record's body (or a line of FILE.rotation), checking
@@ -215,50 +264,9 @@ pub fn generate_rotated(old_path: &Path, path: &Path) -> Result<(VerifyingKey, R
     let new = generate(path)?;
     let cert = Rotation::sign(&old, &new);
     chain.push(cert.clone());
-    let text: String = chain
-        .iter()
-        .map(|c| {
-            format!(
-                "{}
-",
-                c.body()
-            )
-        })
-        .collect();
+    let text: String = chain.iter().map(|c| format!("{}\n", c.line())).collect();
     std::fs::write(&rot_path, text).map_err(|e| Error::io(&rot_path, e))?;
-    remember_rotations(&chain);
     Ok((new, cert))
-}
-
-/// Rotation certificates read with signing keys in this process (public, self-verifying data).
-static ROTATIONS: Mutex<Vec<Rotation>> = Mutex::new(Vec::new());
-
-fn remember_rotations(certs: &[Rotation]) {
-    if let Ok(mut all) = ROTATIONS.lock() {
-        for c in certs {
-            if !all.contains(c) {
-                all.push(c.clone());
-            }
-        }
-    }
-}
-
-/// The certificates leading from the key with fingerprint `from` to `to`, oldest first, among
-/// those read with signing keys (an empty chain when `from` is `to`'s own fingerprint).
-pub fn rotation_chain(from: &str, to: &VerifyingKey) -> Option<Vec<Rotation>> {
-    let all = ROTATIONS.lock().ok()?;
-    let mut chain = Vec::new();
-    let mut at = *to;
-    while fingerprint(&at) != from {
-        let step = all.iter().find(|c| c.new == at)?;
-        if chain.len() > all.len() {
-            return None;
-        }
-        chain.push(step.clone());
-        at = step.old;
-    }
-    chain.reverse();
-    Some(chain)
 }
 
 /// SHA-256 of the public key bytes, hex: the fingerprint written in every checkpoint.

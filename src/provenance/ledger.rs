@@ -8,18 +8,19 @@
 //!
 //! Opening with a key other than the one that signed the ledger's last checkpoint records the
 //! change in `rotation` records when the key came with certificates from that older key
-//! ([`keys::rotation_chain`]); records that excuse a missing file (`recovery`, `retired`) are
+//! ([`keys::LedgerKey::rotation_chain`]); records that excuse a missing file (`recovery`, `retired`) are
 //! followed at once by a signed checkpoint, so their claim is covered before anyone relies on
 //! it.
 
+use super::body::{self, Body, FileName};
 use super::keys;
 use super::merkle::{leaf_hash, Frontier};
 use super::paths::{self, absolute, Base};
 use super::record::{self, encode, sha256_hex, Kind, GENESIS};
 use super::time;
 use crate::error::{Error, Result};
-use ed25519_dalek::SigningKey;
-use serde_json::{json, Value};
+use serde::Deserialize;
+use serde_json::Value;
 use std::collections::HashMap;
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
@@ -27,17 +28,6 @@ use std::path::{Path, PathBuf};
 
 /// Records between automatic checkpoints.
 pub const DEFAULT_CHECKPOINT_EVERY: u64 = 1000;
-
-/// The program's identity, written in every start record.
-pub fn program() -> Value {
-    json!({
-        "name": env!("CARGO_PKG_NAME"),
-        "version": env!("CARGO_PKG_VERSION"),
-        "build": env!("FLAT360_BUILD"),
-        "target": std::env::consts::ARCH,
-        "os": std::env::consts::OS,
-    })
-}
 
 /// An open ledger with its single writer.
 pub struct Ledger {
@@ -51,7 +41,7 @@ pub struct Ledger {
     seq: u64,
     prev: String,
     frontier: Frontier,
-    key: Option<SigningKey>,
+    key: Option<keys::LedgerKey>,
     pending: Vec<u8>,
     since_checkpoint: u64,
     checkpoint_every: u64,
@@ -74,6 +64,90 @@ struct Durable {
     since_checkpoint: u64,
 }
 
+/// What reading an existing ledger found: where its last whole line ends, the chain's state,
+/// the outputs it records and what the last session left.
+struct Scan {
+    good_end: usize,
+    seq: u64,
+    prev: String,
+    frontier: Frontier,
+    since_checkpoint: u64,
+    last_kinds: (Option<Kind>, Option<Kind>),
+    /// The output records of the last session (to finish their renames after a crash).
+    outputs_since_start: Vec<body::Output>,
+    outputs: HashMap<PathBuf, (u64, String)>,
+    /// The fingerprint of the key the ledger is signed with now: the last signed
+    /// checkpoint's, or the new key of a rotation recorded after it.
+    signed_by: Option<String>,
+}
+
+impl Scan {
+    /// Reads every whole line of `text`; a damaged one refuses the ledger. A torn last line
+    /// (no newline) is left past `good_end`.
+    fn read(path: &Path, text: &[u8], base: &Base) -> Result<Scan> {
+        let mut s = Scan {
+            good_end: 0,
+            seq: 0,
+            prev: GENESIS.to_string(),
+            frontier: Frontier::default(),
+            since_checkpoint: 0,
+            last_kinds: (None, None),
+            outputs_since_start: Vec::new(),
+            outputs: HashMap::new(),
+            signed_by: None,
+        };
+        let mut at = 0usize;
+        while let Some(nl) = text.get(at..).and_then(|rest| rest.iter().position(|b| *b == b'\n')) {
+            let line = text.get(at..at + nl).unwrap_or_default();
+            let r = record::parse_bytes(line).map_err(|e| damaged(path, s.seq, &e))?;
+            if r.seq != s.seq || r.prev != s.prev || sha256_hex(&r.canonical) != r.hash {
+                return Err(damaged(path, s.seq, "broken chain; run `flat360 verify`"));
+            }
+            s.frontier.push(leaf_hash(&r.canonical));
+            s.prev = r.hash.clone();
+            s.seq += 1;
+            s.since_checkpoint = if r.kind() == Kind::Checkpoint { 0 } else { s.since_checkpoint + 1 };
+            index_outputs(&mut s.outputs, base, r.seq, r.kind(), &r.body, |_, _| {});
+            match r.kind() {
+                Kind::Start => s.outputs_since_start.clear(),
+                Kind::Output => s.outputs_since_start.extend(body::read::<body::Output>(&r.body)),
+                Kind::Checkpoint if r.sig.is_some() => {
+                    s.signed_by = body::read::<body::Checkpoint>(&r.body).and_then(|c| c.key_fingerprint);
+                }
+                Kind::Rotation => s.signed_by = body::read::<body::Rotation>(&r.body).map(|c| c.new_key_fingerprint),
+                _ => {}
+            }
+            s.last_kinds = (s.last_kinds.1, Some(r.kind()));
+            at += nl + 1;
+            s.good_end = at;
+        }
+        Ok(s)
+    }
+}
+
+/// After an unclean end: completes the renames of the last session's outputs whose record was
+/// committed but whose file is still under its temporary name (when its SHA-256 matches), and
+/// notes those found nowhere as lost.
+fn finish_renames(base: &Base, outputs: &[body::Output], rec: &mut Recovery) -> Result<()> {
+    for o in outputs {
+        let (Some(p), Some(tmp), Some(sum)) = (o.file_path(), o.tmp_path(), o.sha256.as_ref()) else { continue };
+        let (at, tmp_at) = (base.resolve(&p), base.resolve(&tmp));
+        if at.exists() {
+            continue;
+        }
+        // The record's own text for the path, so that verify matches the claim to it.
+        let named = o.path.clone().unwrap_or_default();
+        match std::fs::read(&tmp_at) {
+            Ok(bytes) if sha256_hex(&bytes) == sum.as_str() => {
+                std::fs::rename(&tmp_at, &at).map_err(|e| Error::io(&at, e))?;
+                rec.completed.push(named);
+            }
+            _ => rec.lost.push(named),
+        }
+    }
+    Ok(())
+}
+
 /// What opening found and did.
 #[derive(Debug, Clone, Default)]
 pub struct Recovery {
@@ -89,7 +163,7 @@ pub struct Recovery {
 
 impl Ledger {
     /// Opens (creating if needed) the ledger at `path`, recovers it, and writes a start record.
-    pub fn open(path: &Path, key: Option<SigningKey>) -> Result<(Ledger, Recovery)> {
+    pub fn open(path: &Path, key: Option<keys::LedgerKey>) -> Result<(Ledger, Recovery)> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         }
@@ -102,120 +176,74 @@ impl Ledger {
         })?;
         let mut text = Vec::new();
         file.read_to_end(&mut text).map_err(|e| Error::io(path, e))?;
-        let mut rec = Recovery::default();
-        let mut good_end = 0usize;
-        let mut seq = 0u64;
-        let mut prev = GENESIS.to_string();
-        let mut frontier = Frontier::default();
-        let mut last_kinds: (Option<Kind>, Option<Kind>) = (None, None);
-        let mut outputs_since_start: Vec<Value> = Vec::new();
-        let mut since_checkpoint = 0;
         let base = Base::of_ledger(path);
-        let mut outputs = HashMap::new();
-        // The fingerprint of the key the ledger is signed with now: the last signed checkpoint's,
-        // or the new key of a rotation recorded after it.
-        let mut signed_by: Option<String> = None;
-        let mut at = 0usize;
-        while let Some(nl) = text.get(at..).and_then(|rest| rest.iter().position(|b| *b == b'\n')) {
-            let line = text.get(at..at + nl).unwrap_or_default();
-            let r = record::parse_bytes(line).map_err(|e| damaged(path, seq, &e))?;
-            if r.seq != seq || r.prev != prev || sha256_hex(&r.canonical) != r.hash {
-                return Err(damaged(path, seq, "broken chain; run `flat360 verify`"));
-            }
-            frontier.push(leaf_hash(&r.canonical));
-            prev = r.hash.clone();
-            seq += 1;
-            since_checkpoint = if r.kind() == Kind::Checkpoint { 0 } else { since_checkpoint + 1 };
-            index_outputs(&mut outputs, &base, r.seq, r.kind(), &r.body, |_, _| {});
-            match r.kind() {
-                Kind::Start => outputs_since_start.clear(),
-                Kind::Output => outputs_since_start.push(r.body.clone()),
-                Kind::Checkpoint if r.sig.is_some() => {
-                    signed_by = r.body.get("key_fingerprint").and_then(Value::as_str).map(String::from);
-                }
-                Kind::Rotation => {
-                    signed_by = r.body.get("new_key_fingerprint").and_then(Value::as_str).map(String::from);
-                }
-                _ => {}
-            }
-            last_kinds = (last_kinds.1, Some(r.kind()));
-            at += nl + 1;
-            good_end = at;
-        }
-        if good_end < text.len() {
+        let scan = Scan::read(path, &text, &base)?;
+        let mut rec = Recovery::default();
+        if scan.good_end < text.len() {
             // A torn last line (a crash mid-write): cut it off; the cut is recorded below.
-            rec.truncated_bytes = (text.len() - good_end) as u64;
-            file.set_len(good_end as u64).map_err(|e| Error::io(path, e))?;
+            rec.truncated_bytes = (text.len() - scan.good_end) as u64;
+            file.set_len(scan.good_end as u64).map_err(|e| Error::io(path, e))?;
             file.sync_all().map_err(|e| Error::io(path, e))?;
         }
         file.seek(SeekFrom::End(0)).map_err(|e| Error::io(path, e))?;
         // A clean end is a stop record, possibly followed by its final checkpoint.
-        let clean = ends_cleanly(last_kinds);
-        rec.unclean = seq > 0 && !clean;
+        rec.unclean = scan.seq > 0 && !ends_cleanly(scan.last_kinds);
         if rec.unclean || rec.truncated_bytes > 0 {
-            for o in &outputs_since_start {
-                let (Some(p), Some(tmp), Some(sum)) =
-                    (paths::get(o, "path"), paths::get(o, "tmp"), o.get("sha256").and_then(Value::as_str))
-                else {
-                    continue;
-                };
-                let (at, tmp_at) = (base.resolve(&p), base.resolve(&tmp));
-                if at.exists() {
-                    continue;
-                }
-                // The record's own text for the path, so that verify matches the claim to it.
-                let named = o.get("path").and_then(Value::as_str).unwrap_or_default().to_string();
-                match std::fs::read(&tmp_at) {
-                    Ok(bytes) if sha256_hex(&bytes) == sum => {
-                        std::fs::rename(&tmp_at, &at).map_err(|e| Error::io(&at, e))?;
-                        rec.completed.push(named);
-                    }
-                    _ => rec.lost.push(named),
-                }
-            }
+            finish_renames(&base, &scan.outputs_since_start, &mut rec)?;
         }
-        let durable =
-            Durable { len: good_end as u64, seq, prev: prev.clone(), frontier: frontier.clone(), since_checkpoint };
+        let durable = Durable {
+            len: scan.good_end as u64,
+            seq: scan.seq,
+            prev: scan.prev.clone(),
+            frontier: scan.frontier.clone(),
+            since_checkpoint: scan.since_checkpoint,
+        };
         let mut ledger = Ledger {
             path: path.to_path_buf(),
             base,
-            outputs,
+            outputs: scan.outputs,
             file,
-            seq,
-            prev,
-            frontier,
+            seq: scan.seq,
+            prev: scan.prev,
+            frontier: scan.frontier,
             key,
             pending: Vec::new(),
-            since_checkpoint,
+            since_checkpoint: scan.since_checkpoint,
             checkpoint_every: DEFAULT_CHECKPOINT_EVERY,
             durable,
             undo: Vec::new(),
             torn: false,
         };
+        ledger.begin(&rec, scan.signed_by)?;
+        Ok((ledger, rec))
+    }
+
+    /// The records a session starts with: a `recovery` after an unclean end, `rotation`s to
+    /// this key from the one the ledger was last signed with, a checkpoint sealing them, and
+    /// `start`; committed.
+    fn begin(&mut self, rec: &Recovery, signed_by: Option<String>) -> Result<()> {
         let mut seal = false;
         if rec.unclean || rec.truncated_bytes > 0 {
-            ledger.push(
-                Kind::Recovery,
-                json!({
-                    "truncated_bytes": rec.truncated_bytes,
-                    "unclean_shutdown": rec.unclean,
-                    "completed_outputs": rec.completed,
-                    "lost_outputs": rec.lost,
-                }),
-            )?;
+            self.push_body(body::Recovery {
+                truncated_bytes: rec.truncated_bytes,
+                unclean_shutdown: rec.unclean,
+                completed_outputs: rec.completed.clone(),
+                lost_outputs: rec.lost.clone(),
+            })?;
             seal = true;
         }
-        if let (Some(key), Some(from)) = (ledger.key.as_ref().map(|k| k.verifying_key()), signed_by) {
+        if let (Some(signer), Some(from)) = (self.key.as_ref(), signed_by) {
+            let key = signer.verifying_key();
             if from != keys::fingerprint(&key) {
-                match keys::rotation_chain(&from, &key) {
+                match signer.rotation_chain(&from) {
                     Some(chain) => {
                         for cert in chain {
-                            ledger.push(Kind::Rotation, cert.body())?;
+                            self.push_body(cert.body())?;
                             seal = true;
                         }
                     }
                     None => tracing::warn!(
-                        ledger = %path.display(),
+                        ledger = %self.path.display(),
                         last_key = %from,
                         key = %keys::fingerprint(&key),
                         "the ledger was signed with another key and this key carries no rotation from it \
@@ -224,17 +252,17 @@ impl Ledger {
                 }
             }
         }
-        if seal && ledger.key.is_some() {
-            ledger.checkpoint()?;
+        if seal && self.key.is_some() {
+            self.checkpoint()?;
         }
-        let key_fp = ledger.key.as_ref().map(|k| keys::fingerprint(&k.verifying_key()));
-        let public_key = ledger.key.as_ref().map(|k| hex::encode(k.verifying_key().to_bytes()));
-        ledger.push(
-            Kind::Start,
-            json!({ "program": program(), "key_fingerprint": key_fp, "public_key": public_key, "pid": std::process::id() }),
-        )?;
-        ledger.commit()?;
-        Ok((ledger, rec))
+        let verifying = self.key.as_ref().map(|k| k.verifying_key());
+        self.push_body(body::Start {
+            program: body::Program::this(),
+            key_fingerprint: verifying.as_ref().map(keys::fingerprint),
+            public_key: verifying.map(|k| hex::encode(k.to_bytes())),
+            pid: std::process::id(),
+        })?;
+        self.commit()
     }
 
     /// Sets how many records pass between automatic checkpoints.
@@ -258,34 +286,33 @@ impl Ledger {
     }
 
     /// Appends a record to the pending group; it is durable after the next [`Ledger::commit`].
-    /// `kind` is a [`Kind`] or its name; the kinds the ledger writes itself (start, stop,
-    /// checkpoint, rotation, recovery) are refused. A `retired` record is followed at once by
-    /// a checkpoint (signed when a key is configured): the files it names are deleted after it.
+    /// The kind is the body's; the kinds the ledger writes itself (start, stop, checkpoint,
+    /// rotation, recovery) are refused. A `retired` record is followed at once by a checkpoint
+    /// (signed when a key is configured): the files it names are deleted after it.
     ///
-    /// Paths the caller wrote as text (an input's or output's `path`, an output's `tmp`, its
-    /// recipe's input and the recording of a frames record, a retired record's `paths`;
-    /// relative ones to the current folder) are recorded in the ledger's form: relative to
-    /// the ledger's folder inside it, absolute elsewhere, with `abs_path` keeping the absolute
-    /// name (docs/ledger.md "Paths"). An output record naming a path the ledger already
-    /// records with other content is refused (see [`Ledger::publish`]).
-    pub fn append<K>(&mut self, kind: K, mut body: Value) -> Result<u64>
-    where
-        K: TryInto<Kind>,
-        K::Error: std::fmt::Display,
-    {
-        let kind = kind.try_into().map_err(|e| Error::param("record kind", "?", e.to_string()))?;
+    /// The body's paths are put into the ledger's form by its type ([`Body::localise`]):
+    /// relative to the ledger's folder inside it, absolute elsewhere, with `abs_path` keeping
+    /// the absolute name (docs/ledger.md "Paths"). An output record naming a path the ledger
+    /// already records with other content is refused (see [`Ledger::publish`]).
+    pub fn append<B: Body>(&mut self, body: B) -> Result<u64> {
+        let (kind, v) = body::encode(body, &self.base)?;
+        self.append_encoded(kind, v)
+    }
+
+    /// Appends a body given as JSON, written exactly as given (no path is rewritten): for
+    /// tools and tests that write records of their own making. Prefer [`Ledger::append`].
+    pub fn append_json(&mut self, kind: Kind, body: Value) -> Result<u64> {
+        self.append_encoded(kind, body)
+    }
+
+    /// Appends a body already in recorded form.
+    pub(crate) fn append_encoded(&mut self, kind: Kind, body: Value) -> Result<u64> {
         if kind.is_writer_managed() {
             return Err(Error::param("record kind", kind, "written by the ledger itself"));
         }
-        self.localise(kind, &mut body, true);
         if kind == Kind::Output {
             return Ok(self.append_output(body)?.0);
         }
-        self.append_localised(kind, body)
-    }
-
-    /// [`Ledger::append`] of a body whose paths are already in recorded form.
-    fn append_localised(&mut self, kind: Kind, body: Value) -> Result<u64> {
         let seq = self.push(kind, body)?;
         if kind == Kind::Retired && self.key.is_some() {
             self.checkpoint()?;
@@ -293,68 +320,10 @@ impl Ledger {
         Ok(seq)
     }
 
-    /// Rewrites the paths a caller wrote as text into the recorded form; `own` includes the
-    /// record's own `path` (and an output's `tmp`), which publishing writes itself.
-    fn localise(&self, kind: Kind, body: &mut Value, own: bool) {
-        let base = &self.base;
-        let text = |v: Option<&mut Value>| {
-            if let Some(v) = v {
-                if let Some(s) = v.as_str() {
-                    *v = Value::String(base.recorded_str(s));
-                }
-            }
-        };
-        let own_path = |body: &mut Value| {
-            let Some(o) = body.as_object_mut() else { return };
-            if o.contains_key("path_bytes") {
-                return;
-            }
-            let Some(p) = o.get("path").and_then(Value::as_str).map(String::from) else { return };
-            if p.contains("://") {
-                return;
-            }
-            let rec = base.recorded_str(&p);
-            if Path::new(&rec).is_relative() {
-                let abs = clean_abs(Path::new(&p));
-                o.entry("abs_path").or_insert_with(|| Value::String(abs.to_string_lossy().into_owned()));
-            }
-            o.insert("path".into(), Value::String(rec));
-        };
-        let url = |v: Option<&mut Value>| {
-            if let Some(v) = v {
-                if let Some(s) = v.as_str() {
-                    *v = Value::String(paths::redacted_url(s));
-                }
-            }
-        };
-        match kind {
-            Kind::Input | Kind::Superseded => {
-                if own {
-                    own_path(body);
-                }
-                url(body.get_mut("url"));
-            }
-            Kind::Output => {
-                if own {
-                    own_path(body);
-                    text(body.get_mut("tmp"));
-                }
-                let recipe_input = body.get_mut("recipe").and_then(|r| r.get_mut("input"));
-                if let Some(i) = recipe_input {
-                    text(i.get_mut("path"));
-                    url(i.get_mut("url"));
-                }
-                text(body.get_mut("frames").and_then(|f| f.get_mut("input")));
-            }
-            Kind::Retired => {
-                if let Some(list) = body.get_mut("paths").and_then(Value::as_array_mut) {
-                    for p in list {
-                        text(Some(p));
-                    }
-                }
-            }
-            _ => {}
-        }
+    /// A body the ledger writes itself, in recorded form.
+    fn push_body<B: Body>(&mut self, body: B) -> Result<u64> {
+        let (kind, v) = body::encode(body, &self.base)?;
+        self.push(kind, v)
     }
 
     /// True when the ledger records an output at `path` that no later record retired or
@@ -391,14 +360,15 @@ impl Ledger {
     /// recorded with other content; when it is recorded with the same content the record
     /// names the earlier one in `same_as` (and the file is not written again).
     fn append_output(&mut self, mut body: Value) -> Result<(u64, Option<u64>)> {
-        let key = paths::get(&body, "path").map(|p| self.key_of(&p));
-        let sum = body.get("sha256").and_then(Value::as_str).unwrap_or_default().to_string();
+        let file = OutputFile::of(&body);
+        let key = file.path().map(|p| self.key_of(&p));
+        let sum = file.sha256.unwrap_or_default();
         let same_as = match &key {
             Some(k) => self.claim(k, &self.base.resolve(k), &sum)?,
             None => None,
         };
         if let (Some(seq), Some(o)) = (same_as, body.as_object_mut()) {
-            o.insert("same_as".into(), json!(seq));
+            o.insert("same_as".into(), Value::from(seq));
             o.remove("tmp");
             o.remove("tmp_bytes");
         }
@@ -453,14 +423,15 @@ impl Ledger {
     /// Appends a checkpoint: the Merkle tree head over every record before it, signed when a
     /// key is configured.
     pub fn checkpoint(&mut self) -> Result<u64> {
-        let key_fp = self.key.as_ref().map(|k| keys::fingerprint(&k.verifying_key()));
-        let body = json!({
-            "tree_size": self.frontier.size(),
-            "root": hex::encode(self.frontier.root()),
-            "key_fingerprint": key_fp,
-        });
+        let key_fingerprint = self.key.as_ref().map(|k| keys::fingerprint(&k.verifying_key()));
+        let body = body::Checkpoint {
+            tree_size: self.frontier.size(),
+            root: hex::encode(self.frontier.root()),
+            key_fingerprint,
+        };
+        let (kind, v) = body::encode(body, &self.base)?;
         self.since_checkpoint = 0;
-        Ok(self.write(Kind::Checkpoint, body, true))
+        Ok(self.write(kind, v, true))
     }
 
     /// Writes the pending group and makes it durable (one `fsync`).
@@ -532,7 +503,7 @@ impl Ledger {
     /// this session or an earlier one) with other content, nothing is written and the error
     /// names the path and the record that holds it. With the same content the file is left
     /// as it is and the new record names the earlier one in `same_as`.
-    pub fn publish(&mut self, path: &Path, bytes: &[u8], body: Value) -> Result<u64> {
+    pub fn publish(&mut self, path: &Path, bytes: &[u8], body: body::Output) -> Result<u64> {
         let abs = absolute(path);
         let sum = sha256_hex(bytes);
         let same = self.claim(&self.key_of(&self.base.recorded(&abs)), &abs, &sum)?;
@@ -570,39 +541,38 @@ impl Ledger {
         tmp: Option<&Path>,
         sum: &str,
         size: u64,
-        mut body: Value,
+        body: body::Output,
     ) -> Result<(u64, Option<u64>)> {
-        self.localise(Kind::Output, &mut body, false);
-        if let Some(o) = body.as_object_mut() {
-            self.put_path(o, abs);
+        let (_, mut v) = body::encode(body, &self.base)?;
+        if let Some(o) = v.as_object_mut() {
+            let file = serde_json::to_value(FileName::recorded(&self.base, abs)).unwrap_or_default();
+            if let Value::Object(members) = file {
+                o.extend(members);
+            }
             if let Some(tmp) = tmp {
                 paths::put(o, "tmp", &self.base.recorded(tmp));
             }
-            o.insert("size".into(), json!(size));
-            o.insert("sha256".into(), json!(sum));
+            o.insert("size".into(), Value::from(size));
+            o.insert("sha256".into(), Value::from(sum));
         }
-        self.append_output(body)
+        self.append_output(v)
     }
 
-    /// Writes `path` (recorded form, lossless) and, when that is relative, `abs_path`.
-    fn put_path(&self, o: &mut serde_json::Map<String, Value>, p: &Path) {
-        let rec = self.base.recorded(p);
-        if rec.is_relative() {
-            paths::put(o, "abs_path", &clean_abs(p));
-        }
-        paths::put(o, "path", &rec);
-    }
-
-    /// Records an input file: its path (relative to the ledger's folder when inside it, with
-    /// `abs_path`; absolute otherwise), size and SHA-256 (read without modifying it).
-    pub fn record_input(&mut self, path: &Path, extra: Value) -> Result<(u64, String)> {
+    /// Records an input file read by `command`: its path (relative to the ledger's folder
+    /// when inside it, with `abs_path`; absolute otherwise), size and SHA-256 (read without
+    /// modifying it).
+    pub fn record_input(&mut self, path: &Path, command: &str) -> Result<(u64, String)> {
         let (sum, size) = record::sha256_file(path).map_err(|e| Error::io(path, e))?;
-        let mut body = json!({ "size": size, "sha256": sum });
-        if let Some(o) = body.as_object_mut() {
-            self.put_path(o, path);
-        }
-        merge(&mut body, extra);
-        Ok((self.append_localised(Kind::Input, body)?, sum))
+        // The path lossless and in recorded form whatever its bytes.
+        let input = body::Input {
+            file: FileName::recorded(&self.base, path),
+            size: Some(size),
+            sha256: Some(sum.as_str().into()),
+            command: Some(command.into()),
+            ..body::Input::default()
+        };
+        let (kind, v) = body::encode(input, &self.base)?;
+        Ok((self.append_encoded(kind, v)?, sum))
     }
 
     /// The ledger's folder, against which its relative paths are recorded.
@@ -612,7 +582,7 @@ impl Ledger {
 
     /// Ends the session: a stop record and a final checkpoint, committed.
     pub fn close(mut self) -> Result<()> {
-        self.push(Kind::Stop, json!({}))?;
+        self.push_body(body::Stop {})?;
         self.checkpoint()?;
         self.commit()
     }
@@ -641,9 +611,26 @@ pub fn temp_name(abs: &Path) -> PathBuf {
     dir.join(name)
 }
 
-/// `p` absolute, without `.` components.
-fn clean_abs(p: &Path) -> PathBuf {
-    absolute(p).components().filter(|c| !matches!(c, std::path::Component::CurDir)).collect()
+/// The members of an output record that name its file: what the index of recorded outputs
+/// reads (without the rest of the body).
+#[derive(Debug, Default, Deserialize)]
+struct OutputFile {
+    #[serde(default)]
+    path: Option<String>,
+    #[serde(default)]
+    path_bytes: Option<String>,
+    #[serde(default)]
+    sha256: Option<String>,
+}
+
+impl OutputFile {
+    fn of(body: &Value) -> OutputFile {
+        body::read(body).unwrap_or_default()
+    }
+
+    fn path(&self) -> Option<PathBuf> {
+        body::lossless(self.path.as_deref(), self.path_bytes.as_deref())
+    }
 }
 
 /// The index key of a recorded path (see [`Ledger::key_of`]).
@@ -667,22 +654,24 @@ fn index_outputs(
     body: &Value,
     mut changed: impl FnMut(PathBuf, Option<(u64, String)>),
 ) {
-    let freed = match kind {
+    let freed: Vec<String> = match kind {
         Kind::Output => {
-            if let (Some(p), Some(sum)) = (paths::get(body, "path"), body.get("sha256").and_then(Value::as_str)) {
+            let file = OutputFile::of(body);
+            if let (Some(p), Some(sum)) = (file.path(), file.sha256) {
                 if let std::collections::hash_map::Entry::Vacant(e) = index.entry(key_of(base, &p)) {
                     changed(e.key().clone(), None);
-                    e.insert((seq, sum.to_string()));
+                    e.insert((seq, sum));
                 }
             }
             return;
         }
-        Kind::Retired => body.get("paths"),
-        Kind::Recovery => body.get("lost_outputs"),
+        Kind::Retired => body::read::<body::Retired>(body).map(|r| r.paths.into_iter().map(|p| p.0).collect()),
+        Kind::Recovery => body::read::<body::Recovery>(body).map(|r| r.lost_outputs),
         _ => return,
-    };
-    for p in freed.and_then(Value::as_array).into_iter().flatten().filter_map(Value::as_str) {
-        let k = key_of(base, Path::new(p));
+    }
+    .unwrap_or_default();
+    for p in freed {
+        let k = key_of(base, Path::new(&p));
         if let Some(old) = index.remove(&k) {
             changed(k, Some(old));
         }

@@ -17,6 +17,7 @@
 //! It never rewrites an existing record: a ledger damaged anywhere but in a torn last line is
 //! refused, not repaired.
 
+pub mod body;
 pub mod frames;
 mod json;
 pub mod keys;
@@ -29,7 +30,8 @@ pub mod time;
 mod verify;
 mod writer;
 
-pub use ledger::{merge, program, temp_name, Ledger, Recovery, DEFAULT_CHECKPOINT_EVERY};
+pub use body::{Body, FileName, RecordedPath, Sha256};
+pub use ledger::{merge, temp_name, Ledger, Recovery, DEFAULT_CHECKPOINT_EVERY};
 pub use paths::absolute;
 pub use record::Kind;
 pub use verify::{read_records, verify, Options, Report, Reproducer, Trust};

@@ -35,20 +35,29 @@ pub fn prove(ledger: &Path, n: u64) -> Result<Value> {
 
 /// [`prove`] over records already read.
 fn prove_in(recs: &[Record], n: u64) -> Result<Value> {
+    let cp = covering_checkpoint(recs, n).ok_or_else(|| Error::param("--record", n, "no checkpoint covers it yet"))?;
+    prove_at(recs, n, cp)
+}
+
+/// The latest signed checkpoint that covers record `n`, else the latest unsigned one.
+fn covering_checkpoint(recs: &[Record], n: u64) -> Option<&Record> {
+    let covering = |r: &&Record| r.kind() == Kind::Checkpoint && tree_size(r).is_some_and(|s| s > n);
+    recs.iter().rev().filter(covering).find(|r| r.sig.is_some()).or_else(|| recs.iter().rev().find(covering))
+}
+
+fn tree_size(cp: &Record) -> Option<u64> {
+    super::body::read::<super::body::Checkpoint>(&cp.body).map(|c| c.tree_size)
+}
+
+/// The proof of record `n` against the checkpoint `cp` (which must cover it).
+fn prove_at(recs: &[Record], n: u64, cp: &Record) -> Result<Value> {
     let target = recs
         .get(n as usize)
         .ok_or_else(|| Error::param("--record", n, format!("the ledger has {} records", recs.len())))?;
-    let covering = |r: &&Record| {
-        r.kind() == Kind::Checkpoint && r.body.get("tree_size").and_then(Value::as_u64).is_some_and(|s| s > n)
-    };
-    let cp = recs
-        .iter()
-        .rev()
-        .filter(covering)
-        .find(|r| r.sig.is_some())
-        .or_else(|| recs.iter().rev().find(covering))
-        .ok_or_else(|| Error::param("--record", n, "no checkpoint covers it yet"))?;
-    let size = cp.body.get("tree_size").and_then(Value::as_u64).unwrap_or(0) as usize;
+    let size = tree_size(cp).unwrap_or(0) as usize;
+    if size as u64 <= n {
+        return Err(Error::param("--record", n, format!("record {} does not cover it", cp.seq)));
+    }
     let leaves: Vec<Hash> = recs.iter().take(size).map(|r| leaf_hash(&r.canonical)).collect();
     if leaves.len() != size {
         return Err(Error::param("--record", n, "the checkpoint covers more records than the ledger holds"));
@@ -210,13 +219,23 @@ fn frames_name(input: &Value, frames_input: &str) -> bool {
 }
 
 /// The input record that frames record `f` commits frames of: the latest input record of the
-/// same writer session (no `start` record between them) that the frames record names.
+/// same writer session (no `start` record between them) that the frames record names — by its
+/// content (`frames.input_sha256`) when the record has it, else by its name.
 fn input_of<'a>(recs: &'a [Record], f: &Record, s: &frames::Summary) -> Option<&'a Record> {
     recs.get(..f.seq as usize)?
         .iter()
         .rev()
         .take_while(|r| r.kind() != Kind::Start)
-        .find(|r| r.kind() == Kind::Input && frames_name(&r.body, &s.input))
+        .find(|r| r.kind() == Kind::Input && frames_name(&r.body, &s.input) && same_content(&r.body, s))
+}
+
+/// True when the input record's SHA-256 is the one the frames record names (or the frames
+/// record names none: ledgers written before `frames.input_sha256`).
+fn same_content(input: &Value, s: &frames::Summary) -> bool {
+    match &s.input_sha256 {
+        None => true,
+        Some(sum) => input.get("sha256").and_then(Value::as_str) == Some(sum.as_str()),
+    }
 }
 
 /// The proof of frame `frame` of the recording `input` names (a path or a SHA-256; see
@@ -296,6 +315,11 @@ pub fn prove_frame(ledger: &Path, input: &str, frame: u64, root: Option<&Path>) 
         false => json!({ "index": index, "sha256": sha }),
         true => json!({ "index": index, "sha256": sha, "hashed": frames::PACKET }),
     };
+    // Both records proven against the same tree head: a frame proof never joins records of
+    // two ledgers, or of two states of one ledger.
+    let cp = covering_checkpoint(&recs, f.seq).ok_or_else(|| {
+        Error::param("--frame", frame["index"].clone(), format!("no checkpoint covers record {} yet", f.seq))
+    })?;
     Ok(json!({
         "format": FRAME_FORMAT,
         "frame": frame,
@@ -303,9 +327,43 @@ pub fn prove_frame(ledger: &Path, input: &str, frame: u64, root: Option<&Path>) 
         "frame_count": s.count,
         "merkle_root": s.merkle_root,
         "audit_path": path.iter().map(hex::encode).collect::<Vec<_>>(),
-        "frames_record": prove_in(&recs, f.seq)?,
-        "input_record": prove_in(&recs, i.seq)?,
+        "frames_record": prove_at(&recs, f.seq, cp)?,
+        "input_record": prove_at(&recs, i.seq, cp)?,
     }))
+}
+
+/// The proof's `frame`: its index, its hash (hex) and whether that is its packet's.
+fn proven_frame(frame: &Value) -> std::result::Result<(u64, String, bool), String> {
+    let index = frame.get("index").and_then(Value::as_u64).ok_or("frame.index is not a whole number")?;
+    let sha = frame
+        .get("sha256")
+        .and_then(Value::as_str)
+        .filter(|h| is_hex(h, 64))
+        .ok_or("frame.sha256 is not 64 lower-case hex digits")?;
+    let packet = match frame.get("hashed") {
+        None => false,
+        Some(Value::String(h)) if h == frames::PACKET => true,
+        Some(h) => return Err(format!("frame.hashed = {h}: only \"{}\" is known", frames::PACKET)),
+    };
+    Ok((index, sha.to_string(), packet))
+}
+
+/// Checks that the frame `index` can be at `leaf_index` of the frames record `s`.
+fn place_of(s: &frames::Summary, index: u64, leaf_index: u64) -> std::result::Result<(), String> {
+    if !(s.first..=s.last).contains(&index) {
+        return Err(format!("frame.index {index} is outside the record's frames {}..={}", s.first, s.last));
+    }
+    if s.contiguous() && leaf_index != index - s.first {
+        return Err(format!("leaf_index {leaf_index} is not frame.index − first = {}", index - s.first));
+    }
+    // With dropped frames the indices increase but skip: the frame's place bounds its index.
+    if leaf_index >= s.count || leaf_index > index - s.first || s.count - 1 - leaf_index > s.last - index {
+        return Err(format!(
+            "leaf_index {leaf_index} cannot hold frame {index} of the record's {} frames {}..={}",
+            s.count, s.first, s.last
+        ));
+    }
+    Ok(())
 }
 
 /// What a frame proof showed.
@@ -321,6 +379,11 @@ pub struct CheckedFrame {
     pub input: String,
     /// The recording's SHA-256 (hex), when its input record has one (a stream has not).
     pub input_sha256: Option<String>,
+    /// True when the frames record names the recording's SHA-256 and the input record has it:
+    /// the frame is bound to the file's content. False for ledgers written before
+    /// `frames.input_sha256` (then the binding is by the recording's name and the records'
+    /// places in one tree).
+    pub bound_by_content: bool,
     /// True when the frames record has every index from first to last, so the frame's place
     /// in the tree fixes its index; false when a live source's frames were dropped (then the
     /// place only bounds the index, and the sidecar, whose SHA-256 the record holds, fixes it).
@@ -347,6 +410,11 @@ pub fn check_frame(proof: &Value, trusted: &[VerifyingKey]) -> std::result::Resu
     let input_record = check(input_proof, trusted).map_err(|e| format!("input_record: {e}"))?;
     let f = member_line(frames_proof, "record")?;
     let i = member_line(input_proof, "record")?;
+    if frames_proof.get("checkpoint") != input_proof.get("checkpoint") {
+        return Err("the frames record and the input record are proven against different checkpoints: both must \
+                    be in one tree (a proof joining two ledgers, or two states of one, is refused)"
+            .into());
+    }
     if f.kind() != Kind::Output || !frames::is_frames_record(&f.body) {
         return Err(format!("frames_record: record {} is not a frames record", f.seq));
     }
@@ -357,32 +425,18 @@ pub fn check_frame(proof: &Value, trusted: &[VerifyingKey]) -> std::result::Resu
             i.seq, s.input, f.seq
         ));
     }
-    let frame = sub("frame")?;
-    let index = frame.get("index").and_then(Value::as_u64).ok_or("frame.index is not a whole number")?;
-    let sha = frame
-        .get("sha256")
-        .and_then(Value::as_str)
-        .filter(|h| is_hex(h, 64))
-        .ok_or("frame.sha256 is not 64 lower-case hex digits")?;
-    let packet = match frame.get("hashed") {
-        None => false,
-        Some(Value::String(h)) if h == frames::PACKET => true,
-        Some(h) => return Err(format!("frame.hashed = {h}: only \"{}\" is known", frames::PACKET)),
-    };
-    if !(s.first..=s.last).contains(&index) {
-        return Err(format!("frame.index {index} is outside the record's frames {}..={}", s.first, s.last));
-    }
-    let leaf_index = proof.get("leaf_index").and_then(Value::as_u64).ok_or("leaf_index is not a whole number")?;
-    if s.contiguous() && leaf_index != index - s.first {
-        return Err(format!("leaf_index {leaf_index} is not frame.index − first = {}", index - s.first));
-    }
-    // With dropped frames the indices increase but skip: the frame's place bounds its index.
-    if leaf_index >= s.count || leaf_index > index - s.first || s.count - 1 - leaf_index > s.last - index {
+    if !same_content(&i.body, &s) {
         return Err(format!(
-            "leaf_index {leaf_index} cannot hold frame {index} of the record's {} frames {}..={}",
-            s.count, s.first, s.last
+            "input_record: record {} has SHA-256 {}, but record {} commits frames of the recording with SHA-256 {}",
+            i.seq,
+            i.body.get("sha256").and_then(Value::as_str).unwrap_or("(none)"),
+            f.seq,
+            s.input_sha256.as_deref().unwrap_or_default()
         ));
     }
+    let (index, sha, packet) = proven_frame(sub("frame")?)?;
+    let leaf_index = proof.get("leaf_index").and_then(Value::as_u64).ok_or("leaf_index is not a whole number")?;
+    place_of(&s, index, leaf_index)?;
     if proof.get("frame_count").and_then(Value::as_u64) != Some(s.count)
         || proof.get("merkle_root").and_then(Value::as_str) != Some(s.merkle_root.as_str())
     {
@@ -393,17 +447,18 @@ pub fn check_frame(proof: &Value, trusted: &[VerifyingKey]) -> std::result::Resu
     for h in proof.get("audit_path").and_then(Value::as_array).ok_or("audit_path missing")? {
         path.push(h.as_str().and_then(hex32).ok_or("audit_path holds something other than 64 hex digits")?);
     }
-    let leaf = frames::frame_leaf(sha, packet).ok_or("frame.sha256 is not a SHA-256")?;
+    let leaf = frames::frame_leaf(&sha, packet).ok_or("frame.sha256 is not a SHA-256")?;
     if !verify_inclusion(leaf_index, s.count, &leaf, &path, &root) {
         return Err("the frame's hash is not included in the frames record's Merkle root".into());
     }
     let s_of = |k: &str| i.body.get(k).and_then(Value::as_str).map(String::from);
     Ok(CheckedFrame {
         index,
-        sha256: sha.to_string(),
+        sha256: sha,
         packet,
         input: s_of("path").or_else(|| s_of("url")).unwrap_or_default(),
         input_sha256: s_of("sha256"),
+        bound_by_content: s.input_sha256.is_some(),
         index_proven: s.contiguous(),
         frames_record,
         input_record,

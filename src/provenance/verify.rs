@@ -13,6 +13,7 @@
 //! allowed. Claims that excuse a missing output (`recovery`, `retired`) count only when such a
 //! checkpoint covers them.
 
+use super::body::Recipe;
 use super::frames;
 use super::keys::{self, Rotation};
 use super::ledger::ends_cleanly;
@@ -46,11 +47,11 @@ pub struct Options {
 pub trait Reproducer {
     /// The bytes `recipe` produces from its input, which is at `input` now (the recipe's
     /// recorded input resolved as the ledger's paths are: see docs/ledger.md "Paths").
-    fn reproduce(&self, recipe: &Value, input: &Path) -> Result<Vec<u8>>;
+    fn reproduce(&self, recipe: &Recipe, input: &Path) -> Result<Vec<u8>>;
 }
 
-impl<F: Fn(&Value, &Path) -> Result<Vec<u8>>> Reproducer for F {
-    fn reproduce(&self, recipe: &Value, input: &Path) -> Result<Vec<u8>> {
+impl<F: Fn(&Recipe, &Path) -> Result<Vec<u8>>> Reproducer for F {
+    fn reproduce(&self, recipe: &Recipe, input: &Path) -> Result<Vec<u8>> {
         self(recipe, input)
     }
 }
@@ -543,8 +544,10 @@ impl Checks<'_> {
                 rep.input_superseded += 1;
                 continue;
             }
+            let typed: Recipe = serde_json::from_value(recipe.clone())
+                .map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: not a recipe flat360 knows ({e})")))?;
             let got =
-                repro.reproduce(recipe, &input).map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
+                repro.reproduce(&typed, &input).map_err(|e| bad(path, r.seq, format!("cannot reproduce {p}: {e}")))?;
             if sha256_hex(&got) != sum {
                 return Err(bad(path, r.seq, format!("re-created {p} differs from the recorded output")));
             }

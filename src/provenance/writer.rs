@@ -3,6 +3,8 @@
 //! waiting, writes them, makes them durable with one `fsync` (group commit) and only then
 //! acknowledges each one. An acknowledged record survives a crash.
 
+use super::body::{self, Body};
+use super::paths::Base;
 use super::record::{sha256_hex, Kind};
 use super::Ledger;
 use crate::error::{Error, Result};
@@ -24,7 +26,7 @@ enum Reply {
 
 enum Msg {
     Record { kind: Kind, body: Value, ack: Sender<Result<u64>> },
-    Output { abs: PathBuf, tmp: PathBuf, sha256: String, size: u64, body: Value, ack: Sender<Reply> },
+    Output { abs: PathBuf, tmp: PathBuf, sha256: String, size: u64, body: Box<body::Output>, ack: Sender<Reply> },
     Close { ack: Sender<Result<()>> },
     Recorded { paths: Vec<PathBuf>, ack: Sender<Vec<bool>> },
 }
@@ -38,6 +40,8 @@ enum Ack {
 #[derive(Clone)]
 pub struct LedgerClient {
     tx: Sender<Msg>,
+    /// The ledger's folder: bodies are put into recorded form before they are sent.
+    base: Base,
 }
 
 /// The writer thread itself; closing it writes the stop record and a final checkpoint.
@@ -54,6 +58,7 @@ impl LedgerWriter {
     /// Starts the writer thread for an open ledger.
     pub fn spawn(mut ledger: Ledger) -> LedgerWriter {
         let (tx, rx): (Sender<Msg>, Receiver<Msg>) = bounded(MAX_GROUP);
+        let base = ledger.base().clone();
         let thread = std::thread::Builder::new()
             .name("ledger-writer".into())
             .spawn(move || {
@@ -64,11 +69,11 @@ impl LedgerWriter {
                     while let Some(msg) = next.take() {
                         match msg {
                             Msg::Record { kind, body, ack } => {
-                                let r = ledger.append(kind, body);
+                                let r = ledger.append_encoded(kind, body);
                                 acks.push(Ack::Record(ack, r));
                             }
                             Msg::Output { abs, tmp, sha256, size, body, ack } => {
-                                let r = ledger.record_output(&abs, Some(&tmp), &sha256, size, body);
+                                let r = ledger.record_output(&abs, Some(&tmp), &sha256, size, *body);
                                 acks.push(Ack::Output(ack, r));
                             }
                             Msg::Close { ack } => {
@@ -111,7 +116,7 @@ impl LedgerWriter {
                 }
             })
             .ok();
-        LedgerWriter { client: LedgerClient { tx }, thread }
+        LedgerWriter { client: LedgerClient { tx, base }, thread }
     }
 
     /// A producer handle.
@@ -136,7 +141,7 @@ impl LedgerClient {
     /// record is durable (see [`Ledger::publish`]). Refused, with `tmp` removed, when the
     /// ledger records `path` with other content; with the same content `tmp` is removed and
     /// the file left as it is.
-    pub fn publish_file(&self, path: &Path, tmp: &Path, body: Value) -> Result<u64> {
+    pub fn publish_file(&self, path: &Path, tmp: &Path, body: body::Output) -> Result<u64> {
         let bytes = std::fs::read(tmp).map_err(|e| Error::io(tmp, e))?;
         if let Ok(f) = std::fs::File::open(tmp) {
             let _ = f.sync_all();
@@ -148,7 +153,7 @@ impl LedgerClient {
             tmp: tmp.to_path_buf(),
             sha256: sha256_hex(&bytes),
             size: bytes.len() as u64,
-            body,
+            body: Box::new(body),
             ack,
         };
         self.tx.send(msg).map_err(|_| gone())?;
@@ -174,7 +179,7 @@ impl LedgerClient {
     }
 
     /// Writes `bytes` under a temporary name beside `path`, records it and renames it.
-    pub fn publish(&self, path: &Path, bytes: &[u8], body: Value) -> Result<u64> {
+    pub fn publish(&self, path: &Path, bytes: &[u8], body: body::Output) -> Result<u64> {
         let abs = super::absolute(path);
         let tmp = super::ledger::write_temp(&abs, bytes)?;
         self.publish_file(&abs, &tmp, body)
@@ -188,14 +193,19 @@ impl LedgerClient {
         rx.recv().map_err(|_| gone())
     }
 
-    /// Appends a record (`kind` a [`Kind`] or its name) and returns its sequence number once
-    /// it is durable.
-    pub fn append<K>(&self, kind: K, body: Value) -> Result<u64>
-    where
-        K: TryInto<Kind>,
-        K::Error: std::fmt::Display,
-    {
-        let kind = kind.try_into().map_err(|e| Error::param("record kind", "?", e.to_string()))?;
+    /// Appends a record (its kind the body's, its paths in recorded form, as
+    /// [`Ledger::append`]) and returns its sequence number once it is durable.
+    pub fn append<B: Body>(&self, body: B) -> Result<u64> {
+        let (kind, body) = body::encode(body, &self.base)?;
+        self.send(kind, body)
+    }
+
+    /// Appends a body given as JSON, exactly as given ([`Ledger::append_json`]).
+    pub fn append_json(&self, kind: Kind, body: Value) -> Result<u64> {
+        self.send(kind, body)
+    }
+
+    fn send(&self, kind: Kind, body: Value) -> Result<u64> {
         let (ack, rx) = bounded(1);
         self.tx.send(Msg::Record { kind, body, ack }).map_err(|_| gone())?;
         rx.recv().map_err(|_| gone())?
@@ -218,7 +228,7 @@ mod tests {
                     let c = w.client();
                     s.spawn(move || {
                         (0..250)
-                            .map(|i| c.append("frame", serde_json::json!({"p": p, "i": i})).unwrap())
+                            .map(|i| c.append_json(Kind::Frame, serde_json::json!({"p": p, "i": i})).unwrap())
                             .collect::<Vec<_>>()
                     })
                 })

@@ -14,7 +14,6 @@ use crate::media::video::{FrameTarget, Recording, VideoFrame};
 use crate::pipeline::video::yuv_luts;
 use crate::pipeline::{flatten_video_frame, preview_video_frame};
 use crate::remap::{Interp, LutCache, Plane};
-use ed25519_dalek::SigningKey;
 use serde_json::{json, Value};
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -38,7 +37,7 @@ pub(super) struct State {
     /// The configuration file (for the records).
     pub(super) config_path: PathBuf,
     /// Signs the case ledger's checkpoints.
-    pub(super) key: Option<SigningKey>,
+    pub(super) key: Option<crate::provenance::keys::LedgerKey>,
     /// One export at a time.
     pub(super) exporting: Mutex<()>,
     /// The last original frame encoded (PNG bytes), by recording and index.
@@ -214,7 +213,11 @@ pub(super) struct Located {
 
 impl State {
     /// The state of a server over `library`.
-    pub(super) fn new(library: Library, config_path: PathBuf, key: Option<SigningKey>) -> State {
+    pub(super) fn new(
+        library: Library,
+        config_path: PathBuf,
+        key: Option<crate::provenance::keys::LedgerKey>,
+    ) -> State {
         State {
             library,
             frames: Frames::default(),

@@ -8,6 +8,9 @@ use crate::config::OutputFormat;
 use crate::error::{Error, Result};
 use crate::media::still;
 use crate::media::video::FrameTarget;
+use crate::pipeline::frames::frame_record;
+use crate::pipeline::reproduce::frame_recipe;
+use crate::provenance::body::{Extract, Output, Recipe};
 use crate::provenance::{self, absolute, Ledger};
 use crate::report;
 use serde_json::{json, Value};
@@ -128,13 +131,8 @@ fn fresh(ledger: &Ledger, dir: &Path, stem: &str, ext: &str) -> PathBuf {
 }
 
 /// The recipe of an exported file: `extract`'s, so `verify --reproduce` re-creates it.
-fn recipe(l: &Located, input_sha: &str, view: Value) -> Value {
-    let mut cam = l.camera.clone();
-    cam.view.clear();
-    cam.name = None;
-    cam.source = None;
-    json!({ "op": "extract-frame", "input": { "path": absolute(&l.listed.path).to_string_lossy(), "sha256": input_sha },
-        "frame": l.frame.index, "camera": cam, "view": view, "format": "png", "quality": 95 })
+fn recipe(l: &Located, input_sha: &str, view: Option<&crate::config::ViewSpec>) -> Recipe {
+    frame_recipe(&l.listed.path, input_sha, l.frame.index, &l.camera, view)
 }
 
 /// `POST /api/export`: the original frame, the views and the measurement into the case with
@@ -182,27 +180,24 @@ pub(super) fn export(state: &State, b: &Value) -> Answer {
     let mut files = Vec::new();
     let nnnnnn = format!("{:06}", l.frame.index);
     let f = &l.frame;
-    let (_, input_sha) = ledger.record_input(&l.listed.path, json!({ "command": "serve export" }))?;
-    ledger.append(
-        "frame",
-        json!({
-            "index": f.index, "pts": f.pts, "time_base": format!("{}/{}", f.time_base.0, f.time_base.1),
-            "time": f.time, "width": f.width(), "height": f.height(),
-            "pixel_format": if f.full_range { "yuvj420p" } else { "yuv420p" }, "sha256": f.sha256(),
-        }),
-    )?;
-    ledger.append(
-        "extract",
-        json!({ "at": FrameTarget::Index(f.index), "frame": f.index, "camera": l.camera.name,
-        "config": absolute(&state.config_path).to_string_lossy(), "command": "serve", "note": note }),
-    )?;
+    let (_, input_sha) = ledger.record_input(&l.listed.path, "serve export")?;
+    ledger.append(frame_record(f))?;
+    ledger.append(Extract {
+        at: serde_json::to_value(FrameTarget::Index(f.index)).unwrap_or_default(),
+        frame: f.index,
+        camera: l.camera.name.clone(),
+        config: absolute(&state.config_path).to_string_lossy().into_owned(),
+        command: Some("serve".into()),
+        note: Some(note),
+    })?;
     let orig_path = fresh(&ledger, &dir, &format!("frame_{nnnnnn}_original"), "png");
-    ledger.publish(
-        &orig_path,
-        &original,
-        json!({ "view": "original", "frame": f.index, "frame_sha256": f.sha256(),
-        "recipe": recipe(&l, &input_sha, Value::Null) }),
-    )?;
+    let untouched = Output {
+        frame: Some(f.index),
+        frame_sha256: Some(f.sha256().into()),
+        recipe: Some(recipe(&l, &input_sha, None)),
+        ..Output::of_view("original")
+    };
+    ledger.publish(&orig_path, &original, untouched)?;
     files.push(json!({ "path": image_name(&orig_path), "view": "original", "sha256": provenance::record::sha256_hex(&original) }));
     let camera = l.camera.build(f.width(), f.height())?;
     let mut view_files = Vec::new();
@@ -211,12 +206,14 @@ pub(super) fn export(state: &State, b: &Value) -> Answer {
         let path = fresh(&ledger, &dir, &format!("frame_{nnnnnn}_{name}"), "png");
         let bytes = still::encode(rgb, OutputFormat::Png, 95)?;
         let plan = spec.build(&camera, &name)?;
-        ledger.publish(
-            &path,
-            &bytes,
-            json!({ "view": name, "frame": f.index, "camera": camera, "plan": plan,
-            "recipe": recipe(&l, &input_sha, serde_json::to_value(spec).unwrap_or_default()) }),
-        )?;
+        let body = Output {
+            frame: Some(f.index),
+            camera: Some(serde_json::to_value(camera).unwrap_or_default()),
+            plan: Some(serde_json::to_value(&plan).unwrap_or_default()),
+            recipe: Some(recipe(&l, &input_sha, Some(spec))),
+            ..Output::of_view(name.clone())
+        };
+        ledger.publish(&path, &bytes, body)?;
         files
             .push(json!({ "path": image_name(&path), "view": name, "sha256": provenance::record::sha256_hex(&bytes) }));
         view_files.push((name, path));
@@ -233,25 +230,26 @@ pub(super) fn export(state: &State, b: &Value) -> Answer {
         let pic = crate::measure::annotate(&m.image, &m.camera, &m.req, &m.result)?;
         let bytes = still::encode(&pic, OutputFormat::Png, 92)?;
         let pic_path = fresh(&ledger, &dir, &format!("frame_{nnnnnn}_measurement"), "png");
-        ledger.publish(&pic_path, &bytes, json!({ "view": "measurement annotation" }))?;
+        ledger.publish(&pic_path, &bytes, Output::of_view("measurement annotation"))?;
         files.push(json!({ "path": image_name(&pic_path), "view": "measurement annotation", "sha256": provenance::record::sha256_hex(&bytes) }));
         let doc = serde_json::to_vec_pretty(&m.json).unwrap_or_default();
         let json_path = fresh(&ledger, &dir, &format!("frame_{nnnnnn}_measurement"), "json");
-        ledger.publish(&json_path, &doc, json!({ "view": "measurement" }))?;
+        ledger.publish(&json_path, &doc, Output::of_view("measurement"))?;
         files.push(json!({ "path": image_name(&json_path), "view": "measurement", "sha256": provenance::record::sha256_hex(&doc) }));
-        ledger.append("measure", json!({
-            "image": absolute(&clicked).to_string_lossy(), "camera": m.camera, "feet": m.req.feet, "head": m.req.head,
-            "verticals": m.req.verticals, "reference": m.req.reference, "click_sigma": m.req.click_sigma,
-            "camera_model": m.model.as_ref().map(crate::measure::model_json),
-            "config": absolute(&state.config_path).to_string_lossy(), "config_camera": l.camera.name,
-            "view": m.view.as_ref().map(|v| serde_json::to_value(v).unwrap_or_default()), "result": m.result,
-        }))?;
+        let on = crate::measure::Clicked {
+            image: absolute(&clicked).to_string_lossy().into_owned(),
+            config: Some(absolute(&state.config_path).to_string_lossy().into_owned()),
+            config_camera: l.camera.name.as_deref(),
+        };
+        let mut record = crate::measure::record(on, &m.camera, m.model.as_ref(), &m.req, &m.result);
+        record.view = Some(m.view.as_ref().map(|v| serde_json::to_value(v).unwrap_or_default()).unwrap_or_default());
+        ledger.append(record)?;
         measurement = m.json;
     }
     ledger.close()?;
     let trusted: Vec<_> = state.key.iter().map(|k| k.verifying_key()).collect();
     let opts = provenance::Options { trusted: trusted.clone(), ..provenance::Options::default() };
-    let reproduce = |r: &Value, p: &Path| crate::pipeline::reproduce::output_bytes(r, p);
+    let reproduce = crate::pipeline::reproduce::output_bytes;
     let verification = match provenance::verify(&ledger_file, &opts, Some(&reproduce)) {
         Ok(r) => json!({ "ok": true, "records": r.records, "files": r.files, "reproduced": r.reproduced,
             "signatures": r.signatures, "signing_keys": r.signing_keys,
